@@ -1,0 +1,105 @@
+"""Full Newton-Euler rigid-body quadrotor in numpy, batched over N vehicles.
+
+    p' = v                                   world frame
+    v' = R e3 u1 / m - g e3                  thrust along body z
+    q' = q * (0, omega) / 2                  omega in the body frame
+    omega' = J^-1 (tau - omega x J omega)    tau = (l u2, l u3, u4)
+
+Integrated with classic RK4 on the 13-vector (quaternion as a plain 4-vector,
+q' = q * (0, omega) / 2, renormalised after each step), the form MuJoCo 4's RK4 takes
+for a free joint; the same ODE and the same integrator, so the two agree to round-off.
+(Lie-group RK4, with stage orientations from the exponential map, differs from it by
+about 1e-9 rad per step at 5 rad/s.)
+
+Native state x, shape=(N, 13), MuJoCo's free-joint layout: position (3), quaternion
+w, x, y, z (3:7), world linear velocity (7:10), body angular velocity (10:13).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mjpid.mixer import Mixer
+from mjpid.params import QuadrotorParams
+from mjpid.state import QuadState, quat_multiply, quat_to_matrix
+
+POS, QUAT, VEL, OMEGA = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
+STATE_SIZE = 13
+
+
+class RigidBodyModel:
+    """Newton-Euler quadrotor with rotor thrusts as inputs (through the Eq. 2 mixer)."""
+
+    name = "rigid_body"
+
+    def __init__(self, params: QuadrotorParams):
+        self.params = params
+        self.mixer = Mixer(params)
+        self.timestep = params.timestep
+        self._inertia = np.asarray(params.inertia, dtype=float)
+
+    def from_state(self, state: QuadState) -> np.ndarray:
+        """Native state (N, 13) from a `QuadState`."""
+        x = np.empty((state.batch_size, STATE_SIZE))
+        x[:, POS] = state.position
+        x[:, QUAT] = state.quaternion
+        x[:, VEL] = state.velocity
+        x[:, OMEGA] = state.body_rates
+        return x
+
+    def to_state(self, x: np.ndarray) -> QuadState:
+        """`QuadState` from the native state (N, 13)."""
+        return QuadState(
+            position=x[:, POS].copy(),
+            velocity=x[:, VEL].copy(),
+            quaternion=x[:, QUAT].copy(),
+            body_rates=x[:, OMEGA].copy(),
+        )
+
+    def accelerations(
+        self, quat: np.ndarray, omega: np.ndarray, wrench: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """World linear acceleration (N, 3), m/s^2, and body angular acceleration (N, 3), rad/s^2.
+
+        wrench: body-frame (F_z N, tau_x, tau_y, tau_z N m), shape=(N, 4).
+        """
+        p = self.params
+        thrust_dir = quat_to_matrix(quat)[:, :, 2]  # body z in the world frame
+        lin = thrust_dir * (wrench[:, :1] / p.mass)
+        lin[:, 2] -= p.gravity
+        j = self._inertia
+        gyro = np.cross(omega, omega * j)
+        ang = (wrench[:, 1:] - gyro) / j
+        return lin, ang
+
+    def derivative(self, x: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z, tau_x, tau_y, tau_z), (N, 4)."""
+        quat, omega = x[:, QUAT], x[:, OMEGA]
+        # Rotation from the normalised quaternion (stage quaternions drift off the sphere).
+        unit = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        lin, ang = self.accelerations(unit, omega, wrench)
+        dx = np.empty_like(x)
+        dx[:, POS] = x[:, VEL]
+        dx[:, QUAT] = 0.5 * quat_multiply(
+            quat, np.concatenate([np.zeros_like(omega[:, :1]), omega], 1)
+        )
+        dx[:, VEL] = lin
+        dx[:, OMEGA] = ang
+        return dx
+
+    def step(self, x: np.ndarray, thrusts: np.ndarray, n_steps: int = 1) -> np.ndarray:
+        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4).
+
+        Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
+        """
+        f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
+        wrench = self.mixer.body_wrench(self.mixer.inputs(f))
+        h = self.timestep
+        for _ in range(n_steps):
+            k1 = self.derivative(x, wrench)
+            k2 = self.derivative(x + 0.5 * h * k1, wrench)
+            k3 = self.derivative(x + 0.5 * h * k2, wrench)
+            k4 = self.derivative(x + h * k3, wrench)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x[:, QUAT] /= np.linalg.norm(x[:, QUAT], axis=1, keepdims=True)
+        return x

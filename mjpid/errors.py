@@ -1,0 +1,17 @@
+"""User-facing errors: the CLI prints these as one line and exits non-zero."""
+
+
+class MjpidError(Exception):
+    """Base class for errors caused by user input (files, configs, arguments)."""
+
+
+class ModelError(MjpidError):
+    """An MJCF model is missing, malformed, or lacks what mjpid needs."""
+
+
+class ConfigError(MjpidError):
+    """A configuration value does not fit (bad type, range or combination)."""
+
+
+class CheckpointError(MjpidError):
+    """A checkpoint is missing, corrupt, or does not match the configuration."""

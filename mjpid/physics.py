@@ -1,0 +1,247 @@
+"""dm_control `Physics` for the quadrotor on three backends: MuJoCo, Eq. 1, rigid body.
+
+All three expose the same small named getters (position, velocity, euler, ...) and
+the dm_control Physics protocol (step, time, timestep, set_control, reset_context), so
+one `Task` and one `control.Environment` run on any of them. The analytic backends read
+their parameters from the same MJCF file as MuJoCo.
+
+Frames and units follow `mjpid.state`: world z up, body x forward / y left / z up,
+ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.rl import control
+
+from mjpid.dynamics import Eq1Model, RigidBodyModel
+from mjpid.errors import ConfigError
+from mjpid.params import QuadrotorParams, inspect_model, load_mjcf
+from mjpid.paths import DEFAULT_SCENE
+from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
+
+BACKENDS = ("mujoco", "eq1", "rigid_body")
+
+# MuJoCo warnings that mean the state is no longer meaningful.
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
+class QuadrotorGetters:
+    """Named getters shared by every backend, built on `vehicle_state()`.
+
+    (dm_control's own `state()`, `position()` and `velocity()` mean the full MuJoCo
+    qpos/qvel and keep that meaning; the vehicle's are prefixed.)
+
+    Subclasses provide `vehicle_state() -> QuadState` (one vehicle), `rotor_thrusts()`,
+    `ground_contact()` and the attributes `params` and `diverged`.
+    """
+
+    params: QuadrotorParams
+    diverged: bool
+
+    def vehicle_state(self) -> QuadState:
+        raise NotImplementedError
+
+    def vehicle_position(self) -> np.ndarray:
+        """Centre-of-mass position, world frame, m, shape=(3,)."""
+        return self.vehicle_state().position[0]
+
+    def vehicle_velocity(self) -> np.ndarray:
+        """Centre-of-mass velocity, world frame, m/s, shape=(3,)."""
+        return self.vehicle_state().velocity[0]
+
+    def quaternion(self) -> np.ndarray:
+        """Attitude body -> world (w, x, y, z), shape=(4,)."""
+        return self.vehicle_state().quaternion[0]
+
+    def body_rates(self) -> np.ndarray:
+        """Angular velocity in the body frame (p, q, r), rad/s, shape=(3,)."""
+        return self.vehicle_state().body_rates[0]
+
+    def euler(self) -> np.ndarray:
+        """ZYX Euler angles (phi, theta, psi), rad, shape=(3,)."""
+        return quat_to_euler(self.quaternion())
+
+    def euler_rates(self) -> np.ndarray:
+        """ZYX Euler-angle rates, rad/s, shape=(3,)."""
+        return euler_rates_from_body_rates(self.euler(), self.body_rates())
+
+    def height(self) -> float:
+        """Altitude of the centre of mass above z = 0, m."""
+        return float(self.vehicle_position()[2])
+
+    def tilt(self) -> float:
+        """Angle between body z and world z, rad, in [0, pi]."""
+        x, y = self.quaternion()[1:3]
+        return float(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)))
+
+    def state_is_finite(self) -> bool:
+        """Whether the state is finite and the backend did not report divergence."""
+        return bool(self.vehicle_state().is_finite()[0]) and not self.diverged
+
+
+class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
+    """The MuJoCo quadrotor (the plant mjpid trains and evaluates on)."""
+
+    backend = "mujoco"
+
+    def _reload_from_data(self, data):
+        # dm_control's reload ends with after_reset(), which needs these already.
+        self._raw_model, self._raw_data = data.model.ptr, data.ptr
+        self.params, self.layout = inspect_model(self._raw_model)
+        qa, va = self.layout.qpos_adr, self.layout.qvel_adr
+        # Views into MjData, kept so the hot loop does not rebuild them.
+        self._pos = self._raw_data.qpos[qa : qa + 3]
+        self._quat = self._raw_data.qpos[qa + 3 : qa + 7]
+        self._vel = self._raw_data.qvel[va : va + 3]
+        self._omega = self._raw_data.qvel[va + 3 : va + 6]
+        self._ctrl = self._raw_data.ctrl
+        self._warn = self._raw_data.warning
+        self._vehicle_geoms = frozenset(self.layout.geom_ids)
+        self.diverged = False
+        super()._reload_from_data(data)
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance `nstep` physics steps; divergence is recorded, not raised."""
+        before = sum(self._warn[w].number for w in _DIVERGENCE_WARNINGS)
+        mujoco.mj_step(self._raw_model, self._raw_data, nstep)
+        if sum(self._warn[w].number for w in _DIVERGENCE_WARNINGS) != before:
+            self.diverged = True
+
+    def reset(self, keyframe_id=None):
+        super().reset(keyframe_id)
+        self.diverged = False
+
+    def after_reset(self):
+        mujoco.mj_forward(self._raw_model, self._raw_data)
+
+    def set_control(self, control):
+        np.copyto(self._ctrl, control)
+
+    def vehicle_state(self) -> QuadState:
+        return QuadState(
+            position=self._pos[None].copy(),
+            velocity=self._vel[None].copy(),
+            quaternion=self._quat[None].copy(),
+            body_rates=self._omega[None].copy(),
+        )
+
+    def set_vehicle_state(self, state: QuadState) -> None:
+        """Set position, attitude and velocities of the vehicle (batch of one)."""
+        self._pos[:] = state.position[0]
+        self._quat[:] = state.quaternion[0]
+        self._vel[:] = state.velocity[0]
+        self._omega[:] = state.body_rates[0]
+        mujoco.mj_forward(self._raw_model, self._raw_data)
+
+    def rotor_thrusts(self) -> np.ndarray:
+        """Commanded rotor thrusts (actuator controls), N, shape=(4,)."""
+        return self._ctrl.copy()
+
+    def ground_contact(self) -> bool:
+        """Whether a vehicle geom touches anything, or the hull is below z = 0."""
+        d = self._raw_data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 in self._vehicle_geoms or c.geom2 in self._vehicle_geoms:
+                return True
+        return self.height() < self.params.ground_clearance
+
+
+class AnalyticPhysics(QuadrotorGetters, control.Physics):
+    """An analytic model (Eq. 1 or rigid body) behind the dm_control Physics protocol.
+
+    Parameters come from the same compiled MJCF; rotor controls are clamped to the
+    actuator range like MuJoCo's; there is no floor, so ground contact means the hull
+    below z = 0.
+    """
+
+    def __init__(self, model: Eq1Model | RigidBodyModel, mj_model: mujoco.MjModel):
+        self.dynamics = model
+        self.backend = model.name
+        self.params = model.params
+        self._initial = _initial_state(mj_model)
+        self._ctrl = np.zeros(4)
+        self._x = model.from_state(self._initial)
+        self._time = 0.0
+        self._state: QuadState | None = None
+        self.diverged = False
+
+    # dm_control Physics protocol ---------------------------------------------------------
+    def step(self, n_sub_steps: int = 1) -> None:
+        self._x = self.dynamics.step(self._x, self._ctrl[None], n_sub_steps)
+        self._time += n_sub_steps * self.params.timestep
+        self._state = None
+        if not np.all(np.isfinite(self._x)):
+            self.diverged = True
+
+    def time(self) -> float:
+        return self._time
+
+    def timestep(self) -> float:
+        return self.params.timestep
+
+    def set_control(self, control) -> None:
+        c = np.asarray(control, dtype=float)
+        # As MuJoCo does with bad controls: warn (record) and apply zeros.
+        if not np.all(np.isfinite(c)):
+            self.diverged = True
+            c = np.zeros(4)
+        np.copyto(self._ctrl, c)
+
+    def reset(self) -> None:
+        self.set_vehicle_state(self._initial)
+        self._ctrl[:] = 0.0
+        self._time = 0.0
+        self.diverged = False
+
+    def after_reset(self) -> None:
+        pass
+
+    # getters -----------------------------------------------------------------------------
+    def vehicle_state(self) -> QuadState:
+        if self._state is None:
+            self._state = self.dynamics.to_state(self._x)
+        return self._state
+
+    def set_vehicle_state(self, state: QuadState) -> None:
+        """Set position, attitude and velocities of the vehicle (batch of one)."""
+        self._x = self.dynamics.from_state(state)
+        self._state = None
+
+    def rotor_thrusts(self) -> np.ndarray:
+        """Commanded rotor thrusts, clamped to the actuator range, N, shape=(4,)."""
+        return np.clip(self._ctrl, self.params.thrust_min, self.params.thrust_max)
+
+    def ground_contact(self) -> bool:
+        return self.height() < self.params.ground_clearance
+
+
+def _initial_state(mj_model: mujoco.MjModel) -> QuadState:
+    """The vehicle's state at the model's qpos0 (body pose in the XML), at rest."""
+    _, layout = inspect_model(mj_model)
+    q = mj_model.qpos0[layout.qpos_adr : layout.qpos_adr + 7]
+    return QuadState(q[None, :3].copy(), np.zeros((1, 3)), q[None, 3:7].copy(), np.zeros((1, 3)))
+
+
+def make_physics(
+    backend: str = "mujoco", model_path: str | Path = DEFAULT_SCENE
+) -> MujocoPhysics | AnalyticPhysics:
+    """A quadrotor Physics on `backend` ("mujoco", "eq1" or "rigid_body") from an MJCF file."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
+    mj_model = load_mjcf(model_path)
+    params, _ = inspect_model(mj_model, source=str(model_path))
+    if backend == "mujoco":
+        return MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(mj_model))
+    dynamics = Eq1Model(params) if backend == "eq1" else RigidBodyModel(params)
+    return AnalyticPhysics(dynamics, mj_model)

@@ -1,0 +1,205 @@
+"""The one state convention shared by MuJoCo, Eq. 1 and the rigid-body model.
+
+Frames: world (inertial) frame with z up; body frame x forward, y left, z up.
+Attitude: unit quaternion q = (w, x, y, z) rotating body vectors into the world frame,
+equivalently ZYX Euler angles (phi roll about x, theta pitch about y, psi yaw about z),
+R = Rz(psi) Ry(theta) Rx(phi). All functions take a leading batch shape (..., k).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+def quat_to_euler(quat: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (phi, theta, psi), rad, shape=(..., 3), from quaternions (..., 4)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=float), -1, 0)
+    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def euler_to_quat(euler: np.ndarray) -> np.ndarray:
+    """Quaternions (w, x, y, z), shape=(..., 4), from ZYX Euler angles (..., 3), rad."""
+    half = 0.5 * np.asarray(euler, dtype=float)
+    cr, cp, cy = np.cos(half[..., 0]), np.cos(half[..., 1]), np.cos(half[..., 2])
+    sr, sp, sy = np.sin(half[..., 0]), np.sin(half[..., 1]), np.sin(half[..., 2])
+    return np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=-1,
+    )
+
+
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices body -> world, shape=(..., 3, 3), from unit quaternions (..., 4)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=float), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (..., 4)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_integrate(quat: np.ndarray, body_rates: np.ndarray, dt: float) -> np.ndarray:
+    """Rotate `quat` by a constant body angular velocity for `dt` s: q * exp(omega dt / 2).
+
+    The exponential map MuJoCo uses for free-joint orientations (mju_quatIntegrate).
+    quat shape=(..., 4); body_rates rad/s, shape=(..., 3).
+    """
+    angle_axis = np.asarray(body_rates, dtype=float) * dt
+    angle = np.linalg.norm(angle_axis, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(a/2)/a -> 1/2 as a -> 0; the series keeps it exact near zero.
+    small = angle < 1e-8
+    sinc = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    dq = np.concatenate([np.cos(half), sinc * angle_axis], axis=-1)
+    out = quat_multiply(quat, dq)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
+    """W(phi, theta), shape=(..., 3, 3), with euler_rates = W @ body_rates (ZYX angles)."""
+    phi, theta = euler[..., 0], euler[..., 1]
+    sp, cp = np.sin(phi), np.cos(phi)
+    ct, tt = np.cos(theta), np.tan(theta)
+    one, zero = np.ones_like(phi), np.zeros_like(phi)
+    return np.stack(
+        [
+            np.stack([one, sp * tt, cp * tt], -1),
+            np.stack([zero, cp, -sp], -1),
+            np.stack([zero, sp / ct, cp / ct], -1),
+        ],
+        axis=-2,
+    )
+
+
+def euler_rates_from_body_rates(euler: np.ndarray, body_rates: np.ndarray) -> np.ndarray:
+    """(phi_dot, theta_dot, psi_dot), rad/s, shape=(..., 3), from body rates (p, q, r)."""
+    return np.einsum("...ij,...j->...i", euler_rate_matrix(euler), body_rates)
+
+
+def body_rates_from_euler_rates(euler: np.ndarray, euler_rates: np.ndarray) -> np.ndarray:
+    """Body rates (p, q, r), rad/s, shape=(..., 3), from ZYX Euler rates."""
+    phi, theta = euler[..., 0], euler[..., 1]
+    dphi, dtheta, dpsi = np.moveaxis(euler_rates, -1, 0)
+    sp, cp, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    return np.stack(
+        [dphi - st * dpsi, cp * dtheta + sp * ct * dpsi, -sp * dtheta + cp * ct * dpsi], axis=-1
+    )
+
+
+def attitude_error(quat_a: np.ndarray, quat_b: np.ndarray) -> np.ndarray:
+    """Geodesic angle between two attitudes, rad, in [0, pi], shape=(...).
+
+    Computed as 2 atan2(|v|, |w|) of the relative quaternion conj(a) * b, which keeps
+    full precision near zero (2 arccos(a . b) loses it below about 1e-8 rad).
+    """
+    a = np.asarray(quat_a, dtype=float)
+    conj = a * np.array([1.0, -1.0, -1.0, -1.0])
+    rel = quat_multiply(conj, np.asarray(quat_b, dtype=float))
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi), rad."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class QuadState:
+    """Kinematic state of N quadrotors.
+
+    Every dynamics model converts its native state to and from this one.
+    """
+
+    position: np.ndarray
+    """Centre-of-mass position in the world frame, m, shape=(N, 3)."""
+    velocity: np.ndarray
+    """Centre-of-mass velocity in the world frame, m/s, shape=(N, 3)."""
+    quaternion: np.ndarray
+    """Attitude body -> world, unit quaternion (w, x, y, z), shape=(N, 4)."""
+    body_rates: np.ndarray
+    """Angular velocity in the body frame (p, q, r), rad/s, shape=(N, 3)."""
+
+    @property
+    def euler(self) -> np.ndarray:
+        """ZYX Euler angles (phi, theta, psi), rad, shape=(N, 3); psi in [-pi, pi]."""
+        return quat_to_euler(self.quaternion)
+
+    @property
+    def euler_rates(self) -> np.ndarray:
+        """ZYX Euler angle rates, rad/s, shape=(N, 3)."""
+        return euler_rates_from_body_rates(self.euler, self.body_rates)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Rotation matrices body -> world, shape=(N, 3, 3)."""
+        return quat_to_matrix(self.quaternion)
+
+    @property
+    def batch_size(self) -> int:
+        return self.position.shape[0]
+
+    @classmethod
+    def from_euler(
+        cls,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        euler: np.ndarray,
+        euler_rates: np.ndarray,
+    ) -> QuadState:
+        """Build from Euler angles and Euler rates (each (N, 3) or (3,))."""
+        position, velocity, euler, euler_rates = (
+            np.atleast_2d(np.asarray(a, dtype=float))
+            for a in (position, velocity, euler, euler_rates)
+        )
+        return cls(
+            position=position,
+            velocity=velocity,
+            quaternion=euler_to_quat(euler),
+            body_rates=body_rates_from_euler_rates(euler, euler_rates),
+        )
+
+    @classmethod
+    def hover(cls, n: int = 1, height: float = 1.0) -> QuadState:
+        """N vehicles at rest, level, at (0, 0, height)."""
+        position = np.zeros((n, 3))
+        position[:, 2] = height
+        quaternion = np.zeros((n, 4))
+        quaternion[:, 0] = 1.0
+        return cls(position, np.zeros((n, 3)), quaternion, np.zeros((n, 3)))
+
+    def is_finite(self) -> np.ndarray:
+        """Whether each vehicle's state is all finite, shape=(N,)."""
+        return np.all(
+            np.isfinite(
+                np.concatenate([self.position, self.velocity, self.quaternion, self.body_rates], -1)
+            ),
+            axis=-1,
+        )

@@ -1,0 +1,383 @@
+"""`mjpid validate`: the MuJoCo quadrotor checked against Eq. 2, Eq. 1 and a rigid body.
+
+Each check returns a plain dict (the JSON contract of DESIGN.md section 9):
+
+- mixer: Eq. 2 round trip u -> rotor thrusts -> u on random inputs;
+- actuator_wrench: the generalized force MuJoCo applies (qfrc_actuator) against Eq. 2;
+- hover: the hover keyframe held open loop, position drift;
+- mujoco_vs_rigid_body: open loop under random rotor commands around hover, same
+  integrator and step: agreement to integration round-off;
+- mujoco_vs_eq1: open loop under an attitude manoeuvre designed on Eq. 1, for a sweep
+  of tilt amplitudes: how the small-angle simplification's error grows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from mjpid.dynamics import Eq1Model, RigidBodyModel
+from mjpid.mixer import Mixer
+from mjpid.params import ModelLayout, QuadrotorParams, load_model
+from mjpid.state import QuadState, attitude_error, quat_to_matrix
+
+DEFAULT_TILTS_DEG = (2.0, 5.0, 10.0, 20.0, 30.0)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Sizes of the validation experiments."""
+
+    seed: int = 0
+    """Seed of every random input."""
+    samples: int = 1000
+    """Random samples for the mixer and actuator-wrench checks."""
+    hover_seconds: float = 5.0
+    """Length of the open-loop hover, s."""
+    rigid_body_seconds: float = 2.0
+    """Length of the MuJoCo vs rigid-body comparison, s."""
+    rigid_body_noise: float = 0.1
+    """Rotor thrust noise around hover, as a fraction of hover thrust."""
+    command_period: float = 0.01
+    """How long each random rotor command is held, s (the 100 Hz control period)."""
+    eq1_seconds: float = 2.0
+    """Length of each MuJoCo vs Eq. 1 manoeuvre, s."""
+    tilts_deg: tuple[float, ...] = DEFAULT_TILTS_DEG
+    """Attitude amplitudes of the Eq. 1 sweep, deg."""
+
+
+# --------------------------------------------------------------------------------------
+# MuJoCo state access (raw MjData; the dm_control Physics wraps the same fields)
+
+
+def mujoco_state(data: mujoco.MjData, layout: ModelLayout) -> QuadState:
+    """The vehicle's `QuadState` from MjData (batch of one)."""
+    q, v = data.qpos[layout.qpos_adr :], data.qvel[layout.qvel_adr :]
+    return QuadState(
+        q[None, :3].copy(), v[None, :3].copy(), q[None, 3:7].copy(), v[None, 3:6].copy()
+    )
+
+
+def set_mujoco_state(data: mujoco.MjData, layout: ModelLayout, state: QuadState) -> None:
+    """Write a `QuadState` (batch of one) into MjData's free joint."""
+    qa, va = layout.qpos_adr, layout.qvel_adr
+    data.qpos[qa : qa + 3] = state.position[0]
+    data.qpos[qa + 3 : qa + 7] = state.quaternion[0]
+    data.qvel[va : va + 3] = state.velocity[0]
+    data.qvel[va + 3 : va + 6] = state.body_rates[0]
+
+
+# --------------------------------------------------------------------------------------
+# Checks
+
+
+def check_mixer(params: QuadrotorParams, rng: np.random.Generator, samples: int) -> dict:
+    """Round trip u -> thrusts -> u, and Eq. 2 on Omega against Eq. 2 on thrusts."""
+    mixer = Mixer(params)
+    thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=(samples, 4))
+    u = mixer.inputs(thrusts)
+    roundtrip = np.abs(mixer.inputs(mixer.thrusts(u)) - u).max()
+    omega = np.sqrt(thrusts / params.thrust_coefficient)
+    omega_form = np.abs(mixer.inputs_from_omega(omega) - u).max()
+    equal = mixer.inputs(np.full((1, 4), params.hover_thrust))[0]
+    w = params.hover_omega**2
+    return {
+        "samples": samples,
+        "roundtrip_max_err": float(roundtrip),
+        "omega_form_max_err": float(omega_form),
+        "equal_rotors_torque": [float(v) for v in equal[1:]],
+        "printed_yaw_row_at_hover_Nm": float(2.0 * params.torque_coefficient * w),
+    }
+
+
+def check_actuator_wrench(
+    model: mujoco.MjModel, layout: ModelLayout, params: QuadrotorParams, rng, samples: int
+) -> dict:
+    """MuJoCo's actuator generalized force against Eq. 2, random thrusts and attitudes.
+
+    For a free joint, qfrc_actuator holds the world-frame force (3) then the body-frame
+    torque about the body origin (3); Eq. 2 gives (u1 along body z, l u2, l u3, u4).
+    """
+    data = mujoco.MjData(model)
+    mixer = Mixer(params)
+    worst_force = worst_torque = 0.0
+    va = layout.qvel_adr
+    for _ in range(samples):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        data.qpos[layout.qpos_adr + 3 : layout.qpos_adr + 7] = quat
+        thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=4)
+        data.ctrl[list(layout.actuator_ids)] = thrusts
+        mujoco.mj_forward(model, data)
+        wrench = mixer.body_wrench(mixer.inputs(thrusts))
+        force_world = quat_to_matrix(quat) @ np.array([0.0, 0.0, wrench[0]])
+        worst_force = max(worst_force, np.abs(data.qfrc_actuator[va : va + 3] - force_world).max())
+        worst_torque = max(
+            worst_torque, np.abs(data.qfrc_actuator[va + 3 : va + 6] - wrench[1:]).max()
+        )
+    return {
+        "samples": samples,
+        "max_force_err_N": float(worst_force),
+        "max_torque_err_Nm": float(worst_torque),
+        "max_err": float(max(worst_force, worst_torque)),
+    }
+
+
+def check_hover(
+    model: mujoco.MjModel, layout: ModelLayout, params: QuadrotorParams, seconds: float
+) -> dict:
+    """Hold the `hover` keyframe open loop; report position drift (or m g / 4 if no keyframe)."""
+    data = mujoco.MjData(model)
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "hover")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(model, data, key)
+    else:
+        data.ctrl[:] = params.hover_thrust
+    start = data.qpos[layout.qpos_adr : layout.qpos_adr + 3].copy()
+    steps = round(seconds / params.timestep)
+    drift = 0.0
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+        drift = max(drift, np.linalg.norm(data.qpos[layout.qpos_adr : layout.qpos_adr + 3] - start))
+    ctrl = data.ctrl[list(layout.actuator_ids)]
+    return {
+        "seconds": seconds,
+        "keyframe": bool(key >= 0),
+        "ctrl_N": [float(c) for c in ctrl],
+        "ctrl_err_vs_mg_over_4_N": float(np.abs(ctrl - params.hover_thrust).max()),
+        "max_drift_m": float(drift),
+    }
+
+
+def _compare(
+    model: mujoco.MjModel,
+    layout: ModelLayout,
+    analytic: Eq1Model | RigidBodyModel,
+    initial: QuadState,
+    thrusts: np.ndarray,
+    substeps: int,
+) -> dict:
+    """Run MuJoCo and an analytic model from `initial` under the same held thrusts.
+
+    thrusts: N, shape=(K, 4), each held for `substeps` physics steps.
+    Returns the maxima of the errors and, under "series", the errors after each hold.
+    """
+    data = mujoco.MjData(model)
+    set_mujoco_state(data, layout, initial)
+    x = analytic.from_state(initial)
+    pos_err, att_err, vel_err = [], [], []
+    ids = list(layout.actuator_ids)
+    for f in thrusts:
+        data.ctrl[ids] = f
+        mujoco.mj_step(model, data, substeps)
+        x = analytic.step(x, f[None], substeps)
+        a, m = analytic.to_state(x), mujoco_state(data, layout)
+        pos_err.append(np.linalg.norm(a.position[0] - m.position[0]))
+        vel_err.append(np.linalg.norm(a.velocity[0] - m.velocity[0]))
+        att_err.append(float(attitude_error(a.quaternion[0], m.quaternion[0])))
+    return {
+        "max_pos_err_m": float(np.max(pos_err)),
+        "max_vel_err_m_s": float(np.max(vel_err)),
+        "max_att_err_rad": float(np.max(att_err)),
+        "series": {"pos_err_m": np.asarray(pos_err), "att_err_rad": np.asarray(att_err)},
+    }
+
+
+def check_rigid_body(
+    model, layout, params: QuadrotorParams, rng, seconds: float, noise: float, period: float
+) -> dict:
+    """MuJoCo vs the Newton-Euler model: random rotor commands around hover, open loop."""
+    substeps = round(period / params.timestep)
+    k = round(seconds / period)
+    thrusts = params.hover_thrust * (1.0 + noise * rng.uniform(-1.0, 1.0, size=(k, 4)))
+    initial = QuadState.hover(1, height=1.0)
+    result = _compare(model, layout, RigidBodyModel(params), initial, thrusts, substeps)
+    result.pop("series")
+    return {"seconds": seconds, "integrator": params.integrator, "noise_frac": noise, **result}
+
+
+def eq1_manoeuvre(
+    params: QuadrotorParams, amplitude: float, seconds: float, period: float
+) -> tuple[QuadState, np.ndarray]:
+    """Initial state and rotor thrusts (K, 4) under which Eq. 1 flies a tilting manoeuvre.
+
+    Euler angles follow phi = A sin(w1 t), theta = A sin(w2 t + 1), psi = A sin(w3 t)
+    (w = 2 pi (1.0, 0.7, 0.5) rad/s); the inputs invert Eq. 1 at each command's
+    midpoint, u1 holds altitude (m g / cos(phi) cos(theta)). Amplitude A in rad.
+    """
+    w = 2.0 * np.pi * np.array([1.0, 0.7, 0.5])
+    phase = np.array([0.0, 1.0, 0.0])
+    jx, jy, jz = params.inertia
+    l, m, g = params.arm_length, params.mass, params.gravity
+    mixer = Mixer(params)
+
+    def path(t):
+        eta = amplitude * np.sin(w * t + phase)
+        deta = amplitude * w * np.cos(w * t + phase)
+        ddeta = -amplitude * w**2 * np.sin(w * t + phase)
+        return eta, deta, ddeta
+
+    k = round(seconds / period)
+    inputs = np.empty((k, 4))
+    for i in range(k):
+        eta, deta, ddeta = path((i + 0.5) * period)
+        inputs[i, 0] = m * g / (np.cos(eta[0]) * np.cos(eta[1]))
+        inputs[i, 1] = jx / l * (ddeta[0] - deta[1] * deta[2] * (jy - jz) / jx)
+        inputs[i, 2] = jy / l * (ddeta[1] - deta[0] * deta[2] * (jz - jx) / jy)
+        inputs[i, 3] = jz * (ddeta[2] - deta[0] * deta[1] * (jx - jy) / jz)
+    eta0, deta0, _ = path(0.0)
+    initial = QuadState.from_euler([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], eta0, deta0)
+    return initial, mixer.thrusts(inputs)
+
+
+def check_eq1(
+    model, layout, params: QuadrotorParams, seconds: float, period: float, tilts_deg
+) -> dict:
+    """MuJoCo vs Eq. 1 over a sweep of tilt amplitudes; fits err ~ A^p."""
+    substeps = round(period / params.timestep)
+    eq1 = Eq1Model(params)
+    cases = []
+    for tilt in tilts_deg:
+        initial, thrusts = eq1_manoeuvre(params, np.radians(tilt), seconds, period)
+        saturated = bool(np.any(thrusts < params.thrust_min) or np.any(thrusts > params.thrust_max))
+        result = _compare(model, layout, eq1, initial, thrusts, substeps)
+        cases.append(
+            {
+                "tilt_amplitude_deg": float(tilt),
+                "max_pos_err_m": result["max_pos_err_m"],
+                "max_vel_err_m_s": result["max_vel_err_m_s"],
+                "max_att_err_rad": result["max_att_err_rad"],
+                "saturated": saturated,
+                "series": {"time_s": period * np.arange(1, len(thrusts) + 1), **result["series"]},
+            }
+        )
+    amps = np.log([c["tilt_amplitude_deg"] for c in cases])
+    fit = {}
+    if len(cases) >= 2:
+        for key in ("max_pos_err_m", "max_att_err_rad"):
+            errs = np.log([max(c[key], 1e-300) for c in cases])
+            fit[key] = float(np.polyfit(amps, errs, 1)[0])
+    return {"seconds": seconds, "growth_exponent": fit, "cases": cases}
+
+
+def run_validation(model_path: str | Path, config: ValidationConfig | None = None) -> dict:
+    """Every open-loop check on one model; returns the report dict (with time series)."""
+    config = config or ValidationConfig()
+    model, params, layout = load_model(model_path)
+    rng = np.random.default_rng(config.seed)
+    return {
+        "model": str(model_path),
+        "params": {
+            "mass_kg": params.mass,
+            "inertia_kg_m2": params.inertia,
+            "arm_length_m": params.arm_length,
+            "thrust_coefficient_N_s2": params.thrust_coefficient,
+            "torque_coefficient_N_m_s2": params.torque_coefficient,
+            "thrust_max_N": params.thrust_max,
+            "omega_max_rad_s": params.omega_max,
+            "hover_omega_rad_s": params.hover_omega,
+            "thrust_to_weight": params.thrust_to_weight,
+            "timestep_s": params.timestep,
+            "integrator": params.integrator,
+        },
+        "mixer": check_mixer(params, rng, config.samples),
+        "actuator_wrench": check_actuator_wrench(model, layout, params, rng, config.samples),
+        "hover": check_hover(model, layout, params, config.hover_seconds),
+        "mujoco_vs_rigid_body": check_rigid_body(
+            model,
+            layout,
+            params,
+            rng,
+            config.rigid_body_seconds,
+            config.rigid_body_noise,
+            config.command_period,
+        ),
+        "mujoco_vs_eq1": check_eq1(
+            model, layout, params, config.eq1_seconds, config.command_period, config.tilts_deg
+        ),
+    }
+
+
+def without_series(report: dict) -> dict:
+    """A copy of a report without its "series" entries (time series kept for plots)."""
+    if isinstance(report, dict):
+        return {k: without_series(v) for k, v in report.items() if k != "series"}
+    if isinstance(report, list):
+        return [without_series(v) for v in report]
+    return report
+
+
+def render_report(report: dict) -> str:
+    """The validation report as readable text tables."""
+    from mjpid.io import format_table
+
+    p = report["params"]
+    lines = [
+        f"model: {report['model']}",
+        f"  m = {p['mass_kg']} kg, J = {p['inertia_kg_m2']} kg m^2, l = {p['arm_length_m']} m, "
+        f"b = {p['thrust_coefficient_N_s2']} N s^2, d = {p['torque_coefficient_N_m_s2']} N m s^2",
+        f"  hover {p['hover_omega_rad_s']:.1f} rad/s, max {p['omega_max_rad_s']:.1f} rad/s, "
+        f"thrust/weight {p['thrust_to_weight']:.2f}, {p['integrator']} at {p['timestep_s'] * 1e3:g} ms",
+        "",
+    ]
+    mixer, wrench, hover = report["mixer"], report["actuator_wrench"], report["hover"]
+    rb = report["mujoco_vs_rigid_body"]
+    rows = [
+        [
+            "mixer round trip u -> f -> u",
+            f"{mixer['samples']} random",
+            mixer["roundtrip_max_err"],
+            "N / N m",
+        ],
+        ["actuator wrench vs Eq. 2", f"{wrench['samples']} random", wrench["max_err"], "N / N m"],
+        ["hover keyframe drift", f"{hover['seconds']:g} s open loop", hover["max_drift_m"], "m"],
+        [
+            "MuJoCo vs rigid body, position",
+            f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust",
+            rb["max_pos_err_m"],
+            "m",
+        ],
+        [
+            "MuJoCo vs rigid body, attitude",
+            f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust",
+            rb["max_att_err_rad"],
+            "rad",
+        ],
+    ]
+    lines.append(format_table(rows, ["check", "input", "max error", "unit"]))
+    lines.append(
+        f"(Eq. 2 as printed would give a yaw torque of {mixer['printed_yaw_row_at_hover_Nm']:.4f} N m "
+        "at hover; the corrected row gives 0.)"
+    )
+    eq1 = report["mujoco_vs_eq1"]
+    lines += ["", f"MuJoCo vs Eq. 1 (open loop, {eq1['seconds']:g} s attitude manoeuvre):"]
+    rows = [
+        [
+            c["tilt_amplitude_deg"],
+            c["max_pos_err_m"],
+            c["max_att_err_rad"],
+            np.degrees(c["max_att_err_rad"]),
+        ]
+        for c in eq1["cases"]
+    ]
+    lines.append(
+        format_table(rows, ["tilt amplitude, deg", "max pos err, m", "max att err, rad", "deg"])
+    )
+    if eq1["growth_exponent"]:
+        g = eq1["growth_exponent"]
+        lines.append(
+            f"error grows as amplitude^p: p = {g['max_pos_err_m']:.2f} (position), "
+            f"{g['max_att_err_rad']:.2f} (attitude)"
+        )
+    if "closed_loop" in report:
+        cl = report["closed_loop"]
+        lines += [
+            "",
+            f"closed loop ({cl['controller']} on '{cl['task']}', {cl['seconds']:g} s): MuJoCo vs Eq. 1 "
+            f"max position difference {cl['max_pos_diff_m']:.4g} m, "
+            f"max attitude difference {cl['max_att_diff_rad']:.4g} rad",
+        ]
+    return "\n".join(lines)

@@ -1,0 +1,137 @@
+"""The validation checks as regression tests, with the bounds measured on the reference model.
+
+Measured (mjpid validate, seed 0, this repository's model): mixer round trip 1.8e-15,
+actuator wrench 4.4e-15, hover drift 0, MuJoCo vs rigid body 1.1e-13 m / 3.0e-14 rad.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjpid.params import load_model
+from mjpid.paths import DEFAULT_MODEL
+from mjpid.validate import (
+    ValidationConfig,
+    check_actuator_wrench,
+    check_eq1,
+    check_hover,
+    check_mixer,
+    check_rigid_body,
+    run_validation,
+)
+
+
+def test_mixer_round_trip(reference):
+    _, p, _ = reference
+    r = check_mixer(p, np.random.default_rng(0), 1000)
+    assert r["roundtrip_max_err"] < 1e-12  # measured 1.8e-15
+    assert r["omega_form_max_err"] < 1e-12
+    assert r["equal_rotors_torque"] == [0.0, 0.0, 0.0]
+
+
+def test_actuator_wrench_matches_eq2(reference):
+    model, p, layout = reference
+    r = check_actuator_wrench(model, layout, p, np.random.default_rng(0), 300)
+    assert r["max_err"] < 1e-12  # measured 4.4e-15
+
+
+def test_hover_keyframe_holds(reference):
+    model, p, layout = reference
+    r = check_hover(model, layout, p, 5.0)
+    assert r["keyframe"]
+    assert r["max_drift_m"] < 1e-12  # measured 0.0
+
+
+def test_mujoco_agrees_with_the_rigid_body_to_round_off(reference):
+    model, p, layout = reference
+    r = check_rigid_body(model, layout, p, np.random.default_rng(0), 2.0, 0.1, 0.01)
+    assert r["max_pos_err_m"] < 1e-10  # measured 1.1e-13 m
+    assert r["max_att_err_rad"] < 1e-10  # measured 3.0e-14 rad
+
+
+# Measured MuJoCo vs Eq. 1 (2 s manoeuvre): tilt deg -> (max pos err m, max att err rad)
+EQ1_MEASURED = {
+    2.0: (0.02355, 0.004463),
+    5.0: (0.1512, 0.02698),
+    10.0: (0.6283, 0.1010),
+    20.0: (2.627, 0.3344),
+    30.0: (5.844, 0.5965),
+}
+
+
+def test_eq1_error_grows_with_tilt_as_measured(reference):
+    model, p, layout = reference
+    r = check_eq1(model, layout, p, 2.0, 0.01, tuple(EQ1_MEASURED))
+    for case in r["cases"]:
+        pos, att = EQ1_MEASURED[case["tilt_amplitude_deg"]]
+        # Regression both ways: the simplification's error must neither grow nor vanish.
+        assert case["max_pos_err_m"] == pytest.approx(pos, rel=0.01)
+        assert case["max_att_err_rad"] == pytest.approx(att, rel=0.01)
+        assert not case["saturated"]
+    # Second order in the tilt amplitude (measured p = 2.04 position, 1.82 attitude).
+    assert 1.8 < r["growth_exponent"]["max_pos_err_m"] < 2.3
+    assert 1.6 < r["growth_exponent"]["max_att_err_rad"] < 2.1
+
+
+def test_second_model_validates_unchanged(heavy_model_path):
+    config = ValidationConfig(samples=100, hover_seconds=1.0, tilts_deg=(5.0, 20.0))
+    r = run_validation(heavy_model_path, config)
+    assert r["params"]["mass_kg"] == 1.2
+    assert r["actuator_wrench"]["max_err"] < 1e-12
+    assert r["mujoco_vs_rigid_body"]["max_pos_err_m"] < 1e-10
+    assert r["mujoco_vs_rigid_body"]["max_att_err_rad"] < 1e-10
+    assert r["hover"]["max_drift_m"] < 1e-12
+
+
+def test_noisy_controls_for_one_second_raise_no_mujoco_warning(reference):
+    model, p, _ = reference
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        data.ctrl[:] = p.hover_thrust * (1 + 0.3 * rng.uniform(-1, 1, 4))
+        mujoco.mj_step(model, data, 10)
+    assert [w.number for w in data.warning] == [0] * len(data.warning)
+    assert np.all(np.isfinite(data.qpos)) and data.time == pytest.approx(1.0)
+
+
+def _mjpid(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mjpid.cli", *args], capture_output=True, text=True
+    )
+
+
+def test_cli_validate_writes_the_contract_keys(tmp_path):
+    out = tmp_path / "out.json"
+    plot = tmp_path / "v.png"
+    proc = _mjpid("validate", "--json", str(out), "--plot", str(plot))
+    assert proc.returncode == 0, proc.stderr
+    assert "MuJoCo vs rigid body" in proc.stdout
+    r = json.loads(out.read_text())
+    assert r["mixer"]["roundtrip_max_err"] < 1e-12
+    assert r["actuator_wrench"]["max_err"] < 1e-12
+    assert r["hover"]["max_drift_m"] < 1e-12
+    rb = r["mujoco_vs_rigid_body"]
+    assert rb["seconds"] == 2.0 and rb["max_pos_err_m"] < 1e-6 and rb["max_att_err_rad"] < 1e-6
+    for case in r["mujoco_vs_eq1"]["cases"]:
+        assert set(case) >= {"tilt_amplitude_deg", "max_pos_err_m", "max_att_err_rad"}
+    assert plot.stat().st_size > 10_000
+
+
+def test_cli_validate_missing_model_is_one_line(tmp_path):
+    proc = _mjpid("validate", "--model", str(tmp_path / "does-not-exist.xml"))
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not found" in lines[0]
+    assert proc.stdout == ""
+
+
+def test_default_model_path_exists():
+    _, p, _ = load_model(DEFAULT_MODEL)
+    assert p.mass > 0
