@@ -19,6 +19,10 @@ COMMANDS = {
         "mjpid.commands.validate_cmd",
         "check MuJoCo against Eq. 2, Eq. 1 and a rigid body",
     ),
+    "eval": (
+        "mjpid.commands.eval_cmd",
+        "fly one controller on one task and backend, report metrics",
+    ),
 }
 
 
@@ -55,6 +59,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"mjpid {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. `head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

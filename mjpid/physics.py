@@ -179,7 +179,8 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
     # dm_control Physics protocol ---------------------------------------------------------
     def step(self, n_sub_steps: int = 1) -> None:
         self._x = self.dynamics.step(self._x, self._ctrl[None], n_sub_steps)
-        self._time += n_sub_steps * self.params.timestep
+        for _ in range(n_sub_steps):  # accumulate as MuJoCo does, so times match bit for bit
+            self._time += self.params.timestep
         self._state = None
         if not np.all(np.isfinite(self._x)):
             self.diverged = True

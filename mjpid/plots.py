@@ -57,3 +57,46 @@ def plot_validation(report: dict, path: str | Path) -> None:
         f"Eq. 1 small-angle model against MuJoCo ({report['mujoco_vs_eq1']['seconds']:g} s open loop)"
     )
     _save(fig, path)
+
+
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def plot_tracking(trajectories: dict, path: str | Path, title: str = "") -> None:
+    """Reference vs flown x, y, z (m) and roll, pitch, yaw (deg), one colour per controller.
+
+    trajectories: label -> `mjpid.metrics.Trajectory`.
+    """
+    fig, axes = plt.subplots(3, 2, figsize=(13, 9), sharex=True)
+    first = next(iter(trajectories.values()))
+    for i, name in enumerate("xyz"):
+        ax = axes[i, 0]
+        ax.plot(first.time, first.reference_position[:, i], "k--", lw=1.2, label="reference")
+        for (label, traj), color in zip(trajectories.items(), COLORS, strict=False):
+            ax.plot(traj.time, traj.position[:, i], color=color, lw=1.1, label=label)
+        ax.set_ylabel(f"{name}, m")
+        ax.set_title(f"{name.upper()} position: desired vs flown")
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        ax = axes[i, 1]
+        for (label, traj), color in zip(trajectories.items(), COLORS, strict=False):
+            ax.plot(traj.time, np.degrees(traj.euler[:, i]), color=color, lw=1.0, label=label)
+            setpoint = traj.reference_yaw if i == 2 else traj.attitude_setpoint[:, i]
+            ax.plot(
+                traj.time,
+                np.degrees(setpoint),
+                color=color,
+                lw=0.8,
+                ls=":",
+                label=f"{label} setpoint",
+            )
+        ax.set_ylabel(f"{name}, deg")
+        ax.set_title(f"{name.capitalize()} angle and its setpoint")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("time, s")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)

@@ -263,12 +263,52 @@ def check_eq1(
     return {"seconds": seconds, "growth_exponent": fit, "cases": cases}
 
 
-def run_validation(model_path: str | Path, config: ValidationConfig | None = None) -> dict:
-    """Every open-loop check on one model; returns the report dict (with time series)."""
+def check_closed_loop(
+    model_path: str | Path, task: str = "square", seconds: float | None = None
+) -> dict:
+    """The static PID flies `task` on MuJoCo, Eq. 1 and the rigid body; differences vs MuJoCo.
+
+    Same controller, same seed, same start: the differences are the models' alone.
+    """
+    from mjpid.control import CascadePID
+    from mjpid.metrics import run_episode
+    from mjpid.state import euler_to_quat
+    from mjpid.tasks import load
+
+    kwargs = {} if seconds is None else {"time_limit": seconds}
+    flown = {}
+    for backend in ("mujoco", "eq1", "rigid_body"):
+        env = load(task, backend=backend, seed=0, model_path=model_path, **kwargs)
+        episode = run_episode(env, CascadePID(env.physics.params, dt=env.control_timestep()))
+        flown[backend] = episode
+    ref = flown["mujoco"].trajectory
+    out = {"task": task, "controller": "pid", "seconds": flown["mujoco"].seconds}
+    for backend in ("eq1", "rigid_body"):
+        traj = flown[backend].trajectory
+        n = min(len(traj), len(ref))
+        pos = np.linalg.norm(traj.position[:n] - ref.position[:n], axis=1)
+        att = attitude_error(euler_to_quat(traj.euler[:n]), euler_to_quat(ref.euler[:n]))
+        summary = {
+            "max_pos_diff_m": float(pos.max()),
+            "max_att_diff_rad": float(att.max()),
+            "terminations": [flown["mujoco"].termination, flown[backend].termination],
+            "series": {"time_s": ref.time[:n], "pos_diff_m": pos, "att_diff_rad": att},
+        }
+        if backend == "eq1":  # the contract's top-level keys: MuJoCo vs Eq. 1
+            out.update({k: summary[k] for k in ("max_pos_diff_m", "max_att_diff_rad")})
+            out["series"] = summary["series"]
+        out[backend] = {k: v for k, v in summary.items() if k != "series"}
+    return out
+
+
+def run_validation(
+    model_path: str | Path, config: ValidationConfig | None = None, *, closed_loop: bool = True
+) -> dict:
+    """Every check on one model; returns the report dict (with time series)."""
     config = config or ValidationConfig()
     model, params, layout = load_model(model_path)
     rng = np.random.default_rng(config.seed)
-    return {
+    report = {
         "model": str(model_path),
         "params": {
             "mass_kg": params.mass,
@@ -299,6 +339,12 @@ def run_validation(model_path: str | Path, config: ValidationConfig | None = Non
             model, layout, params, config.eq1_seconds, config.command_period, config.tilts_deg
         ),
     }
+    if closed_loop:
+        # The paper's square (the contract keys) and a diagonal 3-D step, whose
+        # simultaneous roll and pitch is where Eq. 1's simplification shows.
+        report["closed_loop"] = check_closed_loop(model_path, "square")
+        report["closed_loop"]["other_tasks"] = [check_closed_loop(model_path, "step")]
+    return report
 
 
 def without_series(report: dict) -> dict:
@@ -374,10 +420,21 @@ def render_report(report: dict) -> str:
         )
     if "closed_loop" in report:
         cl = report["closed_loop"]
-        lines += [
-            "",
-            f"closed loop ({cl['controller']} on '{cl['task']}', {cl['seconds']:g} s): MuJoCo vs Eq. 1 "
-            f"max position difference {cl['max_pos_diff_m']:.4g} m, "
-            f"max attitude difference {cl['max_att_diff_rad']:.4g} rad",
+        lines += ["", "closed loop: the static PID flies each task on the three models:"]
+        rows = [
+            [
+                f"'{c['task']}' ({c['seconds']:.0f} s)",
+                f"MuJoCo vs {name}",
+                c[key]["max_pos_diff_m"],
+                c[key]["max_att_diff_rad"],
+                " / ".join(c[key]["terminations"]),
+            ]
+            for c in [cl, *cl.get("other_tasks", [])]
+            for key, name in (("eq1", "Eq. 1"), ("rigid_body", "rigid body"))
         ]
+        lines.append(
+            format_table(
+                rows, ["task", "comparison", "max pos diff, m", "max att diff, rad", "ended"]
+            )
+        )
     return "\n".join(lines)

@@ -16,13 +16,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the random inputs (default: 0)"
     )
+    parser.add_argument(
+        "--skip-closed-loop",
+        action="store_true",
+        help="skip the static-PID flights on all three models",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from mjpid.io import write_json
     from mjpid.validate import ValidationConfig, render_report, run_validation, without_series
 
-    report = run_validation(args.model, ValidationConfig(seed=args.seed))
+    report = run_validation(
+        args.model, ValidationConfig(seed=args.seed), closed_loop=not args.skip_closed_loop
+    )
     print(render_report(report))
     if args.json:
         write_json(args.json, without_series(report))

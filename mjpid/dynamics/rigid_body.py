@@ -21,7 +21,7 @@ import numpy as np
 
 from mjpid.mixer import Mixer
 from mjpid.params import QuadrotorParams
-from mjpid.state import QuadState, quat_multiply, quat_to_matrix
+from mjpid.state import QuadState
 
 POS, QUAT, VEL, OMEGA = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
 STATE_SIZE = 13
@@ -56,35 +56,34 @@ class RigidBodyModel:
             body_rates=x[:, OMEGA].copy(),
         )
 
-    def accelerations(
-        self, quat: np.ndarray, omega: np.ndarray, wrench: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """World linear acceleration (N, 3), m/s^2, and body angular acceleration (N, 3), rad/s^2.
+    def derivative(self, x: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z N, tau_x, tau_y, tau_z N m), (N, 4).
 
-        wrench: body-frame (F_z N, tau_x, tau_y, tau_z N m), shape=(N, 4).
+        Written out by component: for a handful of vehicles numpy's per-call overhead,
+        not arithmetic, is the cost.
         """
         p = self.params
-        thrust_dir = quat_to_matrix(quat)[:, :, 2]  # body z in the world frame
-        lin = thrust_dir * (wrench[:, :1] / p.mass)
-        lin[:, 2] -= p.gravity
-        j = self._inertia
-        gyro = np.cross(omega, omega * j)
-        ang = (wrench[:, 1:] - gyro) / j
-        return lin, ang
-
-    def derivative(self, x: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z, tau_x, tau_y, tau_z), (N, 4)."""
-        quat, omega = x[:, QUAT], x[:, OMEGA]
-        # Rotation from the normalised quaternion (stage quaternions drift off the sphere).
-        unit = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        lin, ang = self.accelerations(unit, omega, wrench)
+        jx, jy, jz = self._inertia
+        w, qx, qy, qz = x[:, 3], x[:, 4], x[:, 5], x[:, 6]
+        wx, wy, wz = x[:, 10], x[:, 11], x[:, 12]
         dx = np.empty_like(x)
         dx[:, POS] = x[:, VEL]
-        dx[:, QUAT] = 0.5 * quat_multiply(
-            quat, np.concatenate([np.zeros_like(omega[:, :1]), omega], 1)
-        )
-        dx[:, VEL] = lin
-        dx[:, OMEGA] = ang
+        # q' = q * (0, omega) / 2
+        dx[:, 3] = -0.5 * (qx * wx + qy * wy + qz * wz)
+        dx[:, 4] = 0.5 * (w * wx + qy * wz - qz * wy)
+        dx[:, 5] = 0.5 * (w * wy - qx * wz + qz * wx)
+        dx[:, 6] = 0.5 * (w * wz + qx * wy - qy * wx)
+        # v' = R e3 u1 / m - g e3, R from the normalised quaternion (stage quaternions drift
+        # off the unit sphere): the third column of R(q) / |q|^2.
+        a = wrench[:, 0] / p.mass
+        s = 2.0 * a / (w * w + qx * qx + qy * qy + qz * qz)
+        dx[:, 7] = s * (qx * qz + w * qy)
+        dx[:, 8] = s * (qy * qz - w * qx)
+        dx[:, 9] = a - s * (qx * qx + qy * qy) - p.gravity
+        # omega' = J^-1 (tau - omega x J omega)
+        dx[:, 10] = (wrench[:, 1] - (jz - jy) * wy * wz) / jx
+        dx[:, 11] = (wrench[:, 2] - (jx - jz) * wz * wx) / jy
+        dx[:, 12] = (wrench[:, 3] - (jy - jx) * wx * wy) / jz
         return dx
 
     def step(self, x: np.ndarray, thrusts: np.ndarray, n_steps: int = 1) -> np.ndarray:

@@ -1,0 +1,127 @@
+"""Static PID gains by pole placement, and the committed cascade design.
+
+Every loop of the cascade closes around a double integrator once the plant's scale is
+divided out (the cascade commands accelerations: roll/pitch/yaw angular accelerations,
+vertical and horizontal linear accelerations, and converts them to u1..u4 with m, J, l
+from the model). A PID with derivative on measurement on y'' = u places the closed-loop
+poles at the roots of
+
+    s^3 + Kd s^2 + Kp s + Ki = (s + alpha w)(s^2 + 2 zeta w s + w^2)
+
+so  Kd = (2 zeta + alpha) w,  Kp = (1 + 2 zeta alpha) w^2,  Ki = alpha w^3.
+
+A loop is therefore designed by its bandwidth w (rad/s), damping zeta and integral
+ratio alpha; the numbers are model-independent and the gains have units of 1/s^2
+(Kp), 1/s^3 (Ki) and 1/s (Kd). The committed design (`mjpid/configs/static_pid.json`)
+came from the grid search in `train/tune_static_pid.py`, run on the Eq. 1 backend; the
+file records how.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mjpid.errors import ConfigError
+from mjpid.paths import PACKAGE_DIR
+
+STATIC_PID_CONFIG = PACKAGE_DIR / "configs" / "static_pid.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopDesign:
+    """Pole-placement design of one PID loop around a unit double integrator."""
+
+    bandwidth: float
+    """Natural frequency w of the dominant pole pair, rad/s."""
+    damping: float = 0.9
+    """Damping ratio zeta of the dominant pair."""
+    integral_ratio: float = 0.25
+    """alpha: the integral pole sits at -alpha w."""
+    integral_limit: float = 1.0
+    """Anti-windup clamp on the error integral |e_i|, (error unit) s."""
+    integral_band: float = float("inf")
+    """Integral separation: the integral accumulates only while |e_p| is below this
+    (error unit). Keeps large setpoint steps from winding it up; the integral's zero
+    would otherwise add ~20% overshoot to every step, whatever the bandwidth."""
+
+    def gains(self) -> np.ndarray:
+        """(Kp, Ki, Kd) for the design, shape=(3,)."""
+        w, z, a = self.bandwidth, self.damping, self.integral_ratio
+        return np.array([(1.0 + 2.0 * z * a) * w**2, a * w**3, (2.0 * z + a) * w])
+
+    def closed_loop_poles(self) -> np.ndarray:
+        """Roots of s^3 + Kd s^2 + Kp s + Ki (continuous time), shape=(3,)."""
+        kp, ki, kd = self.gains()
+        return np.roots([1.0, kd, kp, ki])
+
+
+@dataclasses.dataclass(frozen=True)
+class CascadeDesign:
+    """The whole cascade: outer x/y position loop, altitude, attitude, limits."""
+
+    xy: LoopDesign
+    """Horizontal position loop: error m -> desired acceleration m/s^2."""
+    z: LoopDesign
+    """Altitude loop: error m -> vertical acceleration m/s^2 (u1 adds gravity, tilt)."""
+    roll_pitch: LoopDesign
+    """Roll and pitch loops: error rad -> angular acceleration rad/s^2."""
+    yaw: LoopDesign
+    """Yaw loop: error rad -> angular acceleration rad/s^2."""
+    max_tilt_deg: float = 25.0
+    """Limit on the desired roll and pitch from the outer loop, deg."""
+    max_vertical_accel: float = 6.0
+    """Limit on the altitude loop's acceleration command, m/s^2."""
+    min_tilt_cos: float = 0.5
+    """Lower bound on cos(phi) cos(theta) in the tilt compensation of u1."""
+    source: str = ""
+    """How the design was obtained (free text, kept with the numbers)."""
+
+    def __post_init__(self):
+        for name in ("xy", "z", "roll_pitch", "yaw"):
+            loop = getattr(self, name)
+            if not (loop.bandwidth > 0 and loop.damping > 0 and loop.integral_ratio >= 0):
+                raise ConfigError(
+                    f"PID design '{name}': bandwidth and damping must be > 0, integral_ratio >= 0"
+                )
+        if not 0.0 < self.max_tilt_deg < 90.0:
+            raise ConfigError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
+
+    @property
+    def max_tilt(self) -> float:
+        return math.radians(self.max_tilt_deg)
+
+    def axis_loops(self) -> tuple[LoopDesign, ...]:
+        """Designs of the four SISO loops (roll, pitch, yaw, z)."""
+        return (self.roll_pitch, self.roll_pitch, self.yaw, self.z)
+
+    def axis_gains(self) -> np.ndarray:
+        """Static gains K^s of the four SISO loops (roll, pitch, yaw, z), shape=(4, 3)."""
+        return np.stack([d.gains() for d in self.axis_loops()])
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> CascadeDesign:
+        try:
+            loops = {k: LoopDesign(**data[k]) for k in ("xy", "z", "roll_pitch", "yaw")}
+            rest = {k: v for k, v in data.items() if k not in loops}
+            return cls(**loops, **rest)
+        except (KeyError, TypeError) as exc:
+            raise ConfigError(f"malformed PID design: {exc}") from None
+
+    @classmethod
+    def load(cls, path: str | Path = STATIC_PID_CONFIG) -> CascadeDesign:
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"PID design file not found: {path}") from None
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"PID design file {path} is not valid JSON: {exc}") from None
+        return cls.from_dict(data)

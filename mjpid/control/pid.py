@@ -1,0 +1,147 @@
+"""The paper's cascaded PID (Section II), with static gains.
+
+    x/y position PID  -> desired horizontal acceleration -> desired roll, pitch
+                         (rotated by the measured yaw, tilt-limited)
+    altitude PID      -> vertical acceleration -> u1 = m (g + a_z) / (cos phi cos theta)
+    attitude PIDs     -> angular accelerations -> u2 = Jx a_phi / l, u3 = Jy a_theta / l,
+                         u4 = Jz a_psi
+    Eq. 2 mixer       -> rotor thrusts, saturated (total thrust first)
+
+Each loop: u = Kp e_p + Ki e_i + Kd e_d with e_p = r - s, e_i the clamped integral of
+e_p (anti-windup: frozen while the mixer saturates, and accumulated only while |e_p| is
+inside the loop's integral band), and e_d = r' - s' with s' the
+measured rate and r' the reference's analytic rate (zero for a waypoint step and for
+the attitude setpoints): derivative on measurement, so a setpoint jump never kicks.
+
+The four inner SISO loops (roll, pitch, yaw, z) are the ones the adaptive controller
+re-tunes; `act(observation, gains)` takes their gains per step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from mjpid.control.base import ControlOutput
+from mjpid.control.gains import CascadeDesign
+from mjpid.mixer import Mixer
+from mjpid.params import QuadrotorParams
+from mjpid.state import wrap_angle
+
+
+class CascadePID:
+    """Static cascaded PID: the baseline and the skeleton of the adaptive controller."""
+
+    name = "pid"
+
+    def __init__(
+        self, params: QuadrotorParams, design: CascadeDesign | None = None, dt: float = 0.01
+    ):
+        """Args:
+        params: the vehicle (mass, inertia, arm length, rotor limits).
+        design: loop designs and limits; default the committed static design.
+        dt: control period, s.
+        """
+        self.params = params
+        self.design = design or CascadeDesign.load()
+        self.dt = dt
+        self.mixer = Mixer(params)
+        self.static_gains = self.design.axis_gains()
+        self._xy_gains = self.design.xy.gains()
+        self._xy_limit = self.design.xy.integral_limit
+        self._xy_band = self.design.xy.integral_band
+        loops = self.design.axis_loops()
+        self._axis_limits = np.array([d.integral_limit for d in loops])
+        self._axis_bands = np.array([d.integral_band for d in loops])
+        self._scale = np.array(
+            [
+                params.inertia[0] / params.arm_length,
+                params.inertia[1] / params.arm_length,
+                params.inertia[2],
+            ]
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        self._xy_integral = np.zeros(2)
+        self._axis_integral = np.zeros(4)
+        self._saturated = False
+
+    # --------------------------------------------------------------------------------
+    def axis_errors(
+        self, obs: Mapping[str, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Run the outer loop; return per-axis (references (4,), measurements (4,), errors (4, 3)).
+
+        Updates the integrators (unless the previous step saturated).
+        """
+        g = self.params.gravity
+        pos, vel = obs["position"], obs["velocity"]
+        euler, rates = obs["euler"], obs["euler_rates"]
+        ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
+        integrate = not self._saturated
+
+        # Outer loop: horizontal position -> desired world acceleration.
+        e_xy = ref_pos[:2] - pos[:2]
+        if integrate:
+            inside = np.abs(e_xy) < self._xy_band
+            self._xy_integral = np.clip(
+                self._xy_integral + inside * e_xy * self.dt, -self._xy_limit, self._xy_limit
+            )
+        kp, ki, kd = self._xy_gains
+        acc = kp * e_xy + ki * self._xy_integral + kd * (ref_vel[:2] - vel[:2])
+        # Desired tilt: thrust direction along (a_x, a_y, g), expressed in the yaw frame.
+        psi = euler[2]
+        c, s = math.cos(psi), math.sin(psi)
+        a_fwd = c * acc[0] + s * acc[1]
+        a_left = -s * acc[0] + c * acc[1]
+        limit = self.design.max_tilt
+        theta_d = min(max(math.atan2(a_fwd, g), -limit), limit)
+        phi_d = min(max(math.atan2(-a_left, math.hypot(a_fwd, g)), -limit), limit)
+        psi_d = float(obs["reference_yaw"][0])
+
+        references = np.array([phi_d, theta_d, psi_d, ref_pos[2]])
+        measurements = np.array([euler[0], euler[1], euler[2], pos[2]])
+        e_p = references - measurements
+        e_p[2] = wrap_angle(e_p[2])
+        if integrate:
+            inside = np.abs(e_p) < self._axis_bands
+            self._axis_integral = np.clip(
+                self._axis_integral + inside * e_p * self.dt, -self._axis_limits, self._axis_limits
+            )
+        e_d = np.array([-rates[0], -rates[1], -rates[2], ref_vel[2] - vel[2]])
+        return references, measurements, np.stack([e_p, self._axis_integral.copy(), e_d], axis=1)
+
+    def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Per-axis accelerations (4,) -> (u1, u2, u3, u4) with gravity and tilt compensation."""
+        p = self.params
+        euler = obs["euler"]
+        a_z = min(max(commands[3], -self.design.max_vertical_accel), self.design.max_vertical_accel)
+        tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
+        u = np.empty(4)
+        u[0] = p.mass * (p.gravity + a_z) / tilt_cos
+        u[1:] = self._scale * commands[:3]
+        return u
+
+    def act(
+        self, observation: Mapping[str, np.ndarray], gains: np.ndarray | None = None
+    ) -> ControlOutput:
+        """One control step. gains: per-axis (Kp, Ki, Kd), shape=(4, 3); default static."""
+        references, measurements, errors = self.axis_errors(observation)
+        k = self.static_gains if gains is None else gains
+        commands = (k * errors).sum(axis=1)
+        inputs = self.commands_to_inputs(commands, observation)
+        mixed = self.mixer.mix(inputs[None])
+        self._saturated = bool(mixed.saturated[0])
+        return ControlOutput(
+            thrusts=mixed.thrusts[0],
+            inputs=inputs,
+            saturated=self._saturated,
+            references=references,
+            measurements=measurements,
+            errors=errors,
+            commands=commands,
+            gains=k,
+        )

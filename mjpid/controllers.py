@@ -1,0 +1,34 @@
+"""Build a controller by name ("pid") or from a checkpoint file; one entry point for eval,
+render, validate and bench."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mjpid.control import CascadePID
+from mjpid.errors import ConfigError
+from mjpid.params import QuadrotorParams
+
+#: Controllers known by name; anything else must be a checkpoint file.
+CONTROLLER_NAMES = ("pid",)
+
+
+def make_controller(
+    spec: str, params: QuadrotorParams, dt: float, *, online: bool = False, seed: int | None = None
+):
+    """A controller for `spec`: a name in CONTROLLER_NAMES or a checkpoint path.
+
+    online: for learned controllers, keep learning during the episode (frozen otherwise).
+    """
+    if spec == "pid":
+        if online:
+            raise ConfigError("--online applies to learned controllers (checkpoints), not 'pid'")
+        return CascadePID(params, dt=dt)
+    path = Path(spec)
+    if path.is_dir() or path.suffix in (".pt", ".pth") or path.exists():
+        from mjpid.learning.checkpoint import load_controller
+
+        return load_controller(path, params, dt, online=online, seed=seed)
+    raise ConfigError(
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path"
+    )

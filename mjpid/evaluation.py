@@ -1,0 +1,96 @@
+"""One episode of one controller on one task and backend, and its report."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from mjpid.controllers import make_controller
+from mjpid.errors import ConfigError
+from mjpid.io import format_table
+from mjpid.metrics import Episode, episode_metrics, run_episode
+from mjpid.paths import DEFAULT_SCENE
+from mjpid.tasks import load
+
+
+def evaluate(
+    task: str = "square",
+    controller: str = "pid",
+    backend: str = "mujoco",
+    *,
+    seed: int | None = 0,
+    seconds: float | None = None,
+    model_path: str | Path = DEFAULT_SCENE,
+    random_init: bool = False,
+    online: bool = False,
+) -> tuple[dict, Episode]:
+    """Fly one episode; return (metrics dict with the eval JSON keys, the episode)."""
+    if seconds is not None and not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    kwargs = {"random_init": random_init}
+    if seconds is not None:
+        kwargs["time_limit"] = seconds
+    env = load(task, backend=backend, seed=seed, model_path=model_path, **kwargs)
+    ctrl = make_controller(
+        controller, env.physics.params, env.control_timestep(), online=online, seed=seed
+    )
+    episode = run_episode(env, ctrl)
+    metrics = episode_metrics(episode, env.task.reference, env.physics.params.hover_thrust)
+    result = {
+        "task": task,
+        "controller": getattr(ctrl, "label", ctrl.name),
+        "controller_spec": controller,
+        "backend": backend,
+        "model": str(model_path),
+        "seed": seed,
+        "random_init": random_init,
+        "learning": "online" if online else "frozen",
+        **metrics,
+    }
+    return result, episode
+
+
+def render_metrics(result: dict) -> str:
+    """The eval result as a readable table."""
+    r, a = result["rmse_m"], result["rmse_rad"]
+    sr = result["step_response"]
+    rows = [
+        ["RMSE x / y / z", f"{r['x']:.4f} / {r['y']:.4f} / {r['z']:.4f}", "m"],
+        ["RMSE 3-D distance", f"{r['xyz']:.4f}", "m"],
+        ["RMSE roll / pitch / yaw", f"{a['roll']:.4f} / {a['pitch']:.4f} / {a['yaw']:.4f}", "rad"],
+        [
+            "mean / max overshoot",
+            _opt(sr["mean_overshoot_pct"], "{:.1f}")
+            + " / "
+            + _opt(sr["max_overshoot_pct"], "{:.1f}"),
+            "%",
+        ],
+        ["mean settling time (5% band)", _opt(sr["mean_settling_time_s"], "{:.2f}"), "s"],
+        ["control effort (RMS thrust - hover)", f"{result['control_effort']:.4f}", "N"],
+        ["saturated steps", f"{100 * result['saturation_frac']:.2f}", "%"],
+        ["termination", result["termination"], ""],
+        ["simulated / wall time", f"{result['seconds']:.2f} / {result['wall_s']:.2f}", "s"],
+        ["real-time factor", f"{result['realtime_factor']:.1f}", "x"],
+    ]
+    head = f"{result['controller']} on '{result['task']}', backend {result['backend']}, seed {result['seed']}"
+    return head + "\n" + format_table(rows, ["metric", "value", "unit"])
+
+
+def _opt(value, fmt: str) -> str:
+    return "n/a" if value is None else fmt.format(value)
+
+
+def save_trajectory(path: str | Path, episode: Episode) -> None:
+    """Save an episode's trajectory arrays as .npz (keys: the Trajectory fields)."""
+    import io
+
+    from mjpid.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fields = {
+        f.name: getattr(episode.trajectory, f.name) for f in dataclasses.fields(episode.trajectory)
+    }
+    np.savez_compressed(buf, termination=np.array(episode.termination), **fields)
+    atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,259 @@
+"""Episode recording and every tracking metric mjpid reports (one module, one definition).
+
+Definitions (T control steps, each recorded at the observation the action was computed
+from):
+
+- rmse_m.{x,y,z}: RMS of reference minus position per axis, m; xyz: RMS of the 3-D
+  distance. max_err_m likewise with the maximum.
+- rmse_rad.{roll,pitch}: RMS of the controller's own attitude setpoint (from the outer
+  loop) minus the measured angle; yaw: reference yaw minus yaw (wrapped), rad.
+- steps: for each waypoint jump (and the start, if the vehicle starts off the reference),
+  per moving axis: overshoot % of the step, settling time to stay within 5% of the
+  step, 10-90% rise time.
+- control_effort: RMS over steps and rotors of thrust minus hover thrust, N.
+- saturation_frac: fraction of steps where the mixer had to change the request.
+- crashed / termination: whether and why the episode ended early ("time_limit" if not).
+- wall_s, realtime_factor: wall-clock time and simulated seconds per wall second.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from mjpid.control.base import ControlOutput
+from mjpid.state import wrap_angle
+from mjpid.tasks.references import Reference
+
+SETTLING_BAND = 0.05
+AXIS_NAMES = ("x", "y", "z")
+
+
+@dataclasses.dataclass(eq=False)
+class Trajectory:
+    """One episode, T control steps. World frame, SI units, ZYX Euler angles."""
+
+    time: np.ndarray
+    """Time of each step, s, shape=(T,)."""
+    position: np.ndarray
+    """Vehicle position, m, shape=(T, 3)."""
+    velocity: np.ndarray
+    """Vehicle velocity, m/s, shape=(T, 3)."""
+    euler: np.ndarray
+    """Roll, pitch, yaw, rad, shape=(T, 3)."""
+    reference_position: np.ndarray
+    """Reference position, m, shape=(T, 3)."""
+    reference_yaw: np.ndarray
+    """Reference yaw, rad, shape=(T,)."""
+    attitude_setpoint: np.ndarray
+    """The controller's roll, pitch, yaw setpoints, rad, shape=(T, 3)."""
+    thrusts: np.ndarray
+    """Rotor thrust commands, N, shape=(T, 4)."""
+    saturated: np.ndarray
+    """Mixer saturation per step, shape=(T,)."""
+    gains: np.ndarray
+    """Per-axis (Kp, Ki, Kd) used, shape=(T, 4, 3), axes roll, pitch, yaw, z."""
+    reward: np.ndarray
+    """Task reward received after each step, shape=(T,)."""
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+
+@dataclasses.dataclass(eq=False)
+class Episode:
+    """A flown episode: its trajectory, how it ended, and how long it took."""
+
+    trajectory: Trajectory
+    termination: str
+    """"time_limit" or a task termination ("crash", "attitude_limit", "non_finite")."""
+    wall_s: float
+    start_position: np.ndarray
+
+    @property
+    def crashed(self) -> bool:
+        return self.termination != "time_limit"
+
+    @property
+    def seconds(self) -> float:
+        """Simulated duration, s."""
+        t = self.trajectory.time
+        return float(t[-1] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0
+
+
+def run_episode(
+    env,
+    controller,
+    *,
+    max_steps: int | None = None,
+    on_step: Callable[[dict, ControlOutput], None] | None = None,
+) -> Episode:
+    """Reset `env` and `controller`, fly until the episode ends (or `max_steps`), record it.
+
+    on_step(observation, output) is called after each action is chosen.
+    """
+    controller.reset()
+    ts = env.reset()
+    cols = {
+        k: []
+        for k in (
+            "time",
+            "position",
+            "velocity",
+            "euler",
+            "ref",
+            "ref_yaw",
+            "setpoint",
+            "thrusts",
+            "sat",
+            "gains",
+            "reward",
+        )
+    }
+    start = ts.observation["position"].copy()
+    t0 = time.perf_counter()
+    steps = 0
+    while True:
+        obs = ts.observation
+        out = controller.act(obs)
+        if on_step is not None:
+            on_step(obs, out)
+        cols["time"].append(env.physics.time())
+        cols["position"].append(obs["position"])
+        cols["velocity"].append(obs["velocity"])
+        cols["euler"].append(obs["euler"])
+        cols["ref"].append(obs["reference_position"])
+        cols["ref_yaw"].append(obs["reference_yaw"][0])
+        cols["setpoint"].append(out.references[:3])
+        cols["thrusts"].append(out.thrusts)
+        cols["sat"].append(out.saturated)
+        cols["gains"].append(out.gains)
+        ts = env.step(out.thrusts)
+        cols["reward"].append(ts.reward)
+        steps += 1
+        if ts.last() or (max_steps is not None and steps >= max_steps):
+            break
+    wall = time.perf_counter() - t0
+    reason = env.task.termination or "time_limit"
+    traj = Trajectory(
+        time=np.asarray(cols["time"]),
+        position=np.asarray(cols["position"]),
+        velocity=np.asarray(cols["velocity"]),
+        euler=np.asarray(cols["euler"]),
+        reference_position=np.asarray(cols["ref"]),
+        reference_yaw=np.asarray(cols["ref_yaw"]),
+        attitude_setpoint=np.asarray(cols["setpoint"]),
+        thrusts=np.asarray(cols["thrusts"]),
+        saturated=np.asarray(cols["sat"], dtype=bool),
+        gains=np.asarray(cols["gains"]),
+        reward=np.asarray(cols["reward"], dtype=float),
+    )
+    return Episode(trajectory=traj, termination=reason, wall_s=wall, start_position=start)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
+
+
+def step_responses(
+    traj: Trajectory, reference: Reference, start_position: np.ndarray, band: float = SETTLING_BAND
+) -> list[dict]:
+    """Overshoot, settling and rise time for each waypoint jump, per moving axis."""
+    t = traj.time
+    if len(t) < 2:
+        return []
+    horizon = t[-1] + (t[1] - t[0])
+    events = []
+    first = reference.position(0.0)
+    if np.any(np.abs(first - start_position) > 0.01):
+        events.append((0.0, np.asarray(start_position, float), first))
+    events += reference.steps(horizon)
+    out = []
+    for i, (t_step, before, after) in enumerate(events):
+        t_end = events[i + 1][0] if i + 1 < len(events) else horizon
+        seg = (t >= t_step - 1e-9) & (t < t_end - 1e-9)
+        if seg.sum() < 2:
+            continue
+        ts = t[seg] - t_step
+        for axis in range(3):
+            delta = after[axis] - before[axis]
+            if abs(delta) < 1e-6:
+                continue
+            y = traj.position[seg, axis]
+            sign = np.sign(delta)
+            progress = (y - before[axis]) / delta  # 0 at start, 1 at target
+            overshoot = max(0.0, float(np.max((y - after[axis]) * sign))) / abs(delta) * 100.0
+            outside = np.abs(y - after[axis]) > band * abs(delta)
+            settled = not outside[-1]
+            settling = (
+                float(ts[np.nonzero(outside)[0][-1] + 1])
+                if outside.any() and settled
+                else (0.0 if settled else None)
+            )
+            reach10 = np.nonzero(progress >= 0.1)[0]
+            reach90 = np.nonzero(progress >= 0.9)[0]
+            rise = float(ts[reach90[0]] - ts[reach10[0]]) if len(reach10) and len(reach90) else None
+            out.append(
+                {
+                    "time_s": float(t_step),
+                    "axis": AXIS_NAMES[axis],
+                    "step_m": float(delta),
+                    "overshoot_pct": overshoot,
+                    "settling_time_s": settling,
+                    "rise_time_s": rise,
+                }
+            )
+    return out
+
+
+def episode_metrics(episode: Episode, reference: Reference, hover_thrust: float) -> dict:
+    """The metrics dict of one episode (keys as in DESIGN.md section 9, and more)."""
+    traj = episode.trajectory
+    err = traj.reference_position - traj.position
+    att_err = traj.attitude_setpoint - traj.euler
+    att_err[:, 2] = wrap_angle(traj.reference_yaw - traj.euler[:, 2])
+    steps = step_responses(traj, reference, episode.start_position)
+    overshoots = [s["overshoot_pct"] for s in steps]
+    settles = [s["settling_time_s"] for s in steps]
+    seconds = episode.seconds
+    return {
+        "seconds": seconds,
+        "steps": len(traj),
+        "crashed": episode.crashed,
+        "termination": episode.termination,
+        "rmse_m": {
+            "x": _rms(err[:, 0]),
+            "y": _rms(err[:, 1]),
+            "z": _rms(err[:, 2]),
+            "xyz": _rms(np.linalg.norm(err, axis=1)),
+        },
+        "max_err_m": {
+            "x": float(np.max(np.abs(err[:, 0]))),
+            "y": float(np.max(np.abs(err[:, 1]))),
+            "z": float(np.max(np.abs(err[:, 2]))),
+            "xyz": float(np.max(np.linalg.norm(err, axis=1))),
+        },
+        "rmse_rad": {
+            "roll": _rms(att_err[:, 0]),
+            "pitch": _rms(att_err[:, 1]),
+            "yaw": _rms(att_err[:, 2]),
+        },
+        "step_response": {
+            "band_pct": SETTLING_BAND * 100,
+            "mean_overshoot_pct": float(np.mean(overshoots)) if overshoots else None,
+            "max_overshoot_pct": float(np.max(overshoots)) if overshoots else None,
+            "mean_settling_time_s": float(np.mean(settles))
+            if settles and None not in settles
+            else None,
+            "unsettled": sum(s is None for s in settles),
+            "steps": steps,
+        },
+        "control_effort": _rms(traj.thrusts - hover_thrust),
+        "saturation_frac": float(np.mean(traj.saturated)) if len(traj) else 0.0,
+        "mean_reward": float(np.mean(traj.reward)) if len(traj) else 0.0,
+        "wall_s": episode.wall_s,
+        "realtime_factor": seconds / episode.wall_s if episode.wall_s > 0 else float("inf"),
+    }

@@ -1,0 +1,273 @@
+"""Quadrotor tracking tasks in the dm_control suite style, on any mjpid backend.
+
+A `TrackingTask` only sets the initial state, builds the observation, gives the reward
+and decides termination; the reference trajectory is a plain object from
+`mjpid.tasks.references`. Factories registered by name build the environment:
+
+    env = load("square", backend="mujoco", seed=0)
+
+Control runs at 100 Hz over the model's 1 ms physics by default; the control period
+must be a whole number of physics steps.
+"""
+
+from __future__ import annotations
+
+import collections
+import inspect
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import rewards
+from dm_env import specs
+
+from mjpid.errors import ConfigError
+from mjpid.paths import DEFAULT_SCENE
+from mjpid.physics import BACKENDS, make_physics
+from mjpid.state import QuadState, wrap_angle
+from mjpid.tasks import references as refs
+
+DEFAULT_CONTROL_TIMESTEP = 0.01  # s: 100 Hz, as in the paper's predecessor
+
+#: Why an episode ended early (the time limit is reported by the runner).
+TERMINATIONS = ("crash", "attitude_limit", "non_finite")
+
+_TASKS: dict[str, Callable[..., control.Environment]] = {}
+
+
+def register(name: str):
+    """Decorator: register an environment factory under `name`."""
+
+    def wrap(factory):
+        _TASKS[name] = factory
+        return factory
+
+    return wrap
+
+
+def task_names() -> tuple[str, ...]:
+    return tuple(_TASKS)
+
+
+class TrackingTask(base.Task):
+    """Follow a reference trajectory; reward in [0, 1] for being on it and upright."""
+
+    def __init__(
+        self,
+        reference: refs.Reference,
+        start_position: tuple[float, float, float],
+        *,
+        random_init: bool = False,
+        init_position_noise: float = 0.1,
+        init_attitude_noise_deg: float = 5.0,
+        max_tilt_deg: float = 75.0,
+        reward_margin: float = 1.0,
+        random=None,
+    ):
+        """Args:
+        reference: the trajectory to follow.
+        start_position: initial position, world frame, m (at rest, level, yaw 0).
+        random_init: perturb the initial position (uniform +-init_position_noise m per
+          axis) and attitude (+-init_attitude_noise_deg roll and pitch, twice that yaw).
+        max_tilt_deg: the episode ends when the body z axis tilts beyond this, deg.
+        reward_margin: distance from the reference, m, at which the tracking reward
+          has fallen to 0.1.
+        random: seed or numpy RandomState for the initial-state noise.
+        """
+        super().__init__(random=random)
+        self.reference = reference
+        self.start_position = np.asarray(start_position, dtype=float)
+        self.random_init = random_init
+        self.init_position_noise = init_position_noise
+        self.init_attitude_noise = math.radians(init_attitude_noise_deg)
+        self.max_tilt = math.radians(max_tilt_deg)
+        self.reward_margin = reward_margin
+        self.termination: str | None = None
+
+    def initialize_episode(self, physics):
+        position = self.start_position.copy()
+        euler = np.zeros(3)
+        if self.random_init:
+            position += self.random.uniform(-self.init_position_noise, self.init_position_noise, 3)
+            a = self.init_attitude_noise
+            euler = self.random.uniform([-a, -a, -2 * a], [a, a, 2 * a])
+        physics.set_vehicle_state(QuadState.from_euler(position, np.zeros(3), euler, np.zeros(3)))
+        self.termination = None
+        super().initialize_episode(physics)
+
+    def before_step(self, action, physics):
+        action = np.asarray(action, dtype=float)
+        if action.shape != (4,) or not np.all(np.isfinite(action)):
+            # A controller that emits NaN ends the episode; the rotors get nothing.
+            self.termination = "non_finite"
+            action = np.zeros(4)
+        physics.set_control(action)
+
+    def action_spec(self, physics):
+        p = physics.params
+        return specs.BoundedArray(
+            shape=(4,),
+            dtype=float,
+            minimum=np.full(4, p.thrust_min),
+            maximum=np.full(4, p.thrust_max),
+            name="rotor_thrusts",
+        )
+
+    def get_observation(self, physics):
+        """Named arrays: state (world frame, ZYX Euler), reference, tracking error."""
+        t = physics.time()
+        state = physics.vehicle_state()
+        euler = state.euler[0]
+        ref_pos = self.reference.position(t)
+        ref_yaw = self.reference.yaw(t)
+        obs = collections.OrderedDict()
+        obs["position"] = state.position[0]
+        obs["velocity"] = state.velocity[0]
+        obs["euler"] = euler
+        obs["euler_rates"] = state.euler_rates[0]
+        obs["body_rates"] = state.body_rates[0]
+        obs["reference_position"] = ref_pos
+        obs["reference_velocity"] = self.reference.velocity(t)
+        obs["reference_yaw"] = np.array([ref_yaw])
+        obs["position_error"] = ref_pos - state.position[0]
+        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - euler[2])])
+        return obs
+
+    def get_reward(self, physics):
+        distance = float(
+            np.linalg.norm(self.reference.position(physics.time()) - physics.vehicle_position())
+        )
+        close = rewards.tolerance(
+            distance, bounds=(0.0, 0.05), margin=self.reward_margin, sigmoid="gaussian"
+        )
+        upright = (1.0 + math.cos(physics.tilt())) / 2.0
+        return float(close * upright)
+
+    def get_termination(self, physics):
+        if self.termination is None:
+            if not physics.state_is_finite():
+                self.termination = "non_finite"
+            elif physics.ground_contact():
+                self.termination = "crash"
+            elif physics.tilt() > self.max_tilt:
+                self.termination = "attitude_limit"
+        return None if self.termination is None else 0.0
+
+
+def _environment(
+    task: TrackingTask,
+    backend: str,
+    model_path,
+    time_limit: float,
+    control_timestep: float,
+) -> control.Environment:
+    physics = make_physics(backend, model_path)
+    h = physics.timestep()
+    ratio = control_timestep / h
+    if control_timestep <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigError(
+            f"control period {control_timestep:g} s is not a whole multiple of the physics step {h:g} s"
+        )
+    if not time_limit > 0:
+        raise ConfigError(f"time limit must be positive, got {time_limit:g} s")
+    return control.Environment(
+        physics, task, time_limit=time_limit, n_sub_steps=round(ratio), legacy_step=False
+    )
+
+
+def _tracking(
+    reference,
+    start,
+    *,
+    backend,
+    seed,
+    model_path,
+    time_limit,
+    control_timestep=DEFAULT_CONTROL_TIMESTEP,
+    **task_kwargs,
+):
+    task = TrackingTask(reference, start, random=seed, **task_kwargs)
+    return _environment(task, backend, model_path, time_limit, control_timestep)
+
+
+@register("square")
+def square(side=2.0, height=1.0, period=50.0, start_height=0.5, time_limit=100.0, **kwargs):
+    """The paper's square: corners (0,0), (side,0), (side,side), (0,side) held in turn.
+
+    Starts at rest at (0, 0, start_height): the first quarter is the climb to `height`.
+    """
+    reference = refs.SquareWaypoints(side=side, height=height, period=period)
+    return _tracking(reference, (0.0, 0.0, start_height), time_limit=time_limit, **kwargs)
+
+
+@register("square_constant_speed")
+def square_constant_speed(side=2.0, height=1.0, period=50.0, time_limit=100.0, **kwargs):
+    """The square flown along its edges at 4 side / period m/s (0.16 m/s by default)."""
+    reference = refs.SquareConstantSpeed(side=side, height=height, period=period)
+    return _tracking(reference, (0.0, 0.0, height), time_limit=time_limit, **kwargs)
+
+
+@register("hover")
+def hover(point=(0.0, 0.0, 1.0), time_limit=10.0, **kwargs):
+    """Hold a point; starts there (use random_init=True for a disturbance)."""
+    return _tracking(refs.Hold(point=tuple(point)), point, time_limit=time_limit, **kwargs)
+
+
+@register("step")
+def step(start=(0.0, 0.0, 1.0), end=(1.0, 1.0, 1.5), at=1.0, time_limit=10.0, **kwargs):
+    """A 3-D position step from `start` to `end` at `at` seconds."""
+    reference = refs.Step(start=tuple(start), end=tuple(end), at=at)
+    return _tracking(reference, start, time_limit=time_limit, **kwargs)
+
+
+@register("circle")
+def circle(radius=1.0, height=1.0, period=20.0, time_limit=40.0, **kwargs):
+    """A horizontal circle of `radius` m, one lap per `period` s; starts on it at rest."""
+    reference = refs.Circle(radius=radius, height=height, period=period)
+    return _tracking(reference, tuple(reference.position(0.0)), time_limit=time_limit, **kwargs)
+
+
+@register("helix")
+def helix(radius=1.0, height=0.5, climb=0.05, period=20.0, time_limit=40.0, **kwargs):
+    """The circle climbing at `climb` m/s from `height`."""
+    reference = refs.Helix(radius=radius, height=height, climb=climb, period=period)
+    return _tracking(reference, tuple(reference.position(0.0)), time_limit=time_limit, **kwargs)
+
+
+def load(
+    task_name: str,
+    *,
+    backend: str = "mujoco",
+    seed: int | None = None,
+    model_path: str | Path = DEFAULT_SCENE,
+    **task_kwargs,
+) -> control.Environment:
+    """A dm_env environment for `task_name` on `backend` ("mujoco", "eq1", "rigid_body")."""
+    if task_name not in _TASKS:
+        raise ConfigError(f"unknown task '{task_name}'; choose from: {', '.join(_TASKS)}")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
+    factory = _TASKS[task_name]
+    allowed = _keyword_names(factory, _tracking, TrackingTask.__init__) - {
+        "reference",
+        "start",
+        "random",
+    }
+    unknown = sorted(set(task_kwargs) - allowed - {"backend", "seed", "model_path"})
+    if unknown:
+        raise ConfigError(
+            f"task '{task_name}' takes no option {', '.join(unknown)}; options: {', '.join(sorted(allowed))}"
+        )
+    return factory(backend=backend, seed=seed, model_path=model_path, **task_kwargs)
+
+
+def _keyword_names(*functions) -> set[str]:
+    names = set()
+    for fn in functions:
+        for p in inspect.signature(fn).parameters.values():
+            if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self":
+                names.add(p.name)
+    return names

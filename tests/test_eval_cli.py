@@ -1,0 +1,62 @@
+"""`mjpid eval`: the JSON contract and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def _mjpid(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mjpid.cli", *args], capture_output=True, text=True
+    )
+
+
+def test_eval_writes_the_contract_keys_and_a_plot(tmp_path):
+    out, plot = tmp_path / "out.json", tmp_path / "track.png"
+    proc = _mjpid(
+        "eval",
+        "--task",
+        "hover",
+        "--random-init",
+        "--seconds",
+        "3",
+        "--json",
+        str(out),
+        "--plot",
+        str(plot),
+    )
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    for key in ("task", "controller", "backend", "seconds", "crashed", "termination", "control_effort",
+                "saturation_frac", "wall_s", "realtime_factor"):  # fmt: skip
+        assert key in r, key
+    assert set(r["rmse_m"]) == {"x", "y", "z", "xyz"}
+    assert set(r["rmse_rad"]) == {"roll", "pitch", "yaw"}
+    assert r["task"] == "hover" and r["controller"] == "pid" and r["backend"] == "mujoco"
+    assert r["seconds"] == pytest.approx(3.0) and r["crashed"] is False
+    assert plot.stat().st_size > 10_000
+    assert "RMSE x / y / z" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (
+            ("--task", "triangle"),
+            "choose from: square, square_constant_speed, hover, step, circle, helix",
+        ),
+        (("--backend", "bullet"), "choose from: mujoco, eq1, rigid_body"),
+        (("--controller", "lqr"), "choose from: pid, or a checkpoint path"),
+        (("--seconds", "-1"), "must be positive"),
+        (("--model", "missing.xml"), "not found"),
+    ],
+)
+def test_bad_input_is_one_line_and_nonzero(args, needle):
+    proc = _mjpid("eval", *args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr

@@ -1,0 +1,175 @@
+"""Suite-wide task tests in the dm_control style: specs, finiteness, determinism,
+initial-state randomisation and termination reasons, over every task and backend."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from dm_env import specs
+
+from mjpid.errors import ConfigError
+from mjpid.physics import BACKENDS
+from mjpid.tasks import load, task_names
+
+ALL = list(itertools.product(task_names(), BACKENDS))
+IDS = [f"{t}-{b}" for t, b in ALL]
+
+
+@pytest.mark.parametrize(("task", "backend"), ALL, ids=IDS)
+def test_observations_match_specs_and_are_finite(task, backend):
+    env = load(task, backend=backend, seed=0)
+    obs_spec = env.observation_spec()
+    action_spec = env.action_spec()
+    assert isinstance(action_spec, specs.BoundedArray) and action_spec.shape == (4,)
+    p = env.physics.params
+    np.testing.assert_array_equal(action_spec.minimum, p.thrust_min)
+    np.testing.assert_array_equal(action_spec.maximum, p.thrust_max)
+    ts = env.reset()
+    for _ in range(20):
+        assert set(ts.observation) == set(obs_spec)
+        for name, spec in obs_spec.items():
+            value = ts.observation[name]
+            spec.validate(value)
+            assert np.all(np.isfinite(value)), name
+        ts = env.step(np.full(4, p.hover_thrust))
+        assert 0.0 <= ts.reward <= 1.0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_seeded_random_init_is_deterministic_and_varies_with_seed(backend):
+    def first_obs(seed):
+        return load("hover", backend=backend, seed=seed, random_init=True).reset().observation
+
+    a, b, c = first_obs(7), first_obs(7), first_obs(8)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name])
+    assert not np.allclose(a["position"], c["position"])
+    assert np.all(np.abs(a["position"] - [0, 0, 1]) <= 0.1 + 1e-12)
+    assert np.all(np.abs(a["euler"][:2]) <= np.radians(5) + 1e-12)
+    plain = load("hover", backend=backend, seed=7).reset().observation
+    np.testing.assert_array_equal(plain["position"], [0, 0, 1])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rollouts_are_deterministic(backend):
+    def roll(seed):
+        env = load("square", backend=backend, seed=seed, random_init=True)
+        rng = np.random.default_rng(0)
+        ts = env.reset()
+        out = []
+        for _ in range(50):
+            ts = env.step(env.physics.params.hover_thrust * (1 + 0.05 * rng.uniform(-1, 1, 4)))
+            out.append(ts.observation["position"].copy())
+        return np.array(out)
+
+    np.testing.assert_array_equal(roll(3), roll(3))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_dropped_vehicle_crashes_when_it_falls_the_height(backend):
+    env = load("hover", backend=backend, seed=0)
+    ts = env.reset()
+    steps = 0
+    while not ts.last():
+        ts = env.step(np.zeros(4))
+        steps += 1
+    assert env.task.termination == "crash"
+    assert ts.discount == 0.0
+    # Free fall from 1 m until the hull (0.06 m below the centre) reaches z = 0.
+    expected = np.sqrt(2 * (1.0 - env.physics.params.ground_clearance) / env.physics.params.gravity)
+    assert steps * 0.01 == pytest.approx(expected, abs=0.015)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_flipped_vehicle_hits_the_attitude_limit(backend):
+    env = load("hover", backend=backend, seed=0, max_tilt_deg=60.0)
+    p = env.physics.params
+    ts = env.reset()
+    flip = np.array([p.thrust_max, p.thrust_min, p.thrust_max, p.thrust_max])  # rotor 2 off: rolls
+    for _ in range(100):
+        ts = env.step(flip)
+        if ts.last():
+            break
+    assert env.task.termination == "attitude_limit"
+    assert env.physics.tilt() > np.radians(60.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_nan_action_ends_the_episode_as_non_finite(backend):
+    env = load("hover", backend=backend, seed=0)
+    env.reset()
+    env.step(np.full(4, env.physics.params.hover_thrust))
+    ts = env.step(np.array([np.nan, 1.0, 1.0, 1.0]))
+    assert ts.last() and env.task.termination == "non_finite"
+    # The next episode starts clean.
+    ts = env.reset()
+    assert env.task.termination is None and np.all(np.isfinite(ts.observation["position"]))
+
+
+def test_non_finite_state_ends_the_episode():
+    env = load("hover", backend="eq1", seed=0)
+    env.reset()
+    env.physics._x[0, 0] = np.inf  # the analytic state itself diverged
+    ts = env.step(np.full(4, 1.0))
+    assert ts.last() and env.task.termination == "non_finite"
+
+
+@pytest.mark.parametrize("period", [0.0015, 0.0005, 0.0])
+def test_control_period_must_be_whole_physics_steps(period):
+    with pytest.raises(ConfigError, match="whole multiple"):
+        load("hover", control_timestep=period)
+
+
+def test_control_period_sets_the_substeps():
+    env = load("hover", control_timestep=0.02)
+    assert env.control_timestep() == pytest.approx(0.02)
+    env.reset()
+    env.step(np.full(4, env.physics.params.hover_thrust))
+    assert env.physics.time() == pytest.approx(0.02)
+
+
+def test_square_episode_is_100_s_of_10000_steps():
+    env = load("square", backend="eq1")
+    ts = env.reset()
+    n = 0
+    while not ts.last():
+        ts = env.step(np.full(4, env.physics.params.hover_thrust * 1.0005))
+        n += 1
+    assert n == 10_000 and ts.discount == 1.0 and env.task.termination is None
+
+
+def test_square_reference_corners_and_timing():
+    env = load("square")
+    ref = env.task.reference
+    assert ref.position(0.0).tolist() == [0, 0, 1]
+    assert ref.position(12.6).tolist() == [2, 0, 1]
+    assert ref.position(25.1).tolist() == [2, 2, 1]
+    assert ref.position(37.6).tolist() == [0, 2, 1]
+    assert ref.position(50.1).tolist() == [0, 0, 1]
+    assert [s[0] for s in ref.steps(100.0)] == [12.5, 25.0, 37.5, 50.0, 62.5, 75.0, 87.5]
+
+
+def test_constant_speed_square_and_helix_references():
+    ref = load("square_constant_speed").task.reference
+    np.testing.assert_allclose(ref.position(6.25), [1.0, 0.0, 1.0])  # half way along edge 1
+    np.testing.assert_allclose(ref.velocity(6.25), [0.16, 0.0, 0.0])
+    helix = load("helix").task.reference
+    np.testing.assert_allclose(
+        helix.position(10.0), [np.cos(np.pi), np.sin(np.pi), 1.0], atol=1e-12
+    )
+    # Velocity is the derivative of position.
+    t, h = 3.3, 1e-6
+    np.testing.assert_allclose(
+        helix.velocity(t), (helix.position(t + h) - helix.position(t - h)) / (2 * h), atol=1e-8
+    )
+
+
+def test_unknown_names_are_refused_with_the_valid_ones():
+    with pytest.raises(ConfigError, match="choose from: square, square_constant_speed, hover"):
+        load("triangle")
+    with pytest.raises(ConfigError, match="mujoco, eq1, rigid_body"):
+        load("hover", backend="bullet")
+    with pytest.raises(ConfigError, match="takes no option radius"):
+        load("hover", radius=2.0)
