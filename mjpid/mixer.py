@@ -89,6 +89,9 @@ class Mixer:
         """
         u = np.atleast_2d(np.asarray(inputs, dtype=float))
         lo, hi = self.thrust_min, self.thrust_max
+        exact = u @ self.allocation_inv.T
+        if exact.min() >= lo and exact.max() <= hi:  # the common case: nothing to fit
+            return MixResult(thrusts=exact, saturated=np.zeros(len(u), dtype=bool))
         u1 = np.clip(u[:, 0], 4.0 * lo, 4.0 * hi)
         base = (u1 / 4.0)[:, None]  # the thrust-only part of f (first column of A^-1 = 1/4)
         inv = self.allocation_inv

@@ -11,6 +11,8 @@ ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import mujoco
@@ -27,12 +29,56 @@ from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
 BACKENDS = ("mujoco", "eq1", "rigid_body")
 
 # MuJoCo warnings that mean the state is no longer meaningful.
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
+_DIVERGENCE_WARNINGS = np.array(
+    [
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    ],
+    dtype=int,
 )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Kinematics:
+    """One vehicle's kinematic quantities, derived once per physics state."""
+
+    position: np.ndarray
+    """Centre-of-mass position, world frame, m, shape=(3,)."""
+    velocity: np.ndarray
+    """Centre-of-mass velocity, world frame, m/s, shape=(3,)."""
+    quaternion: np.ndarray
+    """Attitude body -> world (w, x, y, z), shape=(4,)."""
+    body_rates: np.ndarray
+    """Angular velocity in the body frame (p, q, r), rad/s, shape=(3,)."""
+    euler: np.ndarray
+    """ZYX Euler angles (phi, theta, psi), rad, shape=(3,)."""
+    euler_rates: np.ndarray
+    """ZYX Euler-angle rates, rad/s, shape=(3,)."""
+    tilt: float
+    """Angle between body z and world z, rad, in [0, pi]."""
+    finite: bool
+    """Whether every quantity is finite."""
+
+    @classmethod
+    def from_state(cls, state: QuadState) -> Kinematics:
+        q = state.quaternion[0]
+        euler = quat_to_euler(q)
+        omega = state.body_rates[0]
+        cos_tilt = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        return cls(
+            position=state.position[0],
+            velocity=state.velocity[0],
+            quaternion=q,
+            body_rates=omega,
+            euler=euler,
+            euler_rates=euler_rates_from_body_rates(euler, omega),
+            tilt=math.acos(min(max(cos_tilt, -1.0), 1.0)) if math.isfinite(cos_tilt) else math.nan,
+            finite=math.isfinite(
+                float(state.position.sum() + state.velocity.sum() + q.sum() + omega.sum())
+            ),
+        )
 
 
 class QuadrotorGetters:
@@ -42,51 +88,62 @@ class QuadrotorGetters:
     qpos/qvel and keep that meaning; the vehicle's are prefixed.)
 
     Subclasses provide `vehicle_state() -> QuadState` (one vehicle), `rotor_thrusts()`,
-    `ground_contact()` and the attributes `params` and `diverged`.
+    `ground_contact()`, the attributes `params` and `diverged`, and call
+    `_state_changed()` whenever the state changes. Derived quantities are computed once
+    per state (`kinematics()`): a control step reads them several times.
     """
 
     params: QuadrotorParams
     diverged: bool
+    _kinematics: Kinematics | None = None
 
     def vehicle_state(self) -> QuadState:
         raise NotImplementedError
 
+    def _state_changed(self) -> None:
+        self._kinematics = None
+
+    def kinematics(self) -> Kinematics:
+        """Position, velocity, attitude, rates and tilt of the vehicle now (cached)."""
+        if self._kinematics is None:
+            self._kinematics = Kinematics.from_state(self.vehicle_state())
+        return self._kinematics
+
     def vehicle_position(self) -> np.ndarray:
         """Centre-of-mass position, world frame, m, shape=(3,)."""
-        return self.vehicle_state().position[0]
+        return self.kinematics().position
 
     def vehicle_velocity(self) -> np.ndarray:
         """Centre-of-mass velocity, world frame, m/s, shape=(3,)."""
-        return self.vehicle_state().velocity[0]
+        return self.kinematics().velocity
 
     def quaternion(self) -> np.ndarray:
         """Attitude body -> world (w, x, y, z), shape=(4,)."""
-        return self.vehicle_state().quaternion[0]
+        return self.kinematics().quaternion
 
     def body_rates(self) -> np.ndarray:
         """Angular velocity in the body frame (p, q, r), rad/s, shape=(3,)."""
-        return self.vehicle_state().body_rates[0]
+        return self.kinematics().body_rates
 
     def euler(self) -> np.ndarray:
         """ZYX Euler angles (phi, theta, psi), rad, shape=(3,)."""
-        return quat_to_euler(self.quaternion())
+        return self.kinematics().euler
 
     def euler_rates(self) -> np.ndarray:
         """ZYX Euler-angle rates, rad/s, shape=(3,)."""
-        return euler_rates_from_body_rates(self.euler(), self.body_rates())
+        return self.kinematics().euler_rates
 
     def height(self) -> float:
         """Altitude of the centre of mass above z = 0, m."""
-        return float(self.vehicle_position()[2])
+        return float(self.kinematics().position[2])
 
     def tilt(self) -> float:
         """Angle between body z and world z, rad, in [0, pi]."""
-        x, y = self.quaternion()[1:3]
-        return float(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)))
+        return self.kinematics().tilt
 
     def state_is_finite(self) -> bool:
         """Whether the state is finite and the backend did not report divergence."""
-        return bool(self.vehicle_state().is_finite()[0]) and not self.diverged
+        return self.kinematics().finite and not self.diverged
 
 
 class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
@@ -105,20 +162,25 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
         self._vel = self._raw_data.qvel[va : va + 3]
         self._omega = self._raw_data.qvel[va + 3 : va + 6]
         self._ctrl = self._raw_data.ctrl
-        self._warn = self._raw_data.warning
+        self._warnings = self._raw_data.warning.number  # a live view of the counters
         self._vehicle_geoms = frozenset(self.layout.geom_ids)
         self.diverged = False
         super()._reload_from_data(data)
 
     def step(self, nstep: int = 1) -> None:
         """Advance `nstep` physics steps; divergence is recorded, not raised."""
-        before = sum(self._warn[w].number for w in _DIVERGENCE_WARNINGS)
+        before = self._warnings[_DIVERGENCE_WARNINGS].sum()
         mujoco.mj_step(self._raw_model, self._raw_data, nstep)
-        if sum(self._warn[w].number for w in _DIVERGENCE_WARNINGS) != before:
+        self._state_changed()
+        if self._warnings[_DIVERGENCE_WARNINGS].sum() != before:
             self.diverged = True
+
+    def time(self) -> float:
+        return self._raw_data.time
 
     def reset(self, keyframe_id=None):
         super().reset(keyframe_id)
+        self._state_changed()
         self.diverged = False
 
     def after_reset(self):
@@ -142,6 +204,7 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
         self._vel[:] = state.velocity[0]
         self._omega[:] = state.body_rates[0]
         mujoco.mj_forward(self._raw_model, self._raw_data)
+        self._state_changed()
 
     def rotor_thrusts(self) -> np.ndarray:
         """Commanded rotor thrusts (actuator controls), N, shape=(4,)."""
@@ -182,6 +245,7 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
         for _ in range(n_sub_steps):  # accumulate as MuJoCo does, so times match bit for bit
             self._time += self.params.timestep
         self._state = None
+        self._state_changed()
         if not np.all(np.isfinite(self._x)):
             self.diverged = True
 
@@ -218,6 +282,7 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
         """Set position, attitude and velocities of the vehicle (batch of one)."""
         self._x = self.dynamics.from_state(state)
         self._state = None
+        self._state_changed()
 
     def rotor_thrusts(self) -> np.ndarray:
         """Commanded rotor thrusts, clamped to the actuator range, N, shape=(4,)."""

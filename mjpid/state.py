@@ -9,17 +9,29 @@ R = Rz(psi) Ry(theta) Rx(phi). All functions take a leading batch shape (..., k)
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 
 def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (phi, theta, psi), rad, shape=(..., 3), from quaternions (..., 4)."""
-    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=float), -1, 0)
-    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([phi, theta, psi], axis=-1)
+    q = np.asarray(quat, dtype=float)
+    if q.ndim == 1:  # one attitude: scalar math, no per-call numpy overhead
+        w, x, y, z = q.tolist()
+        return np.array(
+            [
+                math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+                math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0)),
+                math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+            ]
+        )
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty((*q.shape[:-1], 3))
+    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    out[..., 1] = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return out
 
 
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
@@ -100,8 +112,25 @@ def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
 
 
 def euler_rates_from_body_rates(euler: np.ndarray, body_rates: np.ndarray) -> np.ndarray:
-    """(phi_dot, theta_dot, psi_dot), rad/s, shape=(..., 3), from body rates (p, q, r)."""
-    return np.einsum("...ij,...j->...i", euler_rate_matrix(euler), body_rates)
+    """(phi_dot, theta_dot, psi_dot), rad/s, shape=(..., 3), from body rates (p, q, r).
+
+    W(phi, theta) @ (p, q, r) (see `euler_rate_matrix`), written out.
+    """
+    if np.ndim(euler) == 1 and np.ndim(body_rates) == 1:  # one vehicle: scalar math
+        phi, theta = float(euler[0]), float(euler[1])
+        p, q, r = (float(v) for v in body_rates)
+        sp, cp = math.sin(phi), math.cos(phi)
+        qr = q * sp + r * cp
+        return np.array([p + qr * math.tan(theta), q * cp - r * sp, qr / math.cos(theta)])
+    phi, theta = euler[..., 0], euler[..., 1]
+    p, q, r = body_rates[..., 0], body_rates[..., 1], body_rates[..., 2]
+    sp, cp = np.sin(phi), np.cos(phi)
+    qr = q * sp + r * cp
+    out = np.empty(np.broadcast_shapes(np.shape(euler), np.shape(body_rates)))
+    out[..., 0] = p + qr * np.tan(theta)
+    out[..., 1] = q * cp - r * sp
+    out[..., 2] = qr / np.cos(theta)
+    return out
 
 
 def body_rates_from_euler_rates(euler: np.ndarray, euler_rates: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from mjpid.state import (
     QuadState,
     attitude_error,
     body_rates_from_euler_rates,
+    euler_rate_matrix,
     euler_rates_from_body_rates,
     euler_to_quat,
     quat_to_euler,
@@ -137,4 +138,20 @@ def test_batch_equals_one_by_one(reference, model_cls):
             batch[i : i + 1],
             rtol=1e-13,
             atol=1e-15,
+        )
+
+
+def test_single_vehicle_fast_paths_equal_the_batched_formulas():
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    euler = quat_to_euler(q)
+    omega = rng.normal(size=(50, 3))
+    rates = euler_rates_from_body_rates(euler, omega)
+    w = np.einsum("nij,nj->ni", euler_rate_matrix(euler), omega)
+    np.testing.assert_allclose(rates, w, rtol=1e-12, atol=1e-12)
+    for i in range(50):
+        np.testing.assert_allclose(quat_to_euler(q[i]), euler[i], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            euler_rates_from_body_rates(euler[i], omega[i]), rates[i], rtol=1e-13, atol=1e-13
         )

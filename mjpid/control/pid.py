@@ -65,7 +65,7 @@ class CascadePID:
         self.reset()
 
     def reset(self) -> None:
-        self._xy_integral = np.zeros(2)
+        self._xy_integral = [0.0, 0.0]
         self._axis_integral = np.zeros(4)
         self._saturated = False
 
@@ -75,25 +75,27 @@ class CascadePID:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run the outer loop; return per-axis (references (4,), measurements (4,), errors (4, 3)).
 
-        Updates the integrators (unless the previous step saturated).
+        Updates the integrators (unless the previous step saturated). The outer loop is
+        scalar Python: at one vehicle, numpy's per-call cost would dominate.
         """
-        g = self.params.gravity
+        g, dt = self.params.gravity, self.dt
         pos, vel = obs["position"], obs["velocity"]
         euler, rates = obs["euler"], obs["euler_rates"]
         ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
         integrate = not self._saturated
 
         # Outer loop: horizontal position -> desired world acceleration.
-        e_xy = ref_pos[:2] - pos[:2]
-        if integrate:
-            inside = np.abs(e_xy) < self._xy_band
-            self._xy_integral = np.clip(
-                self._xy_integral + inside * e_xy * self.dt, -self._xy_limit, self._xy_limit
-            )
         kp, ki, kd = self._xy_gains
-        acc = kp * e_xy + ki * self._xy_integral + kd * (ref_vel[:2] - vel[:2])
+        acc = [0.0, 0.0]
+        for i in (0, 1):
+            e = float(ref_pos[i] - pos[i])
+            if integrate and abs(e) < self._xy_band:
+                self._xy_integral[i] = min(
+                    max(self._xy_integral[i] + e * dt, -self._xy_limit), self._xy_limit
+                )
+            acc[i] = kp * e + ki * self._xy_integral[i] + kd * float(ref_vel[i] - vel[i])
         # Desired tilt: thrust direction along (a_x, a_y, g), expressed in the yaw frame.
-        psi = euler[2]
+        psi = float(euler[2])
         c, s = math.cos(psi), math.sin(psi)
         a_fwd = c * acc[0] + s * acc[1]
         a_left = -s * acc[0] + c * acc[1]
@@ -103,16 +105,21 @@ class CascadePID:
         psi_d = float(obs["reference_yaw"][0])
 
         references = np.array([phi_d, theta_d, psi_d, ref_pos[2]])
-        measurements = np.array([euler[0], euler[1], euler[2], pos[2]])
-        e_p = references - measurements
+        measurements = np.array([euler[0], euler[1], psi, pos[2]])
+        errors = np.empty((4, 3))
+        e_p = errors[:, 0]
+        np.subtract(references, measurements, out=e_p)
         e_p[2] = wrap_angle(e_p[2])
         if integrate:
             inside = np.abs(e_p) < self._axis_bands
-            self._axis_integral = np.clip(
-                self._axis_integral + inside * e_p * self.dt, -self._axis_limits, self._axis_limits
+            stepped = self._axis_integral + inside * e_p * dt
+            self._axis_integral = np.minimum(
+                np.maximum(stepped, -self._axis_limits), self._axis_limits
             )
-        e_d = np.array([-rates[0], -rates[1], -rates[2], ref_vel[2] - vel[2]])
-        return references, measurements, np.stack([e_p, self._axis_integral.copy(), e_d], axis=1)
+        errors[:, 1] = self._axis_integral
+        errors[:3, 2] = -rates
+        errors[3, 2] = ref_vel[2] - vel[2]
+        return references, measurements, errors
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Per-axis accelerations (4,) -> (u1, u2, u3, u4) with gravity and tilt compensation."""

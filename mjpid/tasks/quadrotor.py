@@ -119,31 +119,30 @@ class TrackingTask(base.Task):
     def get_observation(self, physics):
         """Named arrays: state (world frame, ZYX Euler), reference, tracking error."""
         t = physics.time()
-        state = physics.vehicle_state()
-        euler = state.euler[0]
+        k = physics.kinematics()
         ref_pos = self.reference.position(t)
         ref_yaw = self.reference.yaw(t)
         obs = collections.OrderedDict()
-        obs["position"] = state.position[0]
-        obs["velocity"] = state.velocity[0]
-        obs["euler"] = euler
-        obs["euler_rates"] = state.euler_rates[0]
-        obs["body_rates"] = state.body_rates[0]
+        obs["position"] = k.position
+        obs["velocity"] = k.velocity
+        obs["euler"] = k.euler
+        obs["euler_rates"] = k.euler_rates
+        obs["body_rates"] = k.body_rates
         obs["reference_position"] = ref_pos
         obs["reference_velocity"] = self.reference.velocity(t)
         obs["reference_yaw"] = np.array([ref_yaw])
-        obs["position_error"] = ref_pos - state.position[0]
-        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - euler[2])])
+        obs["position_error"] = ref_pos - k.position
+        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - k.euler[2])])
         return obs
 
     def get_reward(self, physics):
-        distance = float(
-            np.linalg.norm(self.reference.position(physics.time()) - physics.vehicle_position())
-        )
+        k = physics.kinematics()
+        dx, dy, dz = self.reference.position(physics.time()) - k.position
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
         close = rewards.tolerance(
             distance, bounds=(0.0, 0.05), margin=self.reward_margin, sigmoid="gaussian"
         )
-        upright = (1.0 + math.cos(physics.tilt())) / 2.0
+        upright = (1.0 + math.cos(k.tilt)) / 2.0
         return float(close * upright)
 
     def get_termination(self, physics):
