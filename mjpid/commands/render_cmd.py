@@ -1,0 +1,170 @@
+"""`mjpid render --task T --controller C [--backend B] [--seconds S] [--camera NAME]
+[--width W --height H] [--fps F] [--seed S] [--model PATH] [--random-init]
+[--gl egl|osmesa] --out PATH`: an off-screen video (.mp4 or .gif) of one rollout.
+
+The GL backend is tried before rendering: EGL by default, OSMesa when EGL fails (said in
+one line) or when asked. MuJoCo fixes its GL backend when first imported, so when this
+process already has another one, the command runs again in a fresh Python
+(`python -m mjpid.commands.render_cmd ...`) with the chosen backend in its environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from mjpid.paths import DEFAULT_SCENE
+
+#: Set in the environment of the fresh process: its --gl was already tried; never re-run.
+CHILD_ENV = "MJPID_RENDER_CHILD"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="square", help="task name (default: %(default)s)")
+    parser.add_argument(
+        "--controller",
+        default="pid",
+        help="'pid' or a checkpoint (file or run folder) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--backend",
+        default="mujoco",
+        help="mujoco, eq1 or rigid_body; all are drawn in the MuJoCo scene (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=10.0,
+        help="simulated time to fly and show, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--camera",
+        default="track",
+        help="a camera of the model; the scene has overview, top, track (follows the "
+        "vehicle) and chase (default: %(default)s)",
+    )
+    parser.add_argument("--width", type=int, default=640, help="frame width, px (default: 640)")
+    parser.add_argument("--height", type=int, default=480, help="frame height, px (default: 480)")
+    parser.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="frames per simulated second, also the playback rate; the video has "
+        "round(seconds * fps) frames (default: 30)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the initial state and learner (default: 0)"
+    )
+    parser.add_argument(
+        "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--random-init", action="store_true", help="perturb the initial position and attitude"
+    )
+    parser.add_argument(
+        "--gl",
+        choices=("egl", "osmesa"),
+        help="OpenGL for off-screen rendering (default: EGL, falling back to OSMesa)",
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="the video to write: .mp4 (H.264) or .gif (GIFs are large: keep them small, "
+        "e.g. --width 320 --height 240 --fps 10)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjpid import render
+
+    render.check_rollout_options(
+        args.out, seconds=args.seconds, fps=args.fps, width=args.width, height=args.height
+    )
+    child = os.environ.get(CHILD_ENV) == "1"
+    if child and args.gl:
+        gl = args.gl  # tried by the parent process
+    else:
+        choice = render.choose_gl(args.gl)
+        if choice.egl_error:
+            print(f"EGL failed ({choice.egl_error}); rendering with OSMesa", flush=True)
+        gl = choice.backend
+    if not render.use_gl_in_process(gl):
+        if child:
+            raise render.RenderError(f"cannot switch this process to MUJOCO_GL={gl}")
+        return _run_in_fresh_process(args, gl)
+
+    result = render.render_rollout(
+        args.out,
+        args.task,
+        args.controller,
+        backend=args.backend,
+        seconds=args.seconds,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        camera=args.camera,
+        seed=args.seed,
+        model_path=args.model,
+        random_init=args.random_init,
+    )
+    flown = (
+        f"{result.flown_seconds:.2f} s"
+        if result.termination == "time_limit"
+        else f"ended by {result.termination} at {result.flown_seconds:.2f} s"
+    )
+    print(
+        f"flew {result.controller} on '{result.task}' ({result.backend}): {flown}, "
+        f"RMSE xyz {result.rmse_m:.3f} m"
+    )
+    print(
+        f"wrote {result.path}: {result.frames} frames, {result.width}x{result.height}, "
+        f"{result.fps:g} fps ({result.video_seconds:.2f} s), camera {result.camera}, "
+        f"GL {result.gl}; rendered at {result.frames_per_wall_s:.1f} frames/s"
+    )
+    return 0
+
+
+def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
+    """Run this command again in a new Python with MUJOCO_GL=gl; its exit status."""
+    import mjpid
+    from mjpid.render import gl_environment
+
+    argv = [
+        *("--task", args.task, "--controller", args.controller, "--backend", args.backend),
+        *("--seconds", repr(args.seconds), "--camera", args.camera),
+        *("--width", str(args.width), "--height", str(args.height), "--fps", repr(args.fps)),
+        *("--seed", str(args.seed), "--model", str(args.model)),
+        *(("--random-init",) if args.random_init else ()),
+        *("--gl", gl, "--out", str(args.out)),
+    ]
+    package_root = str(Path(mjpid.__file__).resolve().parent.parent)
+    python_path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
+    env = {**os.environ, **gl_environment(gl), CHILD_ENV: "1", "PYTHONPATH": python_path}
+    sys.stdout.flush()
+    sys.stderr.flush()
+    proc = subprocess.run([sys.executable, "-m", "mjpid.commands.render_cmd", *argv], env=env)
+    return proc.returncode
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """This command on its own, as `mjpid` runs it (one-line errors, exit status 2)."""
+    from mjpid.cli import OneLineParser
+    from mjpid.errors import MjpidError
+
+    parser = OneLineParser(prog="mjpid render", description="off-screen video of a rollout")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return int(run(args) or 0)
+    except MjpidError as exc:
+        print(f"mjpid render: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
