@@ -14,16 +14,14 @@ from collections.abc import Sequence
 from mjpid.errors import MjpidError
 
 #: subcommand -> (module with add_arguments(parser) and run(args) -> int, one-line help)
+# fmt: off
 COMMANDS = {
-    "validate": (
-        "mjpid.commands.validate_cmd",
-        "check MuJoCo against Eq. 2, Eq. 1 and a rigid body",
-    ),
-    "eval": (
-        "mjpid.commands.eval_cmd",
-        "fly one controller on one task and backend, report metrics",
-    ),
+    "validate": ("mjpid.commands.validate_cmd", "check MuJoCo against Eq. 2, Eq. 1 and a rigid body"),
+    "eval": ("mjpid.commands.eval_cmd", "fly one controller on one task and backend, report metrics"),
+    "train": ("mjpid.commands.train_cmd", "train the adaptive PID with A3C or A2C into a run folder"),
+    "render": ("mjpid.commands.render_cmd", "off-screen video of a rollout (EGL, OSMesa fallback)"),
 }
+# fmt: on
 
 
 class OneLineParser(argparse.ArgumentParser):

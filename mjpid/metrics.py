@@ -84,74 +84,89 @@ class Episode:
         return float(t[-1] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0
 
 
+class EpisodeRecorder:
+    """Collects one environment's steps into a `Trajectory` (used by every episode loop)."""
+
+    _KEYS = (
+        "time",
+        "position",
+        "velocity",
+        "euler",
+        "ref",
+        "ref_yaw",
+        "setpoint",
+        "thrusts",
+        "sat",
+        "gains",
+        "reward",
+    )
+
+    def __init__(self, start_position: np.ndarray):
+        self.start_position = np.array(start_position, dtype=float)
+        self.cols: dict[str, list] = {k: [] for k in self._KEYS}
+
+    def add(self, t: float, obs, out: ControlOutput, reward: float) -> None:
+        """Record step t: the observation, the action chosen from it, the reward after it."""
+        c = self.cols
+        c["time"].append(t)
+        c["position"].append(obs["position"])
+        c["velocity"].append(obs["velocity"])
+        c["euler"].append(obs["euler"])
+        c["ref"].append(obs["reference_position"])
+        c["ref_yaw"].append(obs["reference_yaw"][0])
+        c["setpoint"].append(out.references[:3])
+        c["thrusts"].append(out.thrusts)
+        c["sat"].append(out.saturated)
+        c["gains"].append(out.gains)
+        c["reward"].append(reward)
+
+    def __len__(self) -> int:
+        return len(self.cols["time"])
+
+    def episode(self, termination: str | None, wall_s: float) -> Episode:
+        c = self.cols
+        traj = Trajectory(
+            time=np.asarray(c["time"]),
+            position=np.asarray(c["position"]),
+            velocity=np.asarray(c["velocity"]),
+            euler=np.asarray(c["euler"]),
+            reference_position=np.asarray(c["ref"]),
+            reference_yaw=np.asarray(c["ref_yaw"]),
+            attitude_setpoint=np.asarray(c["setpoint"]),
+            thrusts=np.asarray(c["thrusts"]),
+            saturated=np.asarray(c["sat"], dtype=bool),
+            gains=np.asarray(c["gains"]),
+            reward=np.asarray(c["reward"], dtype=float),
+        )
+        return Episode(traj, termination or "time_limit", wall_s, self.start_position)
+
+
 def run_episode(
     env,
     controller,
     *,
     max_steps: int | None = None,
-    on_step: Callable[[dict, ControlOutput], None] | None = None,
+    after_step: Callable[[object], None] | None = None,
 ) -> Episode:
     """Reset `env` and `controller`, fly until the episode ends (or `max_steps`), record it.
 
-    on_step(observation, output) is called after each action is chosen.
+    after_step(timestep) is called after each environment step (learners update there).
     """
     controller.reset()
     ts = env.reset()
-    cols = {
-        k: []
-        for k in (
-            "time",
-            "position",
-            "velocity",
-            "euler",
-            "ref",
-            "ref_yaw",
-            "setpoint",
-            "thrusts",
-            "sat",
-            "gains",
-            "reward",
-        )
-    }
-    start = ts.observation["position"].copy()
+    recorder = EpisodeRecorder(ts.observation["position"])
     t0 = time.perf_counter()
-    steps = 0
     while True:
         obs = ts.observation
         out = controller.act(obs)
-        if on_step is not None:
-            on_step(obs, out)
-        cols["time"].append(env.physics.time())
-        cols["position"].append(obs["position"])
-        cols["velocity"].append(obs["velocity"])
-        cols["euler"].append(obs["euler"])
-        cols["ref"].append(obs["reference_position"])
-        cols["ref_yaw"].append(obs["reference_yaw"][0])
-        cols["setpoint"].append(out.references[:3])
-        cols["thrusts"].append(out.thrusts)
-        cols["sat"].append(out.saturated)
-        cols["gains"].append(out.gains)
+        now = env.physics.time()
         ts = env.step(out.thrusts)
-        cols["reward"].append(ts.reward)
-        steps += 1
-        if ts.last() or (max_steps is not None and steps >= max_steps):
+        recorder.add(now, obs, out, ts.reward)
+        if after_step is not None:
+            after_step(ts)
+        if ts.last() or (max_steps is not None and len(recorder) >= max_steps):
             break
-    wall = time.perf_counter() - t0
-    reason = env.task.termination or "time_limit"
-    traj = Trajectory(
-        time=np.asarray(cols["time"]),
-        position=np.asarray(cols["position"]),
-        velocity=np.asarray(cols["velocity"]),
-        euler=np.asarray(cols["euler"]),
-        reference_position=np.asarray(cols["ref"]),
-        reference_yaw=np.asarray(cols["ref_yaw"]),
-        attitude_setpoint=np.asarray(cols["setpoint"]),
-        thrusts=np.asarray(cols["thrusts"]),
-        saturated=np.asarray(cols["sat"], dtype=bool),
-        gains=np.asarray(cols["gains"]),
-        reward=np.asarray(cols["reward"], dtype=float),
-    )
-    return Episode(trajectory=traj, termination=reason, wall_s=wall, start_position=start)
+    return recorder.episode(env.task.termination, time.perf_counter() - t0)
 
 
 def _rms(x: np.ndarray) -> float:

@@ -29,14 +29,14 @@ from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
 BACKENDS = ("mujoco", "eq1", "rigid_body")
 
 # MuJoCo warnings that mean the state is no longer meaningful.
-_DIVERGENCE_WARNINGS = np.array(
-    [
+_DIVERGENCE_WARNINGS = tuple(
+    int(w)
+    for w in (
         mujoco.mjtWarning.mjWARN_BADQPOS,
         mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC,
         mujoco.mjtWarning.mjWARN_BADCTRL,
-    ],
-    dtype=int,
+    )
 )
 
 
@@ -75,9 +75,7 @@ class Kinematics:
             euler=euler,
             euler_rates=euler_rates_from_body_rates(euler, omega),
             tilt=math.acos(min(max(cos_tilt, -1.0), 1.0)) if math.isfinite(cos_tilt) else math.nan,
-            finite=math.isfinite(
-                float(state.position.sum() + state.velocity.sum() + q.sum() + omega.sum())
-            ),
+            finite=all(map(math.isfinite, [*state.position[0], *state.velocity[0], *q, *omega])),
         )
 
 
@@ -169,10 +167,11 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
 
     def step(self, nstep: int = 1) -> None:
         """Advance `nstep` physics steps; divergence is recorded, not raised."""
-        before = self._warnings[_DIVERGENCE_WARNINGS].sum()
+        w = self._warnings
+        before = [w[i] for i in _DIVERGENCE_WARNINGS]
         mujoco.mj_step(self._raw_model, self._raw_data, nstep)
         self._state_changed()
-        if self._warnings[_DIVERGENCE_WARNINGS].sum() != before:
+        if [w[i] for i in _DIVERGENCE_WARNINGS] != before:
             self.diverged = True
 
     def time(self) -> float:

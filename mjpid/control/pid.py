@@ -138,7 +138,18 @@ class CascadePID:
         """One control step. gains: per-axis (Kp, Ki, Kd), shape=(4, 3); default static."""
         references, measurements, errors = self.axis_errors(observation)
         k = self.static_gains if gains is None else gains
-        commands = (k * errors).sum(axis=1)
+        return self.apply_gains(observation, k, references, measurements, errors)
+
+    def apply_gains(
+        self,
+        observation: Mapping[str, np.ndarray],
+        gains: np.ndarray,
+        references: np.ndarray,
+        measurements: np.ndarray,
+        errors: np.ndarray,
+    ) -> ControlOutput:
+        """The inner loops' outputs for these gains, through the mixer (second half of `act`)."""
+        commands = (gains * errors).sum(axis=1)
         inputs = self.commands_to_inputs(commands, observation)
         mixed = self.mixer.mix(inputs[None])
         self._saturated = bool(mixed.saturated[0])
@@ -150,5 +161,5 @@ class CascadePID:
             measurements=measurements,
             errors=errors,
             commands=commands,
-            gains=k,
+            gains=gains,
         )

@@ -86,6 +86,7 @@ class TrackingTask(base.Task):
         self.max_tilt = math.radians(max_tilt_deg)
         self.reward_margin = reward_margin
         self.termination: str | None = None
+        self._ref_cache: tuple = (None, None)
 
     def initialize_episode(self, physics):
         position = self.start_position.copy()
@@ -96,6 +97,7 @@ class TrackingTask(base.Task):
             euler = self.random.uniform([-a, -a, -2 * a], [a, a, 2 * a])
         physics.set_vehicle_state(QuadState.from_euler(position, np.zeros(3), euler, np.zeros(3)))
         self.termination = None
+        self._ref_cache = (None, None)
         super().initialize_episode(physics)
 
     def before_step(self, action, physics):
@@ -116,12 +118,17 @@ class TrackingTask(base.Task):
             name="rotor_thrusts",
         )
 
+    def _reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """(position, velocity, yaw) of the reference at t, cached for the current step."""
+        if self._ref_cache[0] != t:
+            r = self.reference
+            self._ref_cache = (t, (r.position(t), r.velocity(t), r.yaw(t)))
+        return self._ref_cache[1]
+
     def get_observation(self, physics):
         """Named arrays: state (world frame, ZYX Euler), reference, tracking error."""
-        t = physics.time()
         k = physics.kinematics()
-        ref_pos = self.reference.position(t)
-        ref_yaw = self.reference.yaw(t)
+        ref_pos, ref_vel, ref_yaw = self._reference_at(physics.time())
         obs = collections.OrderedDict()
         obs["position"] = k.position
         obs["velocity"] = k.velocity
@@ -129,7 +136,7 @@ class TrackingTask(base.Task):
         obs["euler_rates"] = k.euler_rates
         obs["body_rates"] = k.body_rates
         obs["reference_position"] = ref_pos
-        obs["reference_velocity"] = self.reference.velocity(t)
+        obs["reference_velocity"] = ref_vel
         obs["reference_yaw"] = np.array([ref_yaw])
         obs["position_error"] = ref_pos - k.position
         obs["yaw_error"] = np.array([wrap_angle(ref_yaw - k.euler[2])])
@@ -137,7 +144,7 @@ class TrackingTask(base.Task):
 
     def get_reward(self, physics):
         k = physics.kinematics()
-        dx, dy, dz = self.reference.position(physics.time()) - k.position
+        dx, dy, dz = self._reference_at(physics.time())[0] - k.position
         distance = math.sqrt(dx * dx + dy * dy + dz * dz)
         close = rewards.tolerance(
             distance, bounds=(0.0, 0.05), margin=self.reward_margin, sigmoid="gaussian"

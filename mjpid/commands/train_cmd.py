@@ -1,0 +1,82 @@
+"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking
+--seed S --out DIR [--config FILE] [--resume]`."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", choices=("a3c", "a2c"), help="training algorithm (default: a3c)")
+    parser.add_argument(
+        "--workers", type=int, help="A3C worker processes / A2C lockstep environments (default: 2)"
+    )
+    parser.add_argument(
+        "--episodes", type=int, help="total episodes over all workers (default: 10)"
+    )
+    parser.add_argument("--task", help="task to train on (default: square)")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        dest="episode_seconds",
+        help="episode length, s (default: the task's)",
+    )
+    parser.add_argument("--backend", help="plant: mujoco, eq1 or rigid_body (default: mujoco)")
+    parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
+    parser.add_argument(
+        "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
+    )
+    parser.add_argument("--seed", type=int, help="base seed (default: 0)")
+    parser.add_argument(
+        "--rollout",
+        type=int,
+        dest="rollout_length",
+        help="control steps per update, L (default: 50)",
+    )
+    parser.add_argument(
+        "--checkpoint-every", type=int, help="episodes between checkpoints (default: 5)"
+    )
+    parser.add_argument(
+        "--config", metavar="FILE", help="JSON config (TrainConfig fields); flags override it"
+    )
+    parser.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue the run in DIR from its checkpoint"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.train import Interrupted, config_from_args, train
+
+    base = TrainConfig.load(args.config) if args.config else TrainConfig()
+    config = config_from_args(
+        base,
+        algo=args.algo,
+        workers=args.workers,
+        episodes=args.episodes,
+        task=args.task,
+        episode_seconds=args.episode_seconds,
+        backend=args.backend,
+        model=args.model,
+        seed=args.seed,
+        checkpoint_every=args.checkpoint_every,
+        objective=args.objective,
+        rollout_length=args.rollout_length,
+    )
+    command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        state = train(
+            config, args.out, resume=args.resume, progress=not args.quiet, command=command
+        )
+    except Interrupted as exc:
+        print(f"mjpid train: {exc}", file=sys.stderr)
+        return 130
+    print(
+        f"trained {state.episodes} episodes ({state.updates} updates, {state.sim_seconds:.0f} s simulated) "
+        f"-> {args.out}/checkpoint.pt; fly it with: mjpid eval --controller {args.out}"
+    )
+    return 0

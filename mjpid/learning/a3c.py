@@ -1,0 +1,195 @@
+"""A3C (the paper's Algorithm 1): W worker processes, global nets in shared memory.
+
+Each worker has its own environment and seed and a local copy of the nets. It syncs
+the local copy from the global nets, flies L control steps, computes the L-step losses
+on its local copy, copies the gradients into the global nets' .grad (explicitly, every
+update: since PyTorch 2.0 zero_grad() sets grads to None, which silently breaks the
+classic `shared._grad = local.grad` aliasing), and steps the shared Adam under a lock.
+
+Gradients are computed asynchronously; only the optimiser step is serialised, so the
+step count is exact and equal to the number of updates. Runs are not bit-for-bit
+reproducible: the interleaving of the workers' updates depends on the OS scheduler.
+
+A worker that raises sends its traceback and the run stops with it; a worker that dies
+(killed, crashed) is noticed within half a second and the run stops with an error.
+"""
+
+from __future__ import annotations
+
+import queue as queue_lib
+import signal
+import sys
+import traceback
+
+import torch
+import torch.multiprocessing as mp
+
+from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
+from mjpid.learning.nets import AgentNets
+from mjpid.learning.run import RunState, TrainingError, make_env
+from mjpid.learning.shared_adam import SharedAdam
+
+POLL_S = 0.5
+JOIN_TIMEOUT_S = 20.0
+
+
+def make_shared_optimizer(nets: AgentNets, config) -> SharedAdam:
+    """The global Adam (shared state) over the global nets."""
+    return make_optimizer(nets, config.agent, SharedAdam)
+
+
+def push_gradients(global_nets: AgentNets, local_nets: AgentNets) -> None:
+    """Copy the local gradients into the global parameters' .grad (a fresh tensor each time)."""
+    for g, l in zip(global_nets.parameters(), local_nets.parameters(), strict=True):
+        g.grad = torch.zeros_like(g) if l.grad is None else l.grad.detach().clone()
+
+
+@torch.no_grad()
+def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
+    for l, g in zip(local_nets.parameters(), global_nets.parameters(), strict=True):
+        l.copy_(g)
+
+
+def worker_main(
+    index,
+    config,
+    design,
+    global_nets,
+    optimizer_state,
+    claimed,
+    lock,
+    stop,
+    messages,
+    first_episode,
+):
+    """One A3C worker (runs in its own process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
+    try:
+        torch.set_num_threads(1)
+        torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
+        env = make_env(config, seed=config.seed + index + 1000 * first_episode)
+        local = AgentNets(config.agent.hidden)
+        pull_weights(local, global_nets)
+        optimizer = make_shared_optimizer(global_nets, config).adopt(optimizer_state)
+        agent = AdaptivePID(
+            env.physics.params,
+            local,
+            config.agent,
+            env.control_timestep(),
+            design=design,
+            seed=config.seed + index + 1000 * first_episode,
+        )
+
+        def update(flush: bool):
+            batch = agent.take_batch(flush=flush)
+            if batch is None:
+                return None
+            terms = agent.losses(batch)
+            RunState.check_loss(terms.total)
+            local.zero_grad(set_to_none=True)
+            terms.total.backward()
+            torch.nn.utils.clip_grad_norm_(local.parameters(), config.agent.grad_clip)
+            push_gradients(global_nets, local)
+            with lock:
+                optimizer.step()
+            for p in global_nets.parameters():
+                p.grad = None
+            pull_weights(local, global_nets)  # Algorithm 1: synchronise before the next rollout
+            return terms
+
+        while not stop.is_set():
+            with lock:
+                if claimed.value >= config.episodes:
+                    break
+                claimed.value += 1
+            episode, stats = learning_episode(env, agent, update, should_stop=stop.is_set)
+            messages.put(("episode", index, episode_summary(episode, env, stats)))
+        messages.put(("done", index, None))
+    except Stopped:
+        messages.put(("done", index, None))
+    except BaseException:  # report everything, then exit non-zero
+        messages.put(("error", index, traceback.format_exc()))
+        sys.exit(1)
+
+
+def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
+    """Run W workers until the run's episode budget is spent (see module docstring)."""
+    config = state.config
+    ctx = mp.get_context("spawn")
+    optimizer: SharedAdam = state.optimizer
+    state.nets.share_memory()
+    optimizer.share_memory()
+    claimed = ctx.Value("i", state.episodes)
+    lock = ctx.Lock()
+    stop = ctx.Event()
+    messages = ctx.Queue()
+    procs = [
+        ctx.Process(
+            target=worker_main,
+            args=(
+                i,
+                config,
+                state.design,
+                state.nets,
+                optimizer.shared_state(),
+                claimed,
+                lock,
+                stop,
+                messages,
+                state.episodes,
+            ),
+            name=f"mjpid-a3c-worker-{i}",
+            daemon=True,
+        )
+        for i in range(config.workers)
+    ]
+    for p in procs:
+        p.start()
+    running = set(range(config.workers))
+    try:
+        while running:
+            try:
+                kind, index, payload = messages.get(timeout=POLL_S)
+            except queue_lib.Empty:
+                kind = None
+            if kind == "episode":
+                state.episodes += 1
+                state.updates = int(optimizer.steps()[0])
+                log(index, payload)
+                if state.episodes - state.last_checkpoint >= config.checkpoint_every:
+                    with lock:
+                        checkpoint()
+            elif kind == "error":
+                raise TrainingError(f"A3C worker {index} failed:\n{payload.rstrip()}")
+            elif kind == "done":
+                running.discard(index)
+            if kind is None:
+                for i in sorted(running):
+                    code = procs[i].exitcode
+                    if code not in (None, 0):
+                        _raise_for_dead_worker(i, code, messages)
+            if should_stop():
+                raise KeyboardInterrupt
+    finally:
+        stop.set()
+        for p in procs:
+            p.join(timeout=JOIN_TIMEOUT_S)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=5)
+        state.updates = int(optimizer.steps()[0])
+
+
+def _raise_for_dead_worker(index: int, code: int, messages) -> None:
+    """A worker exited non-zero: report its traceback if it sent one, else that it died."""
+    try:
+        while True:
+            kind, sender, payload = messages.get(timeout=1.0)
+            if kind == "error":
+                raise TrainingError(f"A3C worker {sender} failed:\n{payload.rstrip()}")
+    except queue_lib.Empty:
+        pass
+    how = f"signal {-code}" if code < 0 else f"exit code {code}"
+    raise TrainingError(f"A3C worker {index} died ({how}) without reporting; the run stopped")

@@ -1,0 +1,311 @@
+"""The adaptive PID controller (paper Section III): the static cascade with its four inner
+loops' gains set each step by the self-tuning nets, plus the bookkeeping that turns
+control steps into training transitions.
+
+One `AdaptivePID` drives E environments at once (E = 1: a plain `Controller`; E = W for
+A2C's lockstep environments), with one batched forward pass of the tuner nets per
+step. Rollouts run without autograd; an update recomputes the gains with gradients on
+the stored inputs (`objectives.compute_losses`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from mjpid.control import CascadeDesign, CascadePID, ControlOutput
+from mjpid.learning.config import AgentConfig
+from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply
+from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
+from mjpid.params import QuadrotorParams
+
+#: Per-step record fields and their shapes per axis.
+_FIELDS = {
+    "tuner_input": (7,),
+    "errors": (3,),
+    "u": (),
+    "s": (),
+    "s_prev": (),
+    "rate": (),
+    "reference": (),
+}
+#: Fields of step t+1 that complete transition t.
+_NEXT = ("s", "rate", "errors", "reference", "u")
+
+
+class _Slot:
+    """One environment's delayed inputs for the tuner, and its pending step records.
+
+    hist (4, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
+    Records live in preallocated arrays (steps first), grown if a trainer lags.
+    """
+
+    def __init__(self, capacity: int):
+        self.hist: np.ndarray | None = None
+        self.n = 0
+        self.terminal = False
+        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in _FIELDS.items()}
+
+    def append(self, **values) -> None:
+        if self.n == len(self.buf["u"]):
+            self.buf = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self.buf.items()}
+        for k, v in values.items():
+            self.buf[k][self.n] = v
+        self.n += 1
+
+    def drop_front(self, count: int) -> None:
+        """Forget the first `count` records (keep the rest at the front)."""
+        keep = self.n - count
+        for v in self.buf.values():
+            v[:keep] = v[count : self.n]
+        self.n = keep
+
+
+class AdaptivePID:
+    """Self-tuning cascaded PID over E environments, with optional online learning."""
+
+    name = "adaptive_pid"
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        nets: AgentNets,
+        config: AgentConfig,
+        dt: float = 0.01,
+        *,
+        n_envs: int = 1,
+        design: CascadeDesign | None = None,
+        record: bool = True,
+        optimizer: torch.optim.Optimizer | None = None,
+        seed: int | None = None,
+        label: str = "adaptive_pid",
+    ):
+        """Args:
+        params: the vehicle.
+        nets: the four axes' networks (shared with a trainer, or loaded from a checkpoint).
+        config: objective, scales, gain range, rollout length.
+        dt: control period, s.
+        n_envs: environments driven at once.
+        design: static cascade design (K^s and limits); default the committed one.
+        record: keep transitions for learning (False for frozen evaluation).
+        optimizer: if given, `act` runs an update every rollout_length steps (online
+          learning, E = 1); trainers leave it None and update themselves.
+        seed: seed of the sysid sample noise.
+        """
+        self.params = params
+        self.nets = nets
+        self.config = config
+        self.dt = dt
+        self.label = label
+        self.cascades = [CascadePID(params, design, dt) for _ in range(n_envs)]
+        self.design = self.cascades[0].design
+        self.static_gains = torch.tensor(self.cascades[0].static_gains, dtype=DTYPE)
+        self.scales = Scales.from_config(config, dt)
+        self._static_np = self.cascades[0].static_gains
+        self._input_scale = np.stack(
+            [
+                np.array(config.command_scale),
+                np.array(config.command_scale),
+                np.array(config.state_scale),
+                np.array(config.state_scale),
+                np.array(config.state_scale),
+                np.array(config.integral_scale),
+                np.array(config.rate_scale),
+            ],
+            axis=1,
+        )  # (4, 7)
+        self.record = record or optimizer is not None
+        self.optimizer = optimizer
+        self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
+        self.updates = 0
+        self.last_losses: LossTerms | None = None
+        self._tuner_layers = nets.tuner.mlp.layers(detach=True)  # share storage with the nets
+        self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
+
+    # --------------------------------------------------------------------------------
+    def reset(self) -> None:
+        for cascade in self.cascades:
+            cascade.reset()
+        self.slots = [_Slot(self.config.rollout_length + 2) for _ in self.cascades]
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> ControlOutput:
+        """One control step for a single environment (the `Controller` interface)."""
+        out = self.act_batch([observation])[0]
+        if self.optimizer is not None and self.ready():
+            self.update_online()
+        return out
+
+    def act_batch(
+        self, observations: Sequence[Mapping[str, np.ndarray] | None], active=None
+    ) -> list:
+        """One control step for each environment; `active` masks environments that ended."""
+        idx = [i for i in range(len(observations)) if active is None or active[i]]
+        prepared = [self._prepare(i, observations[i]) for i in idx]
+        x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
+        adjust = self._tuner(x)  # (4, E, 3)
+        outputs: list[ControlOutput | None] = [None] * len(observations)
+        for j, i in enumerate(idx):
+            x_i, refs, meas, errors, rate = prepared[j]
+            gains = self._static_np * (1.0 + self.config.gain_range * adjust[:, j, :])
+            out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
+            outputs[i] = out
+            slot = self.slots[i]
+            if self.record:
+                s_prev = slot.hist[:, 2]
+                slot.append(
+                    tuner_input=x_i,
+                    errors=errors,
+                    u=out.commands,
+                    s=meas,
+                    s_prev=s_prev,
+                    rate=rate,
+                    reference=refs,
+                )
+            _shift_history(slot.hist, out.commands, meas, errors)
+        return outputs
+
+    def _tuner(self, x: np.ndarray) -> np.ndarray:
+        """f_st on normalised inputs (4, E, 7) -> tanh outputs (4, E, 3), no autograd."""
+        with torch.no_grad():
+            return torch.tanh(mlp_apply(self._tuner_layers, torch.from_numpy(x))).numpy()
+
+    def _prepare(self, i: int, obs):
+        """Errors from the cascade's outer loop and the tuner's (delayed) input for env i."""
+        slot = self.slots[i]
+        refs, meas, errors = self.cascades[i].axis_errors(obs)
+        if slot.hist is None:  # first step: no past commands or errors, past states = now
+            slot.hist = np.zeros((4, 7))
+            slot.hist[:, 2] = slot.hist[:, 3] = meas
+        rates = obs["euler_rates"]
+        rate = np.array([rates[0], rates[1], rates[2], obs["velocity"][2]])
+        return slot.hist / self._input_scale, refs, meas, errors, rate
+
+    def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:
+        """Record the episode's last observation (not acted on) so its transition counts.
+
+        terminal: the episode ended by a failure (no bootstrap from the last state).
+        """
+        slot = self.slots[i]
+        if not self.record or slot.n == 0:
+            return
+        x, refs, meas, errors, rate = self._prepare(i, observation)
+        gains = self._static_np * (
+            1.0 + self.config.gain_range * self._tuner(x[:, None, :])[:, 0, :]
+        )
+        u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
+        slot.append(
+            tuner_input=x,
+            errors=errors,
+            u=u,
+            s=meas,
+            s_prev=slot.hist[:, 2],
+            rate=rate,
+            reference=refs,
+        )
+        slot.terminal = terminal
+
+    # learning --------------------------------------------------------------------------
+    def ready(self) -> bool:
+        """Whether some environment holds a full rollout (rollout_length transitions)."""
+        need = self.config.rollout_length + 1
+        return any(slot.n >= need for slot in self.slots)
+
+    def pending(self) -> bool:
+        """Whether any transition is waiting (e.g. the tail of an episode)."""
+        return any(slot.n >= 2 for slot in self.slots)
+
+    def take_batch(self, flush: bool = False) -> Batch | None:
+        """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
+        length = self.config.rollout_length
+        now = {k: [] for k in _FIELDS}
+        nxt = {k: [] for k in _NEXT}
+        boot = []
+        for slot in self.slots:
+            available = slot.n - 1
+            take = available if flush else (length if available >= length else 0)
+            if take > 0:
+                # Copies: the buffer is reused (drop_front) before the batch is assembled.
+                for k in _FIELDS:
+                    now[k].append(slot.buf[k][:take].copy())
+                for k in _NEXT:
+                    nxt[k].append(slot.buf[k][1 : take + 1].copy())
+                b = np.ones(take)
+                # The window ends at the terminal observation: no bootstrap from it.
+                if slot.terminal and take + 1 == slot.n:
+                    b[-1] = 0.0
+                boot.append(b)
+            if flush:
+                slot.n = 0
+            elif take > 0:
+                slot.drop_front(take)
+        if not boot:
+            return None
+
+        def axes_first(parts):  # [(T, 4, ...)] -> tensor (4, B, ...)
+            return torch.from_numpy(np.ascontiguousarray(np.swapaxes(np.concatenate(parts), 0, 1)))
+
+        n = sum(len(b) for b in boot)
+        return Batch(
+            tuner_input=axes_first(now["tuner_input"]),
+            errors=axes_first(now["errors"]),
+            u=axes_first(now["u"]),
+            s=axes_first(now["s"]),
+            s_prev=axes_first(now["s_prev"]),
+            s_next=axes_first(nxt["s"]),
+            rate_next=axes_first(nxt["rate"]),
+            errors_next=axes_first(nxt["errors"]),
+            reference_next=axes_first(nxt["reference"]),
+            u_next=axes_first(nxt["u"]),
+            bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
+            noise=torch.randn((4, n), generator=self.generator, dtype=DTYPE),
+        )
+
+    def losses(self, batch: Batch) -> LossTerms:
+        """The update's losses on this agent's nets."""
+        return compute_losses(self.nets, batch, self.config, self.scales, self.static_gains)
+
+    def update_online(self, flush: bool = False) -> LossTerms | None:
+        """One optimiser step on the pending transitions (online learning)."""
+        batch = self.take_batch(flush=flush)
+        if batch is None:
+            return None
+        terms = self.losses(batch)
+        apply_update(self.nets, self.optimizer, terms.total, self.config.grad_clip)
+        self.updates += 1
+        self.last_losses = terms
+        return terms
+
+
+def _shift_history(hist: np.ndarray, u: np.ndarray, s: np.ndarray, errors: np.ndarray) -> None:
+    """Advance the tuner's delayed inputs by one step, in place."""
+    hist[:, 1] = hist[:, 0]
+    hist[:, 0] = u
+    hist[:, 3] = hist[:, 2]
+    hist[:, 2] = s
+    hist[:, 4:] = errors
+
+
+def apply_update(nets: AgentNets, optimizer, loss: torch.Tensor, grad_clip: float) -> None:
+    """backward, clip the global gradient norm, step."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(nets.parameters(), grad_clip)
+    optimizer.step()
+
+
+def make_optimizer(nets: AgentNets, config: AgentConfig, optimizer_cls=torch.optim.Adam, **kwargs):
+    """Adam with the tuner's and the identification nets' learning rates.
+
+    The fused implementation: one kernel for all parameters instead of one per tensor
+    (measured 150 vs 380 us per step for these nets).
+    """
+    kwargs.setdefault("fused", True)
+    return optimizer_cls(
+        [
+            {"params": nets.tuner_parameters(), "lr": config.lr_tuner},
+            {"params": nets.sysid_parameters(), "lr": config.lr_sysid},
+        ],
+        **kwargs,
+    )

@@ -1,0 +1,159 @@
+"""Configuration of the adaptive PID agents and of a training run (CleanRL style:
+one dataclass, one docstring per field, defaults that are documented choices).
+
+Units: the per-axis tuples follow `mjpid.control.AXES` = (roll, pitch, yaw, z); angles
+rad, positions m, rates per second, PID commands are accelerations (rad/s^2 for the
+attitude axes, m/s^2 for z).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from mjpid.errors import ConfigError
+
+OBJECTIVES = ("paper", "tracking")
+ALGOS = ("a3c", "a2c")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    """The four per-axis agents: self-tuning PID net, system-identification actor, critic."""
+
+    objective: str = "tracking"
+    """"paper": the literal Eqs. 13-16 (R and L_a are identification losses plus effort;
+    the tuner follows their gradient through u, Eq. 23). "tracking": the sysid nets learn
+    the same way to predict the next state, the reward measures tracking, and the tuner
+    descends the predicted next-step tracking error through the (frozen) sysid model."""
+    hidden: tuple[int, ...] = (16, 16)
+    """Sizes of the sigmoid hidden layers of every net."""
+    gain_range: float = 0.5
+    """Dynamic gains K^d = gain_range * K^s * tanh(.): at most +-50% of each static gain."""
+    rollout_length: int = 50
+    """L: control steps per rollout between updates (Algorithm 1's trajectory length;
+    the paper gives none). 0.5 s at 100 Hz; 20 costs 25% more time per step."""
+    gamma: float = 0.99
+    """Discount of the TD error delta = R + gamma v(t+1) - v(t)."""
+    kappa: tuple[float, float, float] = (1.0, 0.1, 0.01)
+    """kappa1..3 of the reward: state error, rate error, control effort (Eq. 13)."""
+    lambdas: tuple[float, float, float] = (1.0, 0.01, 0.5)
+    """lambda1..3: actor prediction loss, entropy term, critic loss (Eqs. 14-15)."""
+    zeta: float = 0.1
+    """zeta of L_a: keeps the prediction loss alive when |delta| is small (Eq. 14)."""
+    lr_tuner: float = 1e-3
+    """Adam learning rate of the self-tuning nets."""
+    lr_sysid: float = 1e-3
+    """Adam learning rate of the system-identification actor and critic."""
+    value_weight: float = 0.0
+    """tracking objective only: weight of -v(u) (the frozen critic) in the tuner's loss."""
+    sigma_bounds: tuple[float, float] = (0.05, 5.0)
+    """sigma of the sysid Gaussian, in units of the prediction scale dt^2 * command_scale."""
+    grad_clip: float = 10.0
+    """Global gradient-norm clip per update."""
+    state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
+    """Normalisation of the states s and proportional errors e_p (rad, rad, rad, m)."""
+    rate_scale: tuple[float, float, float, float] = (2.0, 2.0, 1.0, 1.0)
+    """Normalisation of rates and derivative errors e_d (rad/s, ..., m/s)."""
+    integral_scale: tuple[float, float, float, float] = (0.2, 0.2, 0.5, 0.5)
+    """Normalisation of the integral errors e_i (rad s, ..., m s): the clamp limits."""
+    command_scale: tuple[float, float, float, float] = (30.0, 30.0, 10.0, 5.0)
+    """Normalisation of the PID outputs u (rad/s^2, ..., m/s^2)."""
+
+    def __post_init__(self):
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(
+                f"objective must be one of {', '.join(OBJECTIVES)}, got '{self.objective}'"
+            )
+        if self.rollout_length < 1:
+            raise ConfigError(f"rollout_length must be >= 1, got {self.rollout_length}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ConfigError(f"gamma must be in [0, 1), got {self.gamma}")
+        if not 0.0 <= self.gain_range < 1.0:
+            raise ConfigError(
+                f"gain_range must be in [0, 1) (gains stay positive), got {self.gain_range}"
+            )
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ConfigError(f"hidden sizes must be positive, got {self.hidden}")
+        lo, hi = self.sigma_bounds
+        if not 0.0 < lo < hi:
+            raise ConfigError(f"sigma_bounds must satisfy 0 < min < max, got {self.sigma_bounds}")
+        for name in ("state_scale", "rate_scale", "integral_scale", "command_scale"):
+            values = getattr(self, name)
+            if len(values) != 4 or any(v <= 0 for v in values):
+                raise ConfigError(f"{name} needs four positive numbers, got {values}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run: algorithm, workload, seeds, where the plant comes from."""
+
+    algo: str = "a3c"
+    """"a3c": W asynchronous worker processes sharing global nets (Algorithm 1).
+    "a2c": W environments stepped in lockstep in one process, one update per rollout."""
+    workers: int = 2
+    """W: worker processes (A3C) or lockstep environments (A2C); A2C with 1 is the paper's."""
+    episodes: int = 10
+    """Total episodes to collect, over all workers (the experience budget)."""
+    task: str = "square"
+    """Task to train on (see `mjpid.tasks`)."""
+    episode_seconds: float | None = None
+    """Episode length, s; None: the task's own (100 s for the square)."""
+    backend: str = "mujoco"
+    """Plant to train on: mujoco, eq1 or rigid_body."""
+    model: str = ""
+    """MJCF file of the plant; empty: the bundled scene."""
+    seed: int = 0
+    """Base seed: worker i uses seed + i for its environment and noise."""
+    random_init: bool = True
+    """Perturb each episode's initial state (so workers see different starts)."""
+    checkpoint_every: int = 5
+    """Episodes between checkpoints (and one at the end)."""
+    agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
+    """The agents' networks and objective."""
+
+    def __post_init__(self):
+        if self.algo not in ALGOS:
+            raise ConfigError(f"algo must be one of {', '.join(ALGOS)}, got '{self.algo}'")
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        if self.episodes < 1:
+            raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+        if self.episode_seconds is not None and not self.episode_seconds > 0:
+            raise ConfigError(f"episode_seconds must be positive, got {self.episode_seconds}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        data = dict(data)
+        agent = dict(data.pop("agent", {}) or {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        known_agent = {f.name for f in dataclasses.fields(AgentConfig)}
+        unknown = sorted(set(data) - known) + [
+            f"agent.{k}" for k in sorted(set(agent) - known_agent)
+        ]
+        if unknown:
+            raise ConfigError(f"unknown config field(s): {', '.join(unknown)}")
+        for key, value in agent.items():
+            if isinstance(value, list):
+                agent[key] = tuple(value)
+        try:
+            return cls(agent=AgentConfig(**agent), **data)
+        except TypeError as exc:
+            raise ConfigError(f"bad config: {exc}") from None
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        path = Path(path)
+        try:
+            return cls.from_dict(json.loads(path.read_text()))
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {path}") from None
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"config file {path} is not valid JSON: {exc}") from None

@@ -1,0 +1,257 @@
+"""Rewards and losses of the adaptive PID (paper Eqs. 12-25), as plain tensor functions.
+
+Every tensor is laid out (A, B): A = 4 axes (roll, pitch, yaw, z), B = transitions.
+A transition t holds what the controller saw and did at control step t and what it
+measured at t+1. Indexing is causal: the identification nets see (u(t), s(t), s(t-1))
+and predict s(t+1).
+
+Normalisation (scales in `AgentConfig`): states by state_scale, rates by rate_scale, PID
+outputs by command_scale; a one-step prediction error is measured in units of
+D = dt^2 * command_scale, the change in s a full-scale command makes in one step.
+
+The identification mean is parameterised as a correction to a constant-rate guess,
+mu = 2 s(t) - s(t-1) + D * head, so the net learns the second difference (the part the
+command drives) rather than re-deriving s(t) from its inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+
+from mjpid.learning.config import AgentConfig
+from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply
+
+ENTROPY_CONST = math.sqrt(2.0 * math.pi * math.e)  # sqrt(2 pi e sigma^2) = this * sigma
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scales:
+    """Per-axis normalisation, each shape=(A, 1) so it broadcasts over transitions."""
+
+    state: torch.Tensor
+    rate: torch.Tensor
+    integral: torch.Tensor
+    command: torch.Tensor
+    prediction: torch.Tensor
+    """D = dt^2 * command: the prediction-error unit."""
+    dt: float
+    """Control period, s."""
+
+    @classmethod
+    def from_config(cls, config: AgentConfig, dt: float) -> Scales:
+        def col(values):
+            return torch.tensor(values, dtype=DTYPE).reshape(4, 1)
+
+        command = col(config.command_scale)
+        return cls(
+            state=col(config.state_scale),
+            rate=col(config.rate_scale),
+            integral=col(config.integral_scale),
+            command=command,
+            prediction=dt * dt * command,
+            dt=dt,
+        )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Batch:
+    """L transitions of the four axes (A, B) as tensors; see the module docstring."""
+
+    tuner_input: torch.Tensor
+    """Normalised self-tuning net input at t, shape=(A, B, 7)."""
+    errors: torch.Tensor
+    """PID errors (e_p, e_i, e_d) at t, raw units, shape=(A, B, 3)."""
+    u: torch.Tensor
+    """Applied PID output u(t), raw units, shape=(A, B)."""
+    s: torch.Tensor
+    """Measured s(t), shape=(A, B)."""
+    s_prev: torch.Tensor
+    """Measured s(t-1), shape=(A, B)."""
+    s_next: torch.Tensor
+    """Measured s(t+1), shape=(A, B)."""
+    rate_next: torch.Tensor
+    """Measured rate of s at t+1 (Euler rates, vertical speed), shape=(A, B)."""
+    errors_next: torch.Tensor
+    """PID errors at t+1, shape=(A, B, 3) (the tracking reward's e_p and e_d)."""
+    reference_next: torch.Tensor
+    """Axis setpoint r(t+1), shape=(A, B)."""
+    u_next: torch.Tensor
+    """Applied PID output u(t+1) (the critic's input at t+1), shape=(A, B)."""
+    bootstrap: torch.Tensor
+    """1 where v(t+1) is bootstrapped, 0 after a terminal transition, shape=(1, B)."""
+    noise: torch.Tensor
+    """Standard-normal draws for the sample s_m = mu + sigma * noise, shape=(A, B)."""
+
+
+def dynamic_gains(
+    nets: AgentNets, tuner_input: torch.Tensor, static: torch.Tensor, gain_range: float
+):
+    """Total gains K = K^s + K^d, K^d = gain_range * K^s * tanh(f_st), shape=(A, B, 3).
+
+    static: K^s, shape=(A, 3).
+    """
+    k_static = static[:, None, :]
+    return k_static * (1.0 + gain_range * nets.tuner(tuner_input))
+
+
+def pid_output(gains: torch.Tensor, errors: torch.Tensor) -> torch.Tensor:
+    """u = Kp e_p + Ki e_i + Kd e_d, shape=(A, B). The errors are data: Eq. 25's
+    du/dtheta = e_p dKp/dtheta + e_i dKi/dtheta + e_d dKd/dtheta."""
+    return (gains * errors.detach()).sum(-1)
+
+
+def sysid_features(u: torch.Tensor, s: torch.Tensor, s_prev: torch.Tensor, scales: Scales):
+    """Normalised (u(t), s(t), (s(t) - s(t-1)) / dt), shape=(A, B, 3)."""
+    rate = (s - s_prev) / (scales.dt * scales.rate)
+    return torch.stack([u / scales.command, s / scales.state, rate], dim=-1)
+
+
+def sysid_gaussian(head_mu, head_sigma, s, s_prev, scales: Scales, sigma_bounds):
+    """Mean and standard deviation of the predicted s(t+1), raw units, shape=(A, B)."""
+    lo, hi = sigma_bounds
+    mu = 2.0 * s - s_prev + scales.prediction * head_mu
+    sigma = scales.prediction * (lo + (hi - lo) * torch.sigmoid(head_sigma))
+    return mu, sigma
+
+
+def paper_reward(s_model, s, s_next, rate_next, u, scales: Scales, kappa) -> torch.Tensor:
+    """Eq. 13 read literally: R = -k1 (s_m - s)^2 - k2 (s_m' - s')^2 - k3 u^2, normalised.
+
+    s_m is the identification sample for t+1, s the measured s(t+1); s_m' = (s_m - s(t))/dt
+    against the measured rate at t+1. Prediction errors in units of D, rates of D / dt.
+    """
+    k1, k2, k3 = kappa
+    pred = (s_model - s_next) / scales.prediction
+    rate = (s_model - s - scales.dt * rate_next) / scales.prediction
+    return -k1 * pred**2 - k2 * rate**2 - k3 * (u / scales.command) ** 2
+
+
+def tracking_reward(errors_next, u, scales: Scales, kappa) -> torch.Tensor:
+    """Our reading: R = -k1 (r - s)^2 - k2 (r' - s')^2 - k3 u^2 at t+1, normalised.
+
+    (r - s) and (r' - s') are the PID's own e_p and e_d at t+1 (derivative on
+    measurement: r' is the reference's analytic rate, zero for the attitude setpoints).
+    """
+    k1, k2, k3 = kappa
+    e_p = errors_next[..., 0] / scales.state
+    e_d = errors_next[..., 2] / scales.rate
+    return -k1 * e_p**2 - k2 * e_d**2 - k3 * (u / scales.command) ** 2
+
+
+def td_error(reward, v, v_next, bootstrap, gamma: float) -> torch.Tensor:
+    """delta = R + gamma v(t+1) - v(t) (Eq. 12); v(t+1) is a target (no gradient)."""
+    return reward + gamma * bootstrap * v_next.detach() - v
+
+
+def actor_loss(s_model, s_next, sigma, delta, scales: Scales, lambdas, zeta: float) -> torch.Tensor:
+    """Eq. 14: L_a = l1 (s_m - s)^2 (zeta + |delta|) + l2 sqrt(2 pi e sigma^2).
+
+    The printed sqrt(2 pi e^{sigma^2}) is read as the Gaussian's entropy power
+    sqrt(2 pi e sigma^2) (its differential entropy is log of it). |delta| weighs the
+    prediction error as data (no gradient through it). Normalised by D.
+    """
+    l1, l2, _ = lambdas
+    pred = (s_model - s_next) / scales.prediction
+    return (
+        l1 * pred**2 * (zeta + delta.detach().abs())
+        + l2 * ENTROPY_CONST * sigma / scales.prediction
+    )
+
+
+def critic_loss(delta, lambdas) -> torch.Tensor:
+    """Eq. 15: L_c = l3 delta^2."""
+    return lambdas[2] * delta**2
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LossTerms:
+    """Per-axis means (shape=(A,)) and the scalar to differentiate."""
+
+    total: torch.Tensor
+    """Sum over axes of the per-axis mean losses: what backward() runs on."""
+    sysid_total: torch.Tensor
+    """The identification part of `total` (L_a + L_c), with its graph."""
+    tuner_total: torch.Tensor
+    """The tuner's own part of `total` (tracking objective; 0 for paper), with its graph."""
+    reward: torch.Tensor
+    actor: torch.Tensor
+    critic: torch.Tensor
+    tuner: torch.Tensor
+    """The tuner's own term (tracking objective); zeros for the paper objective."""
+    gains: torch.Tensor
+    """Mean total gains (Kp, Ki, Kd) per axis, shape=(A, 3)."""
+
+
+def compute_losses(
+    nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, static_gains: torch.Tensor
+) -> LossTerms:
+    """All losses of one update for the chosen objective (see `AgentConfig.objective`)."""
+    gains = dynamic_gains(nets, batch.tuner_input, static_gains, config.gain_range)
+    u_graph = pid_output(gains, batch.errors)
+    # The value is the applied u(t) (weights may have moved since it was applied); the
+    # gradient is the recomputed one.
+    u = batch.u + (u_graph - u_graph.detach())
+    paper = config.objective == "paper"
+    # paper: the tuner's gradient flows through u into mu, sigma and v (Eq. 23).
+    # tracking: the sysid nets learn from the applied u as data.
+    u_sysid = u if paper else batch.u
+
+    features = sysid_features(u_sysid, batch.s, batch.s_prev, scales)
+    head_mu, head_sigma = nets.actor(features)
+    mu, sigma = sysid_gaussian(
+        head_mu, head_sigma, batch.s, batch.s_prev, scales, config.sigma_bounds
+    )
+    s_model = mu + sigma * batch.noise
+    v = nets.critic(features)
+    with torch.no_grad():
+        v_next = nets.critic(sysid_features(batch.u_next, batch.s_next, batch.s, scales))
+    if paper:
+        reward = paper_reward(
+            s_model, batch.s, batch.s_next, batch.rate_next, batch.u, scales, config.kappa
+        )
+    else:
+        reward = tracking_reward(batch.errors_next, batch.u, scales, config.kappa)
+    reward = reward.detach()
+    delta = td_error(reward, v, v_next, batch.bootstrap, config.gamma)
+    l_actor = actor_loss(s_model, batch.s_next, sigma, delta, scales, config.lambdas, config.zeta)
+    l_critic = critic_loss(delta, config.lambdas)
+
+    if paper:
+        l_tuner = torch.zeros_like(l_actor)
+    else:
+        l_tuner = tuner_tracking_loss(nets, u, batch, scales, config)
+    sysid_total = (l_actor + l_critic).mean(dim=1).sum()
+    tuner_total = l_tuner.mean(dim=1).sum()
+    return LossTerms(
+        total=sysid_total + tuner_total,
+        sysid_total=sysid_total,
+        tuner_total=tuner_total,
+        reward=reward.mean(dim=1),
+        actor=l_actor.detach().mean(dim=1),
+        critic=l_critic.detach().mean(dim=1),
+        tuner=l_tuner.detach().mean(dim=1),
+        gains=gains.detach().mean(dim=1),
+    )
+
+
+def tuner_tracking_loss(nets: AgentNets, u, batch: Batch, scales: Scales, config: AgentConfig):
+    """((r(t+1) - mu(u(t), s(t), s(t-1))) / state_scale)^2 - value_weight * v(u(t), ...).
+
+    The identification actor and critic are evaluated with their weights held fixed
+    (detached copies): the classic NN-identifier + NN-PID scheme, in which the identifier
+    supplies the plant Jacobian d s(t+1) / d u(t) and the tuner descends the predicted
+    tracking error.
+    """
+    features = sysid_features(u, batch.s, batch.s_prev, scales)
+    head = mlp_apply(nets.actor.mlp.layers(detach=True), features)
+    mu, _ = sysid_gaussian(
+        head[..., 0], head[..., 1], batch.s, batch.s_prev, scales, config.sigma_bounds
+    )
+    loss = ((batch.reference_next - mu) / scales.state) ** 2
+    if config.value_weight:
+        v = mlp_apply(nets.critic.mlp.layers(detach=True), features)[..., 0]
+        loss = loss - config.value_weight * v
+    return loss
