@@ -1,5 +1,5 @@
 # mjpid: two commands on a fresh machine.
-#   make demo   set up .venv, then run the main job
+#   make demo   set up .venv, then run the main job (train/demo.py, ~8 min)
 #   make test   set up .venv, then run the tests
 # The CPU build of torch is installed first so that no CUDA build is pulled in.
 
@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	touch $@
 
 demo: setup
-	$(VENV)/bin/mjpid validate --json out/validate.json --plot out/validate.png
+	$(PY) train/demo.py --out out/demo
 
 test: setup
 	$(PY) -m pytest -q

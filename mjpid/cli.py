@@ -20,6 +20,8 @@ COMMANDS = {
     "eval": ("mjpid.commands.eval_cmd", "fly one controller on one task and backend, report metrics"),
     "train": ("mjpid.commands.train_cmd", "train the adaptive PID with A3C or A2C into a run folder"),
     "render": ("mjpid.commands.render_cmd", "off-screen video of a rollout (EGL, OSMesa fallback)"),
+    "report": ("mjpid.commands.report_cmd", "the paper's figures and a metrics table from run folders"),
+    "bench": ("mjpid.commands.bench_cmd", "throughput: physics, environment, controllers, training"),
 }
 # fmt: on
 

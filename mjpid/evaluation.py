@@ -17,7 +17,7 @@ from mjpid.tasks import load
 
 def evaluate(
     task: str = "square",
-    controller: str = "pid",
+    controller="pid",
     backend: str = "mujoco",
     *,
     seed: int | None = 0,
@@ -26,22 +26,31 @@ def evaluate(
     random_init: bool = False,
     online: bool = False,
 ) -> tuple[dict, Episode]:
-    """Fly one episode; return (metrics dict with the eval JSON keys, the episode)."""
+    """Fly one episode; return (metrics dict with the eval JSON keys, the episode).
+
+    controller: a spec for `make_controller` ("pid" or a checkpoint path), or a callable
+    (params, dt) -> controller for controllers built in code.
+    """
     if seconds is not None and not seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {seconds:g}")
     kwargs = {"random_init": random_init}
     if seconds is not None:
         kwargs["time_limit"] = seconds
     env = load(task, backend=backend, seed=seed, model_path=model_path, **kwargs)
-    ctrl = make_controller(
-        controller, env.physics.params, env.control_timestep(), online=online, seed=seed
-    )
+    params, dt = env.physics.params, env.control_timestep()
+    if callable(controller):
+        ctrl, spec = controller(params, dt), "python"
+    else:
+        ctrl, spec = (
+            make_controller(controller, params, dt, online=online, seed=seed),
+            str(controller),
+        )
     episode = run_episode(env, ctrl)
-    metrics = episode_metrics(episode, env.task.reference, env.physics.params.hover_thrust)
+    metrics = episode_metrics(episode, env.task.reference, params.hover_thrust)
     result = {
         "task": task,
         "controller": getattr(ctrl, "label", ctrl.name),
-        "controller_spec": controller,
+        "controller_spec": spec,
         "backend": backend,
         "model": str(model_path),
         "seed": seed,
@@ -50,6 +59,16 @@ def evaluate(
         **metrics,
     }
     return result, episode
+
+
+def save_evaluation(folder: str | Path, name: str, result: dict, episode: Episode) -> Path:
+    """Write FOLDER/eval/NAME.json (metrics) and NAME.npz (trajectory); returns the JSON path."""
+    from mjpid.io import write_json
+
+    base = Path(folder) / "eval"
+    write_json(base / f"{name}.json", result)
+    save_trajectory(base / f"{name}.npz", episode)
+    return base / f"{name}.json"
 
 
 def render_metrics(result: dict) -> str:

@@ -100,3 +100,203 @@ def plot_tracking(trajectories: dict, path: str | Path, title: str = "") -> None
         fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Report figures (the paper's Section V). `flown`: [(label, trajectory dict from .npz)];
+# `series`: label -> [metrics lines of one run] per seed.
+
+AXIS_NAMES = ("roll", "pitch", "yaw", "z")
+AXIS_SYMBOLS = {"roll": "φ", "pitch": "θ", "yaw": "ψ", "z": "z"}
+
+
+def plot_xyz_comparison(flown: list, path: str | Path, title: str = "") -> None:
+    """Desired vs flown Z, X, Y over time, one colour per controller (m)."""
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    ref = flown[0][1]
+    for ax, (i, name) in zip(axes, ((2, "Z"), (0, "X"), (1, "Y")), strict=True):
+        ax.plot(ref["time"], ref["reference_position"][:, i], "k--", lw=1.3, label="desired")
+        for (label, traj), color in zip(flown, COLORS, strict=False):
+            ax.plot(traj["time"], traj["position"][:, i], color=color, lw=1.1, label=label)
+        ax.set(ylabel=f"{name.lower()}, m", title=f"Tracking the desired {name} path")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time, s")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_attitude_comparison(
+    flown: list, path: str | Path, title: str = "", zoom_s: float = 5.0
+) -> None:
+    """Roll, pitch, yaw (deg) per controller with each one's setpoint: the whole episode
+    (left) and `zoom_s` seconds around the first manoeuvre of that axis (right)."""
+    fig, axes = plt.subplots(3, 2, figsize=(14, 9), gridspec_kw={"width_ratios": [2, 1]})
+    ref = flown[0][1]
+    t_ref = ref["time"]
+    jumps = np.nonzero(
+        np.any(np.abs(np.diff(ref["reference_position"][:, :2], axis=0)) > 1e-9, axis=1)
+    )[0]
+    t_first_jump = float(t_ref[jumps[0] + 1]) if len(jumps) else float(t_ref[0])
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        moved = (
+            np.nonzero(np.abs(ref["attitude_setpoint"][:, i]) > np.radians(0.5))[0] if i < 2 else []
+        )
+        t_zoom = float(t_ref[moved[0]]) if len(moved) else t_first_jump
+        for col in (0, 1):
+            ax = axes[i, col]
+            for (label, traj), color in zip(flown, COLORS, strict=False):
+                t = traj["time"]
+                keep = slice(None) if col == 0 else (t >= t_zoom - 0.5) & (t <= t_zoom + zoom_s)
+                ax.plot(
+                    t[keep], np.degrees(traj["euler"][keep, i]), color=color, lw=1.0, label=label
+                )
+                setpoint = traj["reference_yaw"] if i == 2 else traj["attitude_setpoint"][:, i]
+                ax.plot(t[keep], np.degrees(setpoint[keep]), color=color, lw=0.7, ls=":")
+            ax.grid(True, alpha=0.3)
+            ax.set_xlabel("time, s")
+        axes[i, 0].set(
+            ylabel=f"{name} {AXIS_SYMBOLS[name]}, deg",
+            title=f"{name.capitalize()} angle (dotted: its setpoint)",
+        )
+        axes[i, 1].set(title=f"{name.capitalize()}: zoom at {t_zoom:.1f} s")
+    axes[0, 0].legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _band(ax, runs: list, key: str, color, label: str, x_key: str | None = None) -> None:
+    """Mean +- std over runs of metric `key` per episode (runs truncated to the shortest)."""
+    n = min(len(r) for r in runs)
+    if n == 0:
+        return
+    y = np.array([[m.get(key, np.nan) for m in r[:n]] for r in runs], dtype=float)
+    x = (
+        np.arange(1, n + 1)
+        if x_key is None
+        else np.mean([[m[x_key] for m in r[:n]] for r in runs], axis=0)
+    )
+    mean = np.nanmean(y, axis=0)
+    ax.plot(x, mean, color=color, lw=1.4, label=f"{label} (n={len(runs)})")
+    if len(runs) > 1:
+        std = np.nanstd(y, axis=0)
+        ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, lw=0)
+
+
+def plot_rewards_per_agent(series: dict, path: str | Path, title: str = "") -> None:
+    """Mean received reward per episode of the four agents (roll, pitch, yaw, z)."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+    for ax, axis in zip(axes.flat, AXIS_NAMES, strict=True):
+        for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
+            _band(ax, runs, f"reward/{axis}", color, label)
+        ax.set(
+            title=f"Agent {AXIS_SYMBOLS[axis]} ({axis}): received reward",
+            ylabel="mean reward per step",
+        )
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("episode")
+    if title:
+        fig.suptitle(title + "  (mean ± std over seeds)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_losses_per_agent(series: dict, path: str | Path, title: str = "") -> None:
+    """Actor (L_a), critic (L_c) and tuner losses per agent over episodes (log scale)."""
+    names = [("actor", "actor loss L_a"), ("critic", "critic loss L_c"), ("tuner", "tuner loss")]
+    has_tuner = any(
+        any(m.get(f"losses/tuner/{a}", 0.0) > 0 for r in runs for m in r for a in AXIS_NAMES)
+        for runs in series.values()
+    )
+    names = names if has_tuner else names[:2]
+    fig, axes = plt.subplots(
+        len(AXIS_NAMES), len(names), figsize=(5 * len(names), 10), sharex=True, squeeze=False
+    )
+    for row, axis in enumerate(AXIS_NAMES):
+        for col, (key, label_y) in enumerate(names):
+            ax = axes[row, col]
+            for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
+                _band(ax, runs, f"losses/{key}/{axis}", color, label)
+            ax.set_yscale("log")
+            ax.set(title=f"Agent {AXIS_SYMBOLS[axis]} ({axis}): {label_y}")
+            ax.grid(True, which="both", alpha=0.3)
+            if row == 0 and col == 0:
+                ax.legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("episode")
+    if title:
+        fig.suptitle(title + "  (mean ± std over seeds)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_loss_convergence(series: dict, level: float, path: str | Path, title: str = "") -> None:
+    """Total loss per episode against optimiser updates and against wall time (log scale)."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
+        for k, r in enumerate(runs):
+            loss = [m["losses/total"] for m in r]
+            axes[0].plot(
+                [m["charts/updates_total"] for m in r],
+                loss,
+                color=color,
+                lw=1.0,
+                alpha=0.8,
+                label=label if k == 0 else None,
+            )
+            axes[1].plot(
+                [m["charts/elapsed_s"] for m in r],
+                loss,
+                color=color,
+                lw=1.0,
+                alpha=0.8,
+                label=label if k == 0 else None,
+            )
+    for ax, xlabel in zip(axes, ("optimiser updates (all workers)", "wall time, s"), strict=True):
+        if np.isfinite(level):
+            ax.axhline(level, color="gray", ls="--", lw=1, label="loss level")
+        ax.set_yscale("log")
+        ax.set(xlabel=xlabel, ylabel="total loss (sum over agents)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title("against updates")
+    axes[1].set_title("against wall time")
+    if title:
+        fig.suptitle(title + "  (one line per seed)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_gains_over_training(series: dict, static_gains, path: str | Path, title: str = "") -> None:
+    """Each episode's mean gains relative to the static gains K / K^s, per agent."""
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4), sharey=True)
+    styles = {"kp": "-", "ki": "--", "kd": ":"}
+    for a, (ax, axis) in enumerate(zip(axes, AXIS_NAMES, strict=True)):
+        for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
+            n = min(len(r) for r in runs)
+            for g, (gain, style) in enumerate(styles.items()):
+                y = np.mean([[m[f"gains/{axis}/{gain}"] for m in r[:n]] for r in runs], axis=0)
+                ref = 1.0 if static_gains is None else static_gains[a, g]
+                ax.plot(
+                    np.arange(1, n + 1),
+                    y / ref,
+                    color=color,
+                    ls=style,
+                    lw=1.3,
+                    label=f"{label} {gain.upper()}",
+                )
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set(title=f"Agent {AXIS_SYMBOLS[axis]} ({axis})", xlabel="episode")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("K / K^s (static gain)" if static_gains is not None else "gain")
+    axes[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title + "  (mean over seeds; the range is K^s (1 ± gain_range))")
+    fig.tight_layout()
+    _save(fig, path)

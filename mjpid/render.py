@@ -210,20 +210,27 @@ def check_video_options(path: str | Path, width: int, height: int, fps: float) -
 
 
 def check_rollout_options(
-    path: str | Path, *, seconds: float, fps: float, width: int, height: int
+    path: str | Path, *, seconds: float, fps: float, width: int, height: int, speed: float = 1.0
 ) -> Path:
     """`check_video_options` plus the episode length: seconds > 0 and at least one frame."""
     if not (math.isfinite(seconds) and seconds > 0):
         raise ConfigError(f"--seconds must be positive, got {seconds:g}")
     path = check_video_options(path, width, height, fps)
-    if round(seconds * fps) < 1:
-        raise ConfigError(f"{seconds:g} s at {fps:g} fps is less than one frame")
+    if not (math.isfinite(speed) and speed > 0):
+        raise ConfigError(f"--speed must be positive, got {speed:g}")
+    if round(seconds * fps / speed) < 1:
+        raise ConfigError(
+            f"{seconds:g} s at {fps:g} fps and speed {speed:g} is less than one frame"
+        )
     return path
 
 
-def frame_times(seconds: float, fps: float) -> np.ndarray:
-    """Simulated time of each frame, s: k / fps for k = 0 .. round(seconds * fps) - 1."""
-    return np.arange(round(seconds * fps)) / fps
+def frame_times(seconds: float, fps: float, speed: float = 1.0) -> np.ndarray:
+    """Simulated time of each frame, s: k speed / fps for k = 0 .. round(seconds fps / speed) - 1.
+
+    speed > 1 is a time-lapse: the video plays `speed` simulated seconds per second.
+    """
+    return np.arange(round(seconds * fps / speed)) * speed / fps
 
 
 # --- the flight -------------------------------------------------------------------------
@@ -688,6 +695,7 @@ def render_rollout(
     model_path: str | Path = DEFAULT_SCENE,
     random_init: bool = False,
     trail_seconds: float = 3.0,
+    speed: float = 1.0,
 ) -> RenderResult:
     """Fly `controller` on `task` and write a video of it to `out` (.mp4 or .gif).
 
@@ -695,10 +703,13 @@ def render_rollout(
     the playback rate (the video runs in real time); the video has round(seconds * fps)
     frames, frame k at t = k / fps (after an early end, the last pose is held).
     width, height: frame size, px. camera: a camera name of the model ("track" follows
-    the vehicle). trail_seconds: length of the flown trail, s.
+    the vehicle). trail_seconds: length of the flown trail, s. speed: simulated seconds
+    per video second (1: real time; 4: a 4x time-lapse with round(seconds fps / 4) frames).
     Renders with this process's GL backend (see `choose_gl` and `use_gl_in_process`).
     """
-    path = check_rollout_options(out, seconds=seconds, fps=fps, width=width, height=height)
+    path = check_rollout_options(
+        out, seconds=seconds, fps=fps, width=width, height=height, speed=speed
+    )
     with FrameRenderer(model_path, width, height, camera) as drawer:
         flight = fly(
             task,
@@ -711,7 +722,9 @@ def render_rollout(
         )
         path_points = reference_path(flight.reference, seconds)
         overlay = TextOverlay(width, height)
-        labels = f"{task} | {flight.controller} | {backend}"
+        labels = f"{task} | {flight.controller} | {backend}" + (
+            f" | x{speed:g}" if speed != 1 else ""
+        )
         legend = (
             ("reference", _rgb(REFERENCE_RGBA)),
             ("flown", _rgb(TRAIL_RGBA)),
@@ -720,7 +733,7 @@ def render_rollout(
         end = flight.time[-1]
         t0 = time.perf_counter()
         with VideoRecorder(path, fps, width, height) as video:
-            for t in frame_times(seconds, fps):
+            for t in frame_times(seconds, fps, speed):
                 position, quaternion = flight.pose(t)
                 target = flight.reference.position(min(t, end))
                 frame = drawer.render(

@@ -18,12 +18,8 @@ from mjpid.commands import render_cmd
 # 2 s at 10 fps, 160x120: 20 small frames.
 SMALL = ("--seconds", "2", "--fps", "10", "--width", "160", "--height", "120")
 
-# `mjpid ...` with the render command registered (a no-op once mjpid.cli lists it).
-_CLI = (
-    "import sys; from mjpid import cli; "
-    "cli.COMMANDS.setdefault('render', ('mjpid.commands.render_cmd', 'off-screen video')); "
-    "sys.exit(cli.main(sys.argv[1:]))"
-)
+# `mjpid ...` in a fresh interpreter.
+_CLI = "import sys; from mjpid import cli; sys.exit(cli.main(sys.argv[1:]))"
 
 
 def _mjpid(*args, env=None):
@@ -70,6 +66,9 @@ def test_frame_count_is_rounded_seconds_times_fps():
     assert len(render.frame_times(1.05, 30.0)) == round(1.05 * 30.0)
     assert len(render.frame_times(0.5, 25.0)) == 12  # round(12.5), half to even
     np.testing.assert_allclose(render.frame_times(1.0, 4.0), [0.0, 0.25, 0.5, 0.75])
+    # A 4x time-lapse: a quarter of the frames, four times as far apart.
+    np.testing.assert_allclose(render.frame_times(4.0, 4.0, speed=4.0), [0.0, 1.0, 2.0, 3.0])
+    assert len(render.frame_times(100.0, 10.0, speed=5.0)) == 200
 
 
 def test_analytic_backend_is_drawn_in_the_scene(tmp_path):

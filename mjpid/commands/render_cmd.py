@@ -66,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--random-init", action="store_true", help="perturb the initial position and attitude"
     )
     parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per video second (default: 1, real time; e.g. 4 for a time-lapse)",
+    )
+    parser.add_argument(
         "--gl",
         choices=("egl", "osmesa"),
         help="OpenGL for off-screen rendering (default: EGL, falling back to OSMesa)",
@@ -83,7 +89,12 @@ def run(args: argparse.Namespace) -> int:
     from mjpid import render
 
     render.check_rollout_options(
-        args.out, seconds=args.seconds, fps=args.fps, width=args.width, height=args.height
+        args.out,
+        seconds=args.seconds,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        speed=args.speed,
     )
     child = os.environ.get(CHILD_ENV) == "1"
     if child and args.gl:
@@ -111,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         model_path=args.model,
         random_init=args.random_init,
+        speed=args.speed,
     )
     flown = (
         f"{result.flown_seconds:.2f} s"
@@ -138,6 +150,7 @@ def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
         *("--task", args.task, "--controller", args.controller, "--backend", args.backend),
         *("--seconds", repr(args.seconds), "--camera", args.camera),
         *("--width", str(args.width), "--height", str(args.height), "--fps", repr(args.fps)),
+        *("--speed", repr(args.speed)),
         *("--seed", str(args.seed), "--model", str(args.model)),
         *(("--random-init",) if args.random_init else ()),
         *("--gl", gl, "--out", str(args.out)),

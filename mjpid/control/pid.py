@@ -26,6 +26,7 @@ import numpy as np
 
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
+from mjpid.errors import ConfigError
 from mjpid.mixer import Mixer
 from mjpid.params import QuadrotorParams
 from mjpid.state import wrap_angle
@@ -37,18 +38,32 @@ class CascadePID:
     name = "pid"
 
     def __init__(
-        self, params: QuadrotorParams, design: CascadeDesign | None = None, dt: float = 0.01
+        self,
+        params: QuadrotorParams,
+        design: CascadeDesign | None = None,
+        dt: float = 0.01,
+        *,
+        axis_gains: np.ndarray | None = None,
+        label: str = "pid",
     ):
         """Args:
         params: the vehicle (mass, inertia, arm length, rotor limits).
         design: loop designs and limits; default the committed static design.
         dt: control period, s.
+        axis_gains: (Kp, Ki, Kd) of the roll, pitch, yaw and z loops, shape=(4, 3), in
+          place of the design's (e.g. a learned controller's mean gains, held fixed).
+        label: name shown in reports.
         """
         self.params = params
         self.design = design or CascadeDesign.load()
         self.dt = dt
+        self.label = label
         self.mixer = Mixer(params)
-        self.static_gains = self.design.axis_gains()
+        self.static_gains = (
+            self.design.axis_gains() if axis_gains is None else np.array(axis_gains, dtype=float)
+        )
+        if self.static_gains.shape != (4, 3):
+            raise ConfigError(f"axis_gains must have shape (4, 3), got {self.static_gains.shape}")
         self._xy_gains = self.design.xy.gains()
         self._xy_limit = self.design.xy.integral_limit
         self._xy_band = self.design.xy.integral_band

@@ -1,0 +1,299 @@
+"""`mjpid bench`: throughput against the physics limit, every figure measured in one run.
+
+Each figure is the median of several repetitions. Real-time factor = simulated seconds
+per wall-clock second (100 Hz control, 1 ms physics).
+
+- physics_only: raw mj_step on the scene model, the ceiling for everything else;
+- env_static_pid: the static PID flying the square through the dm_control environment;
+- analytic backends: Eq. 1 and rigid body through the same environment (one vehicle),
+  and their numpy models stepping N vehicles at once;
+- controller: cost per control step of the static PID, the adaptive PID forward only,
+  and the adaptive PID with its learning update (amortised over the rollout);
+- training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import torch
+
+from mjpid.control import CascadePID
+from mjpid.dynamics import Eq1Model, RigidBodyModel
+from mjpid.learning.agent import AdaptivePID, apply_update, make_optimizer
+from mjpid.learning.config import AgentConfig, TrainConfig
+from mjpid.learning.nets import AgentNets
+from mjpid.learning.train import train
+from mjpid.paths import DEFAULT_SCENE
+from mjpid.physics import make_physics
+from mjpid.state import QuadState
+from mjpid.tasks import load
+
+CONTROL_DT = 0.01
+
+
+def _median_rate(fn, reps: int) -> float:
+    """Median over `reps` of fn() -> (units done, seconds)."""
+    rates = []
+    for _ in range(reps):
+        done, seconds = fn()
+        rates.append(done / seconds)
+    return statistics.median(rates)
+
+
+def bench_physics(steps: int, reps: int) -> dict:
+    physics = make_physics("mujoco", DEFAULT_SCENE)
+    m, d = physics.model.ptr, physics.data.ptr
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+
+    def run():
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, steps)
+        return steps, time.perf_counter() - t0
+
+    rate = _median_rate(run, reps)
+    return {
+        "steps_per_s": rate,
+        "realtime_factor": rate * m.opt.timestep,
+        "steps": steps,
+        "reps": reps,
+    }
+
+
+def _fly(env, controller, seconds: float) -> tuple[float, float]:
+    """Fly `seconds` of the env with the controller (no recording); (sim s, wall s)."""
+    controller.reset()
+    ts = env.reset()
+    steps = round(seconds / env.control_timestep())
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        ts = env.step(controller.act(ts.observation).thrusts)
+        if ts.last():
+            ts = env.reset()
+    return steps * env.control_timestep(), time.perf_counter() - t0
+
+
+def bench_env(backend: str, seconds: float, reps: int) -> dict:
+    env = load("square", backend=backend, seed=0)
+    controller = CascadePID(env.physics.params, dt=env.control_timestep())
+    rate = _median_rate(lambda: _fly(env, controller, seconds), reps)
+    return {"realtime_factor": rate, "seconds": seconds, "reps": reps}
+
+
+def bench_batched(model_cls, sizes, seconds: float, reps: int) -> dict:
+    """The numpy model stepping N vehicles at hover thrust (10 physics steps per control step)."""
+    physics = make_physics("mujoco", DEFAULT_SCENE)
+    model = model_cls(physics.params)
+    out = {}
+    for n in sizes:
+        x0 = model.from_state(QuadState.hover(n))
+        thrusts = np.full((n, 4), physics.params.hover_thrust)
+        control_steps = max(1, round(seconds / CONTROL_DT))
+
+        def run(x0=x0, thrusts=thrusts, control_steps=control_steps):
+            x = x0
+            t0 = time.perf_counter()
+            for _ in range(control_steps):
+                x = model.step(x, thrusts, 10)
+            return control_steps * CONTROL_DT, time.perf_counter() - t0
+
+        rate = _median_rate(run, reps)
+        out[str(n)] = {"realtime_factor": rate, "vehicle_realtime_factor": rate * n}
+    return out
+
+
+def bench_controllers(seconds: float, reps: int) -> dict:
+    """Per control step, on observations recorded from a static-PID flight (no physics)."""
+    env = load("square", seed=0)
+    params = env.physics.params
+    pid = CascadePID(params)
+    obs = []
+    ts = env.reset()
+    for _ in range(round(seconds / CONTROL_DT)):
+        obs.append(ts.observation)
+        ts = env.step(pid.act(ts.observation).thrusts)
+
+    def per_step(controller, update=None):
+        def run():
+            controller.reset()
+            t0 = time.perf_counter()
+            for o in obs:
+                controller.act(o)
+                if update is not None and controller.ready():
+                    update()
+            return len(obs), time.perf_counter() - t0
+
+        return 1e6 / _median_rate(run, reps)
+
+    config = AgentConfig()
+    nets = AgentNets(config.hidden)
+    frozen = AdaptivePID(params, nets, config, record=False)
+    learner = AdaptivePID(params, nets, config)
+    optimizer = make_optimizer(nets, config)
+
+    def update():
+        terms = learner.losses(learner.take_batch())
+        apply_update(nets, optimizer, terms.total, config.grad_clip)
+
+    return {
+        "static_pid_us": per_step(pid),
+        "adaptive_forward_us": per_step(frozen),
+        "adaptive_learning_us": per_step(learner, update),
+        "rollout_length": config.rollout_length,
+    }
+
+
+def bench_training(algo: str, workers: int, episodes: int, seconds: float) -> dict:
+    """Train for real (temporary folder) and read the per-episode rates from its log.
+
+    per_worker: mean over episodes of simulated / wall seconds of that episode (measured
+    while the other workers ran too); aggregate: per_worker x workers; end_to_end: all
+    simulated seconds over the whole run's wall time, start-up included.
+    """
+    config = TrainConfig(
+        algo=algo,
+        workers=workers,
+        episodes=episodes,
+        episode_seconds=seconds,
+        seed=0,
+        checkpoint_every=episodes,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        train(config, Path(tmp) / "run", progress=False)
+        wall = time.perf_counter() - t0
+        lines = [
+            json.loads(x) for x in (Path(tmp) / "run" / "metrics.jsonl").read_text().splitlines()
+        ]
+    rates = [m["charts/realtime_factor"] for m in lines]
+    # Skip each worker's first episode (imports, allocations) when there are more.
+    seen, steady = set(), []
+    for m in lines:
+        if m["worker"] in seen or len(lines) <= workers:
+            steady.append(m["charts/realtime_factor"])
+        seen.add(m["worker"])
+    per_worker = statistics.median(steady or rates)
+    sim = sum(m["charts/sim_seconds"] for m in lines)
+    return {
+        "per_worker_realtime_factor": per_worker,
+        "aggregate_realtime_factor": per_worker * (workers if algo == "a3c" else 1),
+        "end_to_end_realtime_factor": sim / wall,
+        "episodes": episodes,
+        "episode_seconds": seconds,
+    }
+
+
+def run_bench(quick: bool = False) -> dict:
+    torch.set_num_threads(1)
+    reps = 3 if quick else 5
+    sim = 5.0 if quick else 20.0
+    t0 = time.perf_counter()
+    physics = bench_physics(20_000 if quick else 100_000, reps)
+    env = bench_env("mujoco", sim, reps)
+    eq1 = bench_env("eq1", sim / 4, reps)
+    rigid = bench_env("rigid_body", sim / 4, reps)
+    sizes = (1, 16, 256) if quick else (1, 16, 256, 1024)
+    batched_eq1 = bench_batched(Eq1Model, sizes, 0.5 if quick else 2.0, reps)
+    batched_rigid = bench_batched(RigidBodyModel, sizes, 0.5 if quick else 2.0, reps)
+    controllers = bench_controllers(sim, reps)
+    a3c1 = bench_training("a3c", 1, 2 if quick else 4, 5.0 if quick else 25.0)
+    a3c2 = bench_training("a3c", 2, 4 if quick else 8, 5.0 if quick else 25.0)
+    a2c = bench_training("a2c", 1, 2 if quick else 4, 5.0 if quick else 25.0)
+    physics_rtf = physics["realtime_factor"]
+    return {
+        "quick": quick,
+        "physics_only": physics,
+        "env_static_pid": {**env, "ratio_to_physics": env["realtime_factor"] / physics_rtf},
+        "env_eq1_static_pid": eq1,
+        "env_rigid_body_static_pid": rigid,
+        "batched_eq1": batched_eq1,
+        "batched_rigid_body": batched_rigid,
+        "controller_per_step": controllers,
+        "train_a3c": {
+            "workers_1_realtime_factor": a3c1["aggregate_realtime_factor"],
+            "workers_2_realtime_factor": a3c2["aggregate_realtime_factor"],
+            "workers_2_per_worker_realtime_factor": a3c2["per_worker_realtime_factor"],
+            "scaling_2": a3c2["aggregate_realtime_factor"] / a3c1["aggregate_realtime_factor"],
+            "workers_1_end_to_end_realtime_factor": a3c1["end_to_end_realtime_factor"],
+            "workers_2_end_to_end_realtime_factor": a3c2["end_to_end_realtime_factor"],
+        },
+        "train_a2c": {
+            "realtime_factor": a2c["per_worker_realtime_factor"],
+            "end_to_end_realtime_factor": a2c["end_to_end_realtime_factor"],
+        },
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def render_bench(r: dict) -> str:
+    from mjpid.io import format_table
+
+    p = r["physics_only"]
+    rows = [
+        [
+            "physics only (mj_step, scene)",
+            f"{p['steps_per_s']:,.0f} steps/s",
+            f"{p['realtime_factor']:.0f}x",
+            "1.00",
+        ],
+        [
+            "static PID, square, dm_control env",
+            "",
+            f"{r['env_static_pid']['realtime_factor']:.0f}x",
+            f"{r['env_static_pid']['ratio_to_physics']:.2f}",
+        ],
+        [
+            "static PID, square, Eq. 1 env",
+            "",
+            f"{r['env_eq1_static_pid']['realtime_factor']:.1f}x",
+            "",
+        ],
+        [
+            "static PID, square, rigid-body env",
+            "",
+            f"{r['env_rigid_body_static_pid']['realtime_factor']:.1f}x",
+            "",
+        ],
+    ]
+    for name, key in (("Eq. 1", "batched_eq1"), ("rigid body", "batched_rigid_body")):
+        for n, v in r[key].items():
+            rows.append(
+                [
+                    f"{name} model, {n} vehicles at once",
+                    "",
+                    f"{v['vehicle_realtime_factor']:.0f}x vehicle-s/s",
+                    f"{v['vehicle_realtime_factor'] / p['realtime_factor']:.2f}",
+                ]
+            )
+    c = r["controller_per_step"]
+    rows += [
+        ["static PID, per control step", f"{c['static_pid_us']:.1f} us", "", ""],
+        ["adaptive PID forward, per step", f"{c['adaptive_forward_us']:.1f} us", "", ""],
+        [
+            f"adaptive PID + update every {c['rollout_length']}, per step",
+            f"{c['adaptive_learning_us']:.1f} us",
+            "",
+            "",
+        ],
+    ]
+    a3c, a2c = r["train_a3c"], r["train_a2c"]
+    rows += [
+        ["train A3C, 1 worker", "", f"{a3c['workers_1_realtime_factor']:.1f}x", ""],
+        [
+            "train A3C, 2 workers (aggregate)",
+            f"{a3c['workers_2_per_worker_realtime_factor']:.1f}x per worker",
+            f"{a3c['workers_2_realtime_factor']:.1f}x",
+            f"scaling {a3c['scaling_2']:.2f}",
+        ],
+        ["train A2C, 1 environment", "", f"{a2c['realtime_factor']:.1f}x", ""],
+    ]
+    return (
+        format_table(rows, ["what", "rate", "real-time factor", "ratio"])
+        + f"\n({r['wall_s']:.0f} s, median of repetitions)"
+    )

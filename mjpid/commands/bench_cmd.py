@@ -1,0 +1,22 @@
+"""`mjpid bench [--json PATH] [--quick]`."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", metavar="PATH", help="write the figures as JSON")
+    parser.add_argument("--quick", action="store_true", help="short runs (about a minute; for CI)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjpid.bench import render_bench, run_bench
+    from mjpid.io import write_json
+
+    result = run_bench(quick=args.quick)
+    print(render_bench(result))
+    if args.json:
+        write_json(args.json, result)
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,363 @@
+"""`mjpid report RUN_DIR [RUN_DIR ...] --out DIR`: the paper's figures and a metrics table.
+
+A run folder is what `mjpid train` writes (config.json, metrics.jsonl, checkpoint.pt)
+plus its evaluations in eval/<task>_<backend>.json|.npz (train/reproduce_paper.py writes
+them, as does `mjpid eval --json ... --trajectory ...` into eval/). A folder holding only
+eval/ and a config.json saying {"controller": "pid"} is the static-PID baseline.
+
+Figures (PNG, per objective found): desired vs flown Z, X, Y (the paper's Figs. 6-8) and
+roll, pitch, yaw (Figs. 9-11) for static PID, A2C and A3C; received reward per agent
+(Fig. 12); loss of each agent's networks (Fig. 13); loss against updates and wall time;
+gains over training. report.md: mean +- std over seeds, settings, commands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mjpid.errors import MjpidError
+
+ALGO_LABELS = {"a3c": "A3C-PID", "a2c": "A2C-PID"}
+
+
+class ReportError(MjpidError):
+    """A folder given to `mjpid report` is not a run folder, or holds nothing to report."""
+
+
+@dataclasses.dataclass
+class Run:
+    """One run folder, loaded."""
+
+    path: Path
+    kind: str
+    """"trained" or "static"."""
+    config: dict
+    metrics: list[dict]
+    evals: dict[str, dict]
+    """eval name (e.g. "square_mujoco") -> metrics JSON."""
+
+    @property
+    def train(self) -> dict:
+        return self.config.get("train", {})
+
+    @property
+    def algo(self) -> str:
+        return self.train.get("algo", "static")
+
+    @property
+    def objective(self) -> str:
+        return self.train.get("agent", {}).get("objective", "-")
+
+    @property
+    def seed(self) -> int:
+        return int(self.train.get("seed", 0))
+
+    @property
+    def label(self) -> str:
+        if self.kind == "static":
+            return "static PID"
+        workers = self.train.get("workers", 1)
+        who = (
+            f"{workers} workers"
+            if self.algo == "a3c"
+            else ("1 agent" if workers == 1 else f"{workers} envs")
+        )
+        return f"{ALGO_LABELS.get(self.algo, self.algo)} ({who})"
+
+    def trajectory(self, name: str) -> dict[str, np.ndarray] | None:
+        path = self.path / "eval" / f"{name}.npz"
+        if not path.exists():
+            return None
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+
+
+def load_run(path: str | Path) -> Run:
+    """Read a run folder, or raise `ReportError` saying what is missing."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ReportError(f"{path} is not a folder")
+    config_path = path / "config.json"
+    if not config_path.exists():
+        raise ReportError(
+            f"{path} is not a run folder (no config.json; expected what `mjpid train` writes)"
+        )
+    try:
+        config = json.loads(config_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{config_path} is not valid JSON: {exc}") from None
+    evals = {}
+    for file in sorted((path / "eval").glob("*.json")):
+        try:
+            evals[file.stem] = json.loads(file.read_text())
+        except json.JSONDecodeError as exc:
+            raise ReportError(f"{file} is not valid JSON: {exc}") from None
+    metrics = []
+    metrics_path = path / "metrics.jsonl"
+    if metrics_path.exists():
+        for line in metrics_path.read_text().splitlines():
+            try:
+                metrics.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # a line cut short by a crash
+    if config.get("controller") == "pid":
+        kind = "static"
+        if not evals:
+            raise ReportError(f"{path}: a static-PID folder needs evaluations in eval/")
+    elif "train" in config:
+        kind = "trained"
+        if not metrics:
+            raise ReportError(f"{path}: no training metrics (metrics.jsonl is missing or empty)")
+    else:
+        raise ReportError(
+            f"{path}/config.json is neither a training config nor a static-PID marker"
+        )
+    return Run(path=path, kind=kind, config=config, metrics=metrics, evals=evals)
+
+
+def expand_run_folders(paths) -> list[Path]:
+    """Run folders as given; a folder without config.json that holds run folders (like
+    the output of train/reproduce_paper.py) stands for all of them."""
+    out = []
+    for p in map(Path, paths):
+        if p.is_dir() and not (p / "config.json").exists():
+            children = sorted(c for c in p.iterdir() if (c / "config.json").exists())
+            if children:
+                out += children
+                continue
+        out.append(p)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Numbers
+
+
+def mean_std(values) -> tuple[float, float]:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if len(v) == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
+def fmt(mean: float, std: float, digits: int = 3) -> str:
+    if not math.isfinite(mean):
+        return "-"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if std else f"{mean:.{digits}f}"
+
+
+def loss_level(runs: list[Run], factor: float = 1.2) -> float:
+    """A loss level every run reaches: factor x the worst final-episode loss."""
+    finals = [r.metrics[-1].get("losses/total", math.nan) for r in runs]
+    finals = [f for f in finals if math.isfinite(f)]
+    return factor * max(finals) if finals else math.nan
+
+
+def time_to_level(run: Run, level: float) -> dict:
+    """Episodes, updates and wall time until the episode loss first drops below `level`."""
+    for m in run.metrics:
+        if m.get("losses/total", math.inf) <= level:
+            return {
+                "episode": m["episode"],
+                "updates": m["charts/updates_total"],
+                "wall_s": m["charts/elapsed_s"],
+            }
+    return {"episode": None, "updates": None, "wall_s": None}
+
+
+def training_rtf(run: Run) -> tuple[float, float]:
+    """(simulated seconds per wall second over the run, mean per-worker episode rate)."""
+    last = run.metrics[-1]
+    total = last["charts/sim_seconds_total"] / last["charts/elapsed_s"]
+    per_worker = float(np.mean([m["charts/realtime_factor"] for m in run.metrics]))
+    return total, per_worker
+
+
+def group_runs(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for r in runs:
+        if r.kind == "trained":
+            groups.setdefault((r.objective, r.algo), []).append(r)
+    for members in groups.values():
+        members.sort(key=lambda r: r.seed)
+    return dict(sorted(groups.items()))
+
+
+# --------------------------------------------------------------------------------------
+
+
+def build_report(paths: list[str | Path], out: str | Path) -> Path:
+    """Load the runs, draw every figure, write report.md; returns its path."""
+    from mjpid.plots import (
+        plot_attitude_comparison,
+        plot_gains_over_training,
+        plot_loss_convergence,
+        plot_losses_per_agent,
+        plot_rewards_per_agent,
+        plot_xyz_comparison,
+    )
+
+    if not paths:
+        raise ReportError("give at least one run folder")
+    runs = [load_run(p) for p in expand_run_folders(paths)]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    static = next((r for r in runs if r.kind == "static"), None)
+    groups = group_runs(runs)
+    if not groups:
+        raise ReportError("no training runs among the folders given (only static-PID evaluations)")
+    objectives = sorted({obj for obj, _ in groups})
+    figures: dict[str, list[tuple[str, str]]] = {}
+    for objective in objectives:
+        members = {algo: rs for (obj, algo), rs in groups.items() if obj == objective}
+        flown = [] if static is None else [(static.label, static.trajectory("square_mujoco"))]
+        for algo in ("a2c", "a3c"):
+            if algo in members:
+                first = members[algo][0]
+                flown.append(
+                    (f"{first.label}, seed {first.seed}", first.trajectory("square_mujoco"))
+                )
+        flown = [(label, traj) for label, traj in flown if traj is not None]
+        figs = []
+        if flown:
+            f = out / f"tracking_xyz_{objective}.png"
+            plot_xyz_comparison(
+                flown,
+                f,
+                title=f"Square trajectory, desired vs flown ({objective} objective, MuJoCo)",
+            )
+            figs.append(("Desired vs flown Z, X, Y (paper Figs. 6-8)", f.name))
+            f = out / f"attitude_{objective}.png"
+            plot_attitude_comparison(
+                flown, f, title=f"Roll, pitch, yaw on the square ({objective} objective)"
+            )
+            figs.append(("Roll, pitch and yaw (paper Figs. 9-11)", f.name))
+        series = {
+            members[a][0].label: [r.metrics for r in members[a]]
+            for a in ("a2c", "a3c")
+            if a in members
+        }
+        f = out / f"reward_{objective}.png"
+        plot_rewards_per_agent(
+            series, f, title=f"Received reward of each agent ({objective} objective)"
+        )
+        figs.append(("Received reward per agent (paper Fig. 12)", f.name))
+        f = out / f"loss_{objective}.png"
+        plot_losses_per_agent(
+            series, f, title=f"Loss of each agent's networks ({objective} objective)"
+        )
+        figs.append(("Loss of each agent's networks (paper Fig. 13)", f.name))
+        level = loss_level([r for rs in members.values() for r in rs])
+        f = out / f"convergence_{objective}.png"
+        plot_loss_convergence(
+            series, level, f, title=f"Total loss against updates and wall time ({objective})"
+        )
+        figs.append(("Loss convergence against updates and wall time", f.name))
+        static_gains = None if static is None else _static_gains(static)
+        f = out / f"gains_{objective}.png"
+        plot_gains_over_training(
+            series, static_gains, f, title=f"PID gains over training ({objective} objective)"
+        )
+        figs.append(("Mean PID gains per episode over training", f.name))
+        figures[objective] = figs
+    report = out / "report.md"
+    report.write_text(render_markdown(runs, static, groups, figures))
+    return report
+
+
+def _static_gains(static: Run) -> np.ndarray | None:
+    traj = static.trajectory("square_mujoco")
+    return None if traj is None else traj["gains"][0]
+
+
+def render_markdown(runs, static, groups, figures) -> str:
+    lines = ["# mjpid results report", ""]
+    first = next(r for rs in groups.values() for r in rs)
+    t = first.train
+    a = t.get("agent", {})
+    seeds = sorted({r.seed for rs in groups.values() for r in rs})
+    lines += [
+        "## Settings",
+        "",
+        f"- task `{t.get('task')}` on `{t.get('backend')}`, {len(first.metrics)} episodes per run "
+        f"(episode length {t.get('episode_seconds') or 'the task default'}), random initial states: "
+        f"{t.get('random_init')}; seeds {seeds}",
+        f"- rollout length L = {a.get('rollout_length')}, hidden {a.get('hidden')}, gain range ±{a.get('gain_range')}·K^s, "
+        f"gamma {a.get('gamma')}, kappa {a.get('kappa')}, lambda {a.get('lambdas')}, zeta {a.get('zeta')}, "
+        f"learning rates tuner {a.get('lr_tuner')} / sysid {a.get('lr_sysid')}",
+        "- evaluation: one 100 s episode of the square from the nominal start, weights frozen",
+        "",
+        "## Metrics (mean ± std over seeds)",
+        "",
+    ]
+    header = (
+        "| controller | objective | runs | RMSE x (m) | RMSE y (m) | RMSE z (m) | RMSE xyz (m) | roll (rad) | pitch (rad) "
+        "| xyz on Eq. 1 (m) | xyz, learned gains held (m) | train RTF per worker | train RTF total | updates to loss level | wall s to loss level |"
+    )
+    lines += [header, "|" + "---|" * (header.count("|") - 1)]
+    if static is not None:
+        s = static.evals.get("square_mujoco", {})
+        e = static.evals.get("square_eq1", {})
+        r = s.get("rmse_m", {})
+        lines.append(
+            f"| static PID | - | 1 | {r.get('x', math.nan):.3f} | {r.get('y', math.nan):.3f} | {r.get('z', math.nan):.3f} "
+            f"| {r.get('xyz', math.nan):.3f} | {s.get('rmse_rad', {}).get('roll', math.nan):.4f} "
+            f"| {s.get('rmse_rad', {}).get('pitch', math.nan):.4f} | {e.get('rmse_m', {}).get('xyz', math.nan):.3f} | - | - | - | - | - |"
+        )
+    for (objective, _algo), rs in groups.items():
+        level = loss_level([r for (o, _), g in groups.items() if o == objective for r in g])
+
+        def ev(name, *keys, rs=rs):
+            out = []
+            for r in rs:
+                v = r.evals.get(name, {})
+                for k in keys:
+                    v = v.get(k, {}) if isinstance(v, dict) else math.nan
+                out.append(v if isinstance(v, int | float) else math.nan)
+            return mean_std(out)
+
+        rtf = [training_rtf(r) for r in rs]
+        reach = [time_to_level(r, level) for r in rs]
+        row = [
+            rs[0].label,
+            objective,
+            str(len(rs)),
+            fmt(*ev("square_mujoco", "rmse_m", "x")),
+            fmt(*ev("square_mujoco", "rmse_m", "y")),
+            fmt(*ev("square_mujoco", "rmse_m", "z")),
+            fmt(*ev("square_mujoco", "rmse_m", "xyz")),
+            fmt(*ev("square_mujoco", "rmse_rad", "roll"), digits=4),
+            fmt(*ev("square_mujoco", "rmse_rad", "pitch"), digits=4),
+            fmt(*ev("square_eq1", "rmse_m", "xyz")),
+            fmt(*ev("square_mujoco_held_gains", "rmse_m", "xyz")),
+            fmt(*mean_std([x[1] for x in rtf]), digits=1),
+            fmt(*mean_std([x[0] for x in rtf]), digits=1),
+            fmt(*mean_std([x["updates"] for x in reach]), digits=0),
+            fmt(*mean_std([x["wall_s"] for x in reach]), digits=1),
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += [
+        "",
+        "Loss level: 1.2 × the worst final-episode total loss among the runs of that objective (every run reaches it); "
+        "updates and wall time are counted from the start of training. Train RTF: simulated seconds per wall second, "
+        "per worker (each episode's own rate) and in total (all workers together).",
+        "",
+    ]
+    for objective, figs in figures.items():
+        lines += [f"## Figures: {objective} objective", ""]
+        for caption, name in figs:
+            lines += [f"### {caption}", "", f"![{caption}]({name})", ""]
+    lines += ["## Runs", ""]
+    for r in runs:
+        command = r.config.get("command") or ""
+        lines.append(
+            f"- `{r.path}`: {r.label}, objective {r.objective}, seed {r.seed}"
+            + (f" — `{command}`" if command else "")
+        )
+    lines.append("")
+    return "\n".join(lines)

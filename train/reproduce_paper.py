@@ -1,0 +1,197 @@
+"""Reproduce the paper's comparison on MuJoCo: A3C-PID (2 workers) against A2C-PID (one
+agent) on the square, for both readings of the objective, over several seeds, next to
+the static PID it starts from.
+
+    python train/reproduce_paper.py                 # the default below: about 25 min
+    python train/reproduce_paper.py --episodes 6 --seeds 0 --out runs/quick   # ~3 min
+
+What it does, top to bottom:
+
+1. Static PID baseline: one 100 s episode of the square on MuJoCo and on Eq. 1.
+2. For each objective (paper, tracking) and seed: train A3C (train/configs/a3c.json) and
+   A2C (train/configs/a2c.json) with the same episode budget, each into its own run
+   folder (config.json, metrics.jsonl, checkpoint.pt).
+3. Evaluate every checkpoint with frozen weights on the square (deterministic start),
+   on MuJoCo and on Eq. 1 (the same checkpoint, the analytic model), and a static PID
+   that holds the learned controller's mean gains fixed (does the adaptation itself
+   matter, or only where the gains end up?).
+4. Write OUT/summary.json and print the table; `mjpid report OUT --out OUT/report`
+   then draws the paper's figures.
+
+Expected run time on the 2-core reference machine with the defaults (30 episodes of
+100 s, 3 seeds, 2 objectives): A3C 2 workers ~40 s and A2C ~75 s per run, 12 runs,
+plus ~2 min of evaluation: about 25 minutes. A3C is not bit-for-bit reproducible (its
+workers interleave as the OS schedules them); A2C and every evaluation are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mjpid.control import CascadePID
+from mjpid.evaluation import evaluate, save_evaluation
+from mjpid.io import format_table, write_json
+from mjpid.learning.config import TrainConfig
+from mjpid.learning.train import config_from_args, train
+
+HERE = Path(__file__).resolve().parent
+BACKENDS = ("mujoco", "eq1")
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description="A3C-PID vs A2C-PID vs static PID on the square")
+    p.add_argument("--episodes", type=int, default=30, help="episodes per run (default: 30)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument(
+        "--objectives", nargs="+", default=["paper", "tracking"], choices=["paper", "tracking"]
+    )
+    p.add_argument("--algos", nargs="+", default=["a3c", "a2c"], choices=["a3c", "a2c"])
+    p.add_argument("--out", type=Path, default=Path("runs/paper"))
+    p.add_argument("--resume", action="store_true", help="continue runs already in OUT")
+    return p.parse_args()
+
+
+def evaluate_into(folder: Path, controller, label: str) -> dict:
+    """Fly the square on each backend with frozen weights; save metrics and trajectories."""
+    out = {}
+    for backend in BACKENDS:
+        result, episode = evaluate("square", controller, backend, seed=0)
+        save_evaluation(folder, f"square_{backend}", result, episode)
+        out[backend] = result
+        print(
+            f"  {label:32s} {backend:7s} RMSE xyz {result['rmse_m']['xyz']:.4f} m  ({result['termination']})"
+        )
+    return out
+
+
+def held_gains_controller(run: Path):
+    """A static PID with the learned controller's mean gains over its MuJoCo evaluation."""
+    gains = np.load(run / "eval" / "square_mujoco.npz")["gains"].mean(axis=0)
+
+    def build(params, dt):
+        return CascadePID(params, dt=dt, axis_gains=gains, label="pid, learned gains held")
+
+    return build, gains
+
+
+def main() -> None:
+    args = parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rows, summary = [], {"episodes": args.episodes, "seeds": args.seeds, "runs": []}
+
+    print("static PID")
+    static = evaluate_into(args.out / "static_pid", "pid", "static PID")
+    write_json(args.out / "static_pid" / "config.json", {"controller": "pid"})
+    summary["static_pid"] = {b: static[b]["rmse_m"] | static[b]["rmse_rad"] for b in BACKENDS}
+
+    for objective in args.objectives:
+        for seed in args.seeds:
+            for algo in args.algos:
+                name = f"{algo}_{objective}_s{seed}"
+                run = args.out / name
+                base = TrainConfig.load(HERE / "configs" / f"{algo}.json")
+                config = config_from_args(
+                    base, episodes=args.episodes, seed=seed, objective=objective
+                )
+                print(
+                    f"{name}: training {config.episodes} episodes with {config.workers} worker(s)"
+                )
+                started = time.perf_counter()
+                resume = args.resume and (run / "checkpoint.pt").exists()
+                done = (
+                    resume
+                    and json.loads((run / "config.json").read_text())["train"]["episodes"]
+                    >= args.episodes
+                )
+                state = None
+                if not done:
+                    state = train(
+                        config,
+                        run,
+                        resume=resume,
+                        progress=True,
+                        command=f"train/reproduce_paper.py ({name})",
+                    )
+                wall = time.perf_counter() - started
+                learned = evaluate_into(run, str(run), name)
+                held, gains = held_gains_controller(run)
+                held_result, held_episode = evaluate("square", held, "mujoco", seed=0)
+                save_evaluation(run, "square_mujoco_held_gains", held_result, held_episode)
+                lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+                sim = sum(m["charts/sim_seconds"] for m in lines)
+                entry = {
+                    "name": name,
+                    "algo": algo,
+                    "objective": objective,
+                    "seed": seed,
+                    "workers": config.workers,
+                    "episodes": len(lines),
+                    "updates": lines[-1]["charts/updates_total"],
+                    "train_wall_s": lines[-1]["charts/elapsed_s"],
+                    "train_realtime_factor": sim / lines[-1]["charts/elapsed_s"],
+                    "train_realtime_factor_per_worker": float(
+                        np.mean([m["charts/realtime_factor"] for m in lines])
+                    ),
+                    "session_wall_s": wall,
+                    "rmse": {b: learned[b]["rmse_m"] | learned[b]["rmse_rad"] for b in BACKENDS},
+                    "held_gains_rmse": held_result["rmse_m"] | held_result["rmse_rad"],
+                    "mean_gains": gains.tolist(),
+                    "terminations": {b: learned[b]["termination"] for b in BACKENDS},
+                }
+                summary["runs"].append(entry)
+                rows.append(
+                    [
+                        name,
+                        learned["mujoco"]["rmse_m"]["x"],
+                        learned["mujoco"]["rmse_m"]["y"],
+                        learned["mujoco"]["rmse_m"]["z"],
+                        learned["mujoco"]["rmse_m"]["xyz"],
+                        learned["eq1"]["rmse_m"]["xyz"],
+                        held_result["rmse_m"]["xyz"],
+                        entry["train_realtime_factor"],
+                        entry["train_realtime_factor_per_worker"],
+                    ]
+                )
+                write_json(args.out / "summary.json", summary)
+                del state
+
+    s = static["mujoco"]["rmse_m"]
+    rows.insert(
+        0,
+        [
+            "static PID",
+            s["x"],
+            s["y"],
+            s["z"],
+            s["xyz"],
+            static["eq1"]["rmse_m"]["xyz"],
+            s["xyz"],
+            None,
+            None,
+        ],
+    )
+    headers = [
+        "run",
+        "x (m)",
+        "y (m)",
+        "z (m)",
+        "xyz (m)",
+        "xyz on Eq. 1",
+        "xyz, gains held",
+        "RTF total",
+        "RTF/worker",
+    ]
+    print("\nRMSE on the square (frozen weights, 100 s, deterministic start):")
+    print(format_table([[r if r is not None else "-" for r in row] for row in rows], headers))
+    print(f"\n{time.perf_counter() - t0:.0f} s; summary in {args.out / 'summary.json'}")
+    print(f"figures: mjpid report {args.out} --out {args.out}/report")
+
+
+if __name__ == "__main__":
+    main()
