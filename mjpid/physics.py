@@ -40,9 +40,10 @@ _DIVERGENCE_WARNINGS = tuple(
 )
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
+@dataclasses.dataclass(eq=False, slots=True)
 class Kinematics:
-    """One vehicle's kinematic quantities, derived once per physics state."""
+    """One vehicle's kinematic quantities, derived once per physics state (read-only by
+    convention; not frozen because frozen dataclasses are slow to build, every step)."""
 
     position: np.ndarray
     """Centre-of-mass position, world frame, m, shape=(3,)."""
@@ -63,19 +64,22 @@ class Kinematics:
 
     @classmethod
     def from_state(cls, state: QuadState) -> Kinematics:
-        q = state.quaternion[0]
+        position, velocity = state.position[0], state.velocity[0]
+        q, omega = state.quaternion[0], state.body_rates[0]
         euler = quat_to_euler(q)
-        omega = state.body_rates[0]
-        cos_tilt = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        qs = q.tolist()
+        cos_tilt = 1.0 - 2.0 * (qs[1] * qs[1] + qs[2] * qs[2])
+        # A NaN or inf anywhere makes the plain sum non-finite (inf - inf is NaN).
+        total = sum(position.tolist()) + sum(velocity.tolist()) + sum(qs) + sum(omega.tolist())
         return cls(
-            position=state.position[0],
-            velocity=state.velocity[0],
+            position=position,
+            velocity=velocity,
             quaternion=q,
             body_rates=omega,
             euler=euler,
             euler_rates=euler_rates_from_body_rates(euler, omega),
             tilt=math.acos(min(max(cos_tilt, -1.0), 1.0)) if math.isfinite(cos_tilt) else math.nan,
-            finite=all(map(math.isfinite, [*state.position[0], *state.velocity[0], *q, *omega])),
+            finite=math.isfinite(total),
         )
 
 

@@ -295,3 +295,22 @@ def test_shared_adam_applies_each_workers_gradient_and_counts_every_step():
     for (name, a), b in zip(nets.state_dict().items(), replay.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-15, msg=name)
     assert not torch.equal(nets.state_dict()["tuner.mlp.out.weight"], start["tuner.mlp.out.weight"])
+
+
+def test_numpy_rollout_forward_equals_the_torch_tuner_and_follows_updates():
+    from mjpid.learning.nets import mlp_apply_numpy, numpy_layers
+
+    nets = _trained_nets()
+    views = numpy_layers(nets.tuner.mlp.layers())
+    x = torch.randn(4, 5, 7, dtype=DTYPE)
+    with torch.no_grad():
+        expected = nets.tuner(x).numpy()
+    np.testing.assert_allclose(
+        np.tanh(mlp_apply_numpy(views, x.numpy())), expected, rtol=1e-12, atol=1e-14
+    )
+    with torch.no_grad():  # an in-place update (as the optimiser makes) shows through the views
+        nets.tuner.mlp.out.weight.add_(0.1)
+        expected = nets.tuner(x).numpy()
+    np.testing.assert_allclose(
+        np.tanh(mlp_apply_numpy(views, x.numpy())), expected, rtol=1e-12, atol=1e-14
+    )

@@ -173,3 +173,18 @@ def test_unknown_names_are_refused_with_the_valid_ones():
         load("hover", backend="bullet")
     with pytest.raises(ConfigError, match="takes no option radius"):
         load("hover", radius=2.0)
+
+
+def test_tracking_tolerance_is_dm_controls_gaussian_tolerance():
+    from dm_control.utils import rewards
+
+    from mjpid.tasks.quadrotor import REWARD_BOUND, tracking_tolerance
+
+    for margin in (0.5, 1.0, 2.0):
+        for d in (0.0, 0.02, REWARD_BOUND, 0.1, 0.5, 1.0, 3.0):
+            expected = rewards.tolerance(
+                d, bounds=(0.0, REWARD_BOUND), margin=margin, sigmoid="gaussian"
+            )
+            assert tracking_tolerance(d, margin) == pytest.approx(
+                float(expected), rel=1e-12, abs=1e-300
+            )

@@ -17,7 +17,7 @@ import torch
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.learning.config import AgentConfig
-from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply
+from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply_numpy, numpy_layers
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
 from mjpid.params import QuadrotorParams
 
@@ -121,7 +121,8 @@ class AdaptivePID:
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self.updates = 0
         self.last_losses: LossTerms | None = None
-        self._tuner_layers = nets.tuner.mlp.layers(detach=True)  # share storage with the nets
+        self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
+        self._gain_span = config.gain_range * self._static_np  # K^d = span * tanh(f_st)
         self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
 
     # --------------------------------------------------------------------------------
@@ -143,23 +144,25 @@ class AdaptivePID:
         """One control step for each environment; `active` masks environments that ended."""
         idx = [i for i in range(len(observations)) if active is None or active[i]]
         prepared = [self._prepare(i, observations[i]) for i in idx]
-        x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
+        if len(prepared) == 1:
+            x = prepared[0][0][:, None, :]
+        else:
+            x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
         adjust = self._tuner(x)  # (4, E, 3)
         outputs: list[ControlOutput | None] = [None] * len(observations)
         for j, i in enumerate(idx):
             x_i, refs, meas, errors, rate = prepared[j]
-            gains = self._static_np * (1.0 + self.config.gain_range * adjust[:, j, :])
+            gains = self._static_np + self._gain_span * adjust[:, j, :]
             out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
             outputs[i] = out
             slot = self.slots[i]
             if self.record:
-                s_prev = slot.hist[:, 2]
                 slot.append(
                     tuner_input=x_i,
                     errors=errors,
                     u=out.commands,
                     s=meas,
-                    s_prev=s_prev,
+                    s_prev=slot.hist[:, 2],
                     rate=rate,
                     reference=refs,
                 )
@@ -168,8 +171,7 @@ class AdaptivePID:
 
     def _tuner(self, x: np.ndarray) -> np.ndarray:
         """f_st on normalised inputs (4, E, 7) -> tanh outputs (4, E, 3), no autograd."""
-        with torch.no_grad():
-            return torch.tanh(mlp_apply(self._tuner_layers, torch.from_numpy(x))).numpy()
+        return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
 
     def _prepare(self, i: int, obs):
         """Errors from the cascade's outer loop and the tuner's (delayed) input for env i."""

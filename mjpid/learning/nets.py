@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -75,6 +76,24 @@ def mlp_apply(layers: list[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor) 
         x = torch.sigmoid(torch.baddbmm(b, x, w))
     w, b = layers[-1]
     return torch.baddbmm(b, x, w)
+
+
+def numpy_layers(
+    layers: list[tuple[torch.Tensor, torch.Tensor]],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """numpy views of (weight, bias) that share the parameters' storage: in-place updates
+    (optimiser steps, `copy_`, `load_state_dict`) show through. Take them again after
+    anything that moves the storage (e.g. `share_memory_()`)."""
+    return [(w.detach().numpy(), b.detach().numpy()) for w, b in layers]
+
+
+def mlp_apply_numpy(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray) -> np.ndarray:
+    """`mlp_apply` in numpy, for the no-grad rollout: one call per control step, where
+    numpy's per-call overhead is about half of torch's (measured 6 vs 12 us per forward)."""
+    for w, b in layers[:-1]:
+        x = 0.5 + 0.5 * np.tanh(0.5 * (np.matmul(x, w) + b))  # sigmoid
+    w, b = layers[-1]
+    return np.matmul(x, w) + b
 
 
 class SelfTuningNet(nn.Module):

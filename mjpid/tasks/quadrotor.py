@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 from dm_control.rl import control
 from dm_control.suite import base
-from dm_control.utils import rewards
 from dm_env import specs
 
 from mjpid.errors import ConfigError
@@ -50,6 +49,23 @@ def register(name: str):
 
 def task_names() -> tuple[str, ...]:
     return tuple(_TASKS)
+
+
+#: Distance from the reference inside which the tracking reward is 1, m.
+REWARD_BOUND = 0.05
+_GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
+
+
+def tracking_tolerance(distance: float, margin: float) -> float:
+    """dm_control's `rewards.tolerance(distance, bounds=(0, REWARD_BOUND), margin,
+    sigmoid="gaussian")` for one distance: 1 inside the bound, 0.1 at `margin` beyond it.
+
+    Written out because it runs every control step (the library call costs 6 us).
+    """
+    if distance <= REWARD_BOUND:
+        return 1.0
+    x = (distance - REWARD_BOUND) / margin * _GAUSSIAN_SCALE
+    return math.exp(-0.5 * x * x)
 
 
 class TrackingTask(base.Task):
@@ -146,9 +162,7 @@ class TrackingTask(base.Task):
         k = physics.kinematics()
         dx, dy, dz = self._reference_at(physics.time())[0] - k.position
         distance = math.sqrt(dx * dx + dy * dy + dz * dz)
-        close = rewards.tolerance(
-            distance, bounds=(0.0, 0.05), margin=self.reward_margin, sigmoid="gaussian"
-        )
+        close = tracking_tolerance(distance, self.reward_margin)
         upright = (1.0 + math.cos(k.tilt)) / 2.0
         return float(close * upright)
 
