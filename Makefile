@@ -1,5 +1,5 @@
 # mjpid: two commands on a fresh machine.
-#   make demo   set up .venv, then run the main job (train/demo.py, ~8 min)
+#   make demo   set up .venv, then run the main job (train/demo.py, ~5 min)
 #   make test   set up .venv, then run the tests
 # The CPU build of torch is installed first so that no CUDA build is pulled in.
 
@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	touch $@
 
 demo: setup
-	$(PY) train/demo.py --out out/demo
+	$(PY) train/demo.py --out out/demo-$$(date +%Y%m%d-%H%M%S)
 
 test: setup
 	$(PY) -m pytest -q

@@ -20,7 +20,7 @@
   <worldbody>
     <light name="sun" pos="1 1 5" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid"/>
-    <camera name="overview" pos="1 -3.2 3.2" xyaxes="1 0 0 0 0.7 0.714"/>
+    <camera name="overview" pos="1 -2.6 4.2" xyaxes="1 0 0 0 3.4 3.6"/>
     <camera name="top" pos="1 1 6" xyaxes="1 0 0 0 1 0"/>
   </worldbody>
 </mujoco>

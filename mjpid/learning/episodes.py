@@ -6,14 +6,13 @@ Metric keys are namespaced: `reward/<axis>`, `losses/{actor,critic,tuner,total}/
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from mjpid.control import AXES
 from mjpid.learning.objectives import LossTerms
-from mjpid.metrics import Episode, EpisodeRecorder, episode_metrics
+from mjpid.metrics import Episode, episode_metrics, run_episode
 
 #: Updates averaged into one point of the loss trace kept per episode.
 TRACE_BLOCK = 25
@@ -97,16 +96,8 @@ def learning_episode(
     """Fly one episode with `agent` (one environment), calling update(flush) every L steps
     and once more at the end for the episode's tail. Raises `Stopped` if asked to stop."""
     stats = EpisodeStats()
-    agent.reset()
-    ts = env.reset()
-    recorder = EpisodeRecorder(ts.observation["position"])
-    t0 = time.perf_counter()
-    while True:
-        obs = ts.observation
-        out = agent.act_batch([obs])[0]
-        now = env.physics.time()
-        ts = env.step(out.thrusts)
-        recorder.add(now, obs, out, ts.reward)
+
+    def after_step(ts) -> None:
         if agent.ready():
             stats.add(update(False))
             if should_stop is not None and should_stop():
@@ -115,5 +106,5 @@ def learning_episode(
             agent.finish_episode(0, ts.observation, env.task.termination is not None)
             if agent.pending():
                 stats.add(update(True))
-            break
-    return recorder.episode(env.task.termination, time.perf_counter() - t0), stats
+
+    return run_episode(env, agent, after_step=after_step), stats
