@@ -191,7 +191,7 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
 # --------------------------------------------------------------------------------------
 
 
-def build_report(paths: list[str | Path], out: str | Path) -> Path:
+def build_report(paths: list[str | Path], out: str | Path, command: str = "") -> Path:
     """Load the runs, draw every figure, write report.md; returns its path."""
     from mjpid.plots import (
         plot_attitude_comparison,
@@ -266,7 +266,7 @@ def build_report(paths: list[str | Path], out: str | Path) -> Path:
         figs.append(("Mean PID gains per episode over training", f.name))
         figures[objective] = figs
     report = out / "report.md"
-    report.write_text(render_markdown(runs, static, groups, figures))
+    report.write_text(render_markdown(runs, static, groups, figures, command))
     return report
 
 
@@ -275,8 +275,10 @@ def _static_gains(static: Run) -> np.ndarray | None:
     return None if traj is None else traj["gains"][0]
 
 
-def render_markdown(runs, static, groups, figures) -> str:
+def render_markdown(runs, static, groups, figures, command: str = "") -> str:
     lines = ["# mjpid results report", ""]
+    if command:
+        lines += [f"Made by `{command}` from the run folders listed at the end.", ""]
     first = next(r for rs in groups.values() for r in rs)
     t = first.train
     a = t.get("agent", {})

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mjpid.report import build_report
 
-    report = build_report(args.runs, args.out)
+    command = "mjpid report " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    report = build_report(args.runs, args.out, command=command)
     figures = sorted(p.name for p in report.parent.glob("*.png"))
     print(f"wrote {report} and {len(figures)} figures: {', '.join(figures)}")
     return 0
