@@ -78,23 +78,6 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_integrate(quat: np.ndarray, body_rates: np.ndarray, dt: float) -> np.ndarray:
-    """Rotate `quat` by a constant body angular velocity for `dt` s: q * exp(omega dt / 2).
-
-    The exponential map MuJoCo uses for free-joint orientations (mju_quatIntegrate).
-    quat shape=(..., 4); body_rates rad/s, shape=(..., 3).
-    """
-    angle_axis = np.asarray(body_rates, dtype=float) * dt
-    angle = np.linalg.norm(angle_axis, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(a/2)/a -> 1/2 as a -> 0; the series keeps it exact near zero.
-    small = angle < 1e-8
-    sinc = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
-    dq = np.concatenate([np.cos(half), sinc * angle_axis], axis=-1)
-    out = quat_multiply(quat, dq)
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
 def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
     """W(phi, theta), shape=(..., 3, 3), with euler_rates = W @ body_rates (ZYX angles)."""
     phi, theta = euler[..., 0], euler[..., 1]

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from dm_control import mujoco as dm_mujoco
 
 from mjpid.dynamics import Eq1Model, RigidBodyModel
 from mjpid.mixer import Mixer
 from mjpid.params import ModelLayout, QuadrotorParams, load_model
+from mjpid.physics import MujocoPhysics
 from mjpid.state import QuadState, attitude_error, quat_to_matrix
 
 DEFAULT_TILTS_DEG = (2.0, 5.0, 10.0, 20.0, 30.0)
@@ -47,27 +49,6 @@ class ValidationConfig:
     """Length of each MuJoCo vs Eq. 1 manoeuvre, s."""
     tilts_deg: tuple[float, ...] = DEFAULT_TILTS_DEG
     """Attitude amplitudes of the Eq. 1 sweep, deg."""
-
-
-# --------------------------------------------------------------------------------------
-# MuJoCo state access (raw MjData; the dm_control Physics wraps the same fields)
-
-
-def mujoco_state(data: mujoco.MjData, layout: ModelLayout) -> QuadState:
-    """The vehicle's `QuadState` from MjData (batch of one)."""
-    q, v = data.qpos[layout.qpos_adr :], data.qvel[layout.qvel_adr :]
-    return QuadState(
-        q[None, :3].copy(), v[None, :3].copy(), q[None, 3:7].copy(), v[None, 3:6].copy()
-    )
-
-
-def set_mujoco_state(data: mujoco.MjData, layout: ModelLayout, state: QuadState) -> None:
-    """Write a `QuadState` (batch of one) into MjData's free joint."""
-    qa, va = layout.qpos_adr, layout.qvel_adr
-    data.qpos[qa : qa + 3] = state.position[0]
-    data.qpos[qa + 3 : qa + 7] = state.quaternion[0]
-    data.qvel[va : va + 3] = state.velocity[0]
-    data.qvel[va + 3 : va + 6] = state.body_rates[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -154,7 +135,6 @@ def check_hover(
 
 def _compare(
     model: mujoco.MjModel,
-    layout: ModelLayout,
     analytic: Eq1Model | RigidBodyModel,
     initial: QuadState,
     thrusts: np.ndarray,
@@ -165,16 +145,15 @@ def _compare(
     thrusts: N, shape=(K, 4), each held for `substeps` physics steps.
     Returns the maxima of the errors and, under "series", the errors after each hold.
     """
-    data = mujoco.MjData(model)
-    set_mujoco_state(data, layout, initial)
+    physics = MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(model))
+    physics.set_vehicle_state(initial)
     x = analytic.from_state(initial)
     pos_err, att_err, vel_err = [], [], []
-    ids = list(layout.actuator_ids)
     for f in thrusts:
-        data.ctrl[ids] = f
-        mujoco.mj_step(model, data, substeps)
+        physics.set_control(f)
+        physics.step(substeps)
         x = analytic.step(x, f[None], substeps)
-        a, m = analytic.to_state(x), mujoco_state(data, layout)
+        a, m = analytic.to_state(x), physics.vehicle_state()
         pos_err.append(np.linalg.norm(a.position[0] - m.position[0]))
         vel_err.append(np.linalg.norm(a.velocity[0] - m.velocity[0]))
         att_err.append(float(attitude_error(a.quaternion[0], m.quaternion[0])))
@@ -187,14 +166,14 @@ def _compare(
 
 
 def check_rigid_body(
-    model, layout, params: QuadrotorParams, rng, seconds: float, noise: float, period: float
+    model, params: QuadrotorParams, rng, seconds: float, noise: float, period: float
 ) -> dict:
     """MuJoCo vs the Newton-Euler model: random rotor commands around hover, open loop."""
     substeps = round(period / params.timestep)
     k = round(seconds / period)
     thrusts = params.hover_thrust * (1.0 + noise * rng.uniform(-1.0, 1.0, size=(k, 4)))
     initial = QuadState.hover(1, height=1.0)
-    result = _compare(model, layout, RigidBodyModel(params), initial, thrusts, substeps)
+    result = _compare(model, RigidBodyModel(params), initial, thrusts, substeps)
     result.pop("series")
     return {"seconds": seconds, "integrator": params.integrator, "noise_frac": noise, **result}
 
@@ -233,9 +212,7 @@ def eq1_manoeuvre(
     return initial, mixer.thrusts(inputs)
 
 
-def check_eq1(
-    model, layout, params: QuadrotorParams, seconds: float, period: float, tilts_deg
-) -> dict:
+def check_eq1(model, params: QuadrotorParams, seconds: float, period: float, tilts_deg) -> dict:
     """MuJoCo vs Eq. 1 over a sweep of tilt amplitudes; fits err ~ A^p."""
     substeps = round(period / params.timestep)
     eq1 = Eq1Model(params)
@@ -243,7 +220,7 @@ def check_eq1(
     for tilt in tilts_deg:
         initial, thrusts = eq1_manoeuvre(params, np.radians(tilt), seconds, period)
         saturated = bool(np.any(thrusts < params.thrust_min) or np.any(thrusts > params.thrust_max))
-        result = _compare(model, layout, eq1, initial, thrusts, substeps)
+        result = _compare(model, eq1, initial, thrusts, substeps)
         cases.append(
             {
                 "tilt_amplitude_deg": float(tilt),
@@ -328,7 +305,6 @@ def run_validation(
         "hover": check_hover(model, layout, params, config.hover_seconds),
         "mujoco_vs_rigid_body": check_rigid_body(
             model,
-            layout,
             params,
             rng,
             config.rigid_body_seconds,
@@ -336,7 +312,7 @@ def run_validation(
             config.command_period,
         ),
         "mujoco_vs_eq1": check_eq1(
-            model, layout, params, config.eq1_seconds, config.command_period, config.tilts_deg
+            model, params, config.eq1_seconds, config.command_period, config.tilts_deg
         ),
     }
     if closed_loop:

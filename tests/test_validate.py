@@ -49,8 +49,8 @@ def test_hover_keyframe_holds(reference):
 
 
 def test_mujoco_agrees_with_the_rigid_body_to_round_off(reference):
-    model, p, layout = reference
-    r = check_rigid_body(model, layout, p, np.random.default_rng(0), 2.0, 0.1, 0.01)
+    model, p, _ = reference
+    r = check_rigid_body(model, p, np.random.default_rng(0), 2.0, 0.1, 0.01)
     assert r["max_pos_err_m"] < 1e-10  # measured 1.1e-13 m
     assert r["max_att_err_rad"] < 1e-10  # measured 3.0e-14 rad
 
@@ -66,8 +66,8 @@ EQ1_MEASURED = {
 
 
 def test_eq1_error_grows_with_tilt_as_measured(reference):
-    model, p, layout = reference
-    r = check_eq1(model, layout, p, 2.0, 0.01, tuple(EQ1_MEASURED))
+    model, p, _ = reference
+    r = check_eq1(model, p, 2.0, 0.01, tuple(EQ1_MEASURED))
     for case in r["cases"]:
         pos, att = EQ1_MEASURED[case["tilt_amplitude_deg"]]
         # Regression both ways: the simplification's error must neither grow nor vanish.
