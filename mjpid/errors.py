@@ -15,3 +15,7 @@ class ConfigError(MjpidError):
 
 class CheckpointError(MjpidError):
     """A checkpoint is missing, corrupt, or does not match the configuration."""
+
+
+class TrainingError(MjpidError):
+    """Training cannot go on (a worker failed, a loss went non-finite)."""

@@ -15,12 +15,12 @@ import pytest
 import torch
 
 from mjpid.control import CascadeDesign
-from mjpid.errors import CheckpointError, ConfigError
+from mjpid.errors import CheckpointError, ConfigError, TrainingError
 from mjpid.learning.a3c import make_shared_optimizer, train_a3c
 from mjpid.learning.checkpoint import load_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run import RunState, TrainingError
+from mjpid.learning.run import RunState
 from mjpid.learning.train import train
 
 TIMING_KEYS = ("charts/wall_s", "charts/realtime_factor", "charts/elapsed_s")

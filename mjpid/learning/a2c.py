@@ -39,11 +39,9 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
     )
 
     def update(flush: bool):
-        batch = agent.take_batch(flush=flush)
-        if batch is None:
+        terms = agent.next_losses(flush)
+        if terms is None:
             return None
-        terms = agent.losses(batch)
-        state.check_loss(terms.total)
         apply_update(state.nets, state.optimizer, terms.total, config.agent.grad_clip)
         state.updates += 1
         return terms

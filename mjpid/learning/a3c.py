@@ -24,10 +24,11 @@ import traceback
 import torch
 import torch.multiprocessing as mp
 
+from mjpid.errors import TrainingError
 from mjpid.learning.agent import AdaptivePID, make_optimizer
 from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run import RunState, TrainingError, make_env
+from mjpid.learning.run import RunState, make_env
 from mjpid.learning.shared_adam import SharedAdam
 
 POLL_S = 0.5
@@ -82,11 +83,9 @@ def worker_main(
         )
 
         def update(flush: bool):
-            batch = agent.take_batch(flush=flush)
-            if batch is None:
+            terms = agent.next_losses(flush)
+            if terms is None:
                 return None
-            terms = agent.losses(batch)
-            RunState.check_loss(terms.total)
             local.zero_grad(set_to_none=True)
             terms.total.backward()
             torch.nn.utils.clip_grad_norm_(local.parameters(), config.agent.grad_clip)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
+from mjpid.errors import TrainingError
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply_numpy, numpy_layers
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
@@ -268,12 +269,24 @@ class AdaptivePID:
         """The update's losses on this agent's nets."""
         return compute_losses(self.nets, batch, self.config, self.scales, self.static_gains)
 
-    def update_online(self, flush: bool = False) -> LossTerms | None:
-        """One optimiser step on the pending transitions (online learning)."""
+    def next_losses(self, flush: bool = False) -> LossTerms | None:
+        """Losses on the pending transitions (`take_batch`), or None if there are none.
+
+        Raises `TrainingError` if the loss is not finite.
+        """
         batch = self.take_batch(flush=flush)
         if batch is None:
             return None
         terms = self.losses(batch)
+        if not torch.isfinite(terms.total):
+            raise TrainingError("non-finite training loss (NaN or inf); lower the learning rates")
+        return terms
+
+    def update_online(self, flush: bool = False) -> LossTerms | None:
+        """One optimiser step on the pending transitions (online learning)."""
+        terms = self.next_losses(flush)
+        if terms is None:
+            return None
         apply_update(self.nets, self.optimizer, terms.total, self.config.grad_clip)
         self.updates += 1
         self.last_losses = terms

@@ -13,17 +13,12 @@ from pathlib import Path
 import torch
 
 from mjpid.control import CascadeDesign
-from mjpid.errors import MjpidError
 from mjpid.io import write_json
 from mjpid.learning.checkpoint import CHECKPOINT_NAME, save_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.tasks import load
-
-
-class TrainingError(MjpidError):
-    """Training cannot go on (a worker failed, a loss went non-finite)."""
 
 
 def make_env(config: TrainConfig, seed: int):
@@ -65,11 +60,6 @@ class RunState:
             "wall_s": self.wall_s + (time.perf_counter() - session_start),
             "sim_seconds": self.sim_seconds,
         }
-
-    @staticmethod
-    def check_loss(loss: torch.Tensor) -> None:
-        if not torch.isfinite(loss):
-            raise TrainingError("non-finite training loss (NaN or inf); lower the learning rates")
 
 
 class RunFolder:
