@@ -2,3 +2,33 @@
 
 Heavy imports (torch, matplotlib, the physics) happen inside run(), so --help is fast.
 """
+
+from __future__ import annotations
+
+import argparse
+
+from mjpid.paths import DEFAULT_SCENE
+
+
+def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = "") -> None:
+    """The options of every command that flies one episode (eval, render)."""
+    parser.add_argument("--task", default="square", help="task name (default: %(default)s)")
+    parser.add_argument(
+        "--controller",
+        default="pid",
+        help="'pid' or a checkpoint (file or run folder) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--backend",
+        default="mujoco",
+        help=f"mujoco, eq1 or rigid_body{backend_help} (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the initial state and learner (default: 0)"
+    )
+    parser.add_argument(
+        "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--random-init", action="store_true", help="perturb the initial position and attitude"
+    )

@@ -4,29 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from mjpid.paths import DEFAULT_SCENE
+from mjpid.commands import add_flight_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="square", help="task name (default: %(default)s)")
-    parser.add_argument(
-        "--controller",
-        default="pid",
-        help="'pid' or a checkpoint (file or run folder) (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--backend", default="mujoco", help="mujoco, eq1 or rigid_body (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the initial state and learner (default: 0)"
-    )
+    add_flight_arguments(parser)
     parser.add_argument("--seconds", type=float, help="episode length, s (default: the task's)")
-    parser.add_argument(
-        "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--random-init", action="store_true", help="perturb the initial position and attitude"
-    )
     parser.add_argument(
         "--online", action="store_true", help="learned controllers keep learning during the episode"
     )

@@ -17,24 +17,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from mjpid.paths import DEFAULT_SCENE
+from mjpid.commands import add_flight_arguments
 
 #: Set in the environment of the fresh process: its --gl was already tried; never re-run.
 CHILD_ENV = "MJPID_RENDER_CHILD"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="square", help="task name (default: %(default)s)")
-    parser.add_argument(
-        "--controller",
-        default="pid",
-        help="'pid' or a checkpoint (file or run folder) (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--backend",
-        default="mujoco",
-        help="mujoco, eq1 or rigid_body; all are drawn in the MuJoCo scene (default: %(default)s)",
-    )
+    add_flight_arguments(parser, "; all are drawn in the MuJoCo scene")
     parser.add_argument(
         "--seconds",
         type=float,
@@ -53,17 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fps",
         type=float,
         default=30.0,
-        help="frames per simulated second, also the playback rate; the video has "
-        "round(seconds * fps) frames (default: 30)",
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the initial state and learner (default: 0)"
-    )
-    parser.add_argument(
-        "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--random-init", action="store_true", help="perturb the initial position and attitude"
+        help="frames per video second; the video has round(seconds * fps / speed) frames "
+        "(default: 30)",
     )
     parser.add_argument(
         "--speed",
