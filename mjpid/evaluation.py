@@ -25,15 +25,17 @@ def evaluate(
     model_path: str | Path = DEFAULT_SCENE,
     random_init: bool = False,
     online: bool = False,
+    scenario: str | None = None,
 ) -> tuple[dict, Episode]:
     """Fly one episode; return (metrics dict with the eval JSON keys, the episode).
 
     controller: a spec for `make_controller` ("pid" or a checkpoint path), or a callable
     (params, dt) -> controller for controllers built in code.
+    scenario: plant, wind and sensor effects (`mjpid.tasks.scenarios`); default nominal.
     """
     if seconds is not None and not seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {seconds:g}")
-    kwargs = {"random_init": random_init}
+    kwargs = {"random_init": random_init, "scenario": scenario}
     if seconds is not None:
         kwargs["time_limit"] = seconds
     env = load(task, backend=backend, seed=seed, model_path=model_path, **kwargs)
@@ -55,6 +57,7 @@ def evaluate(
         "model": str(model_path),
         "seed": seed,
         "random_init": random_init,
+        "scenario": env.task.episode_scenario.to_dict(),
         "learning": "online" if online else "frozen",
         **metrics,
     }

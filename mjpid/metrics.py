@@ -106,12 +106,15 @@ class EpisodeRecorder:
         self.cols: dict[str, list] = {k: [] for k in self._KEYS}
 
     def add(self, t: float, obs, out: ControlOutput, reward: float) -> None:
-        """Record step t: the observation, the action chosen from it, the reward after it."""
+        """Record step t: the observation, the action chosen from it, the reward after it.
+
+        The true state (`true_*` keys of a task observation) is recorded, not what the
+        controller measured."""
         c = self.cols
         c["time"].append(t)
-        c["position"].append(obs["position"])
-        c["velocity"].append(obs["velocity"])
-        c["euler"].append(obs["euler"])
+        c["position"].append(obs.get("true_position", obs["position"]))
+        c["velocity"].append(obs.get("true_velocity", obs["velocity"]))
+        c["euler"].append(obs.get("true_euler", obs["euler"]))
         c["ref"].append(obs["reference_position"])
         c["ref_yaw"].append(obs["reference_yaw"][0])
         c["setpoint"].append(out.references[:3])
@@ -154,7 +157,8 @@ def run_episode(
     """
     controller.reset()
     ts = env.reset()
-    recorder = EpisodeRecorder(ts.observation["position"])
+    first = ts.observation
+    recorder = EpisodeRecorder(first.get("true_position", first["position"]))
     t0 = time.perf_counter()
     while True:
         obs = ts.observation

@@ -7,6 +7,12 @@ their parameters from the same MJCF file as MuJoCo.
 
 Frames and units follow `mjpid.state`: world z up, body x forward / y left / z up,
 ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
+
+A scenario's plant effects (`mjpid.tasks.scenarios.PlantRuntime`, set with
+`set_plant`) run inside `step`, once per physics step, identically on every backend:
+each backend only provides `set_mass_properties` and one step under given rotor thrusts
+and an external world-frame force. `params` stays the nominal vehicle (what a
+controller is told); the plant's true mass properties are the runtime's.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
 
 from mjpid.dynamics import Eq1Model, RigidBodyModel
-from mjpid.errors import ConfigError
+from mjpid.errors import ConfigError, ModelError
 from mjpid.params import QuadrotorParams, inspect_model, load_mjcf
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
@@ -98,6 +104,37 @@ class QuadrotorGetters:
     params: QuadrotorParams
     diverged: bool
     _kinematics: Kinematics | None = None
+    plant = None
+    """The scenario's `PlantRuntime`, or None for the nominal plant."""
+
+    def set_plant(self, plant) -> None:
+        """Fly under a scenario's plant effects from now on (None: the nominal plant);
+        applies its initial mass properties."""
+        self.plant = plant
+        if plant is None:
+            self.set_mass_properties(None)
+        else:
+            plant.start(self)
+
+    def set_mass_properties(self, props) -> None:
+        """Give the vehicle body these `MassProperties` (None: the nominal ones), keeping
+        the state."""
+        raise NotImplementedError
+
+    def _advance(self, thrusts: np.ndarray, force: np.ndarray | None, n: int) -> None:
+        """n physics steps under these rotor thrusts (N, (4,)) and world force (N, (3,))."""
+        raise NotImplementedError
+
+    def _step_plant(self, command: np.ndarray, nstep: int) -> None:
+        """`nstep` physics steps of the commanded thrusts through the plant effects."""
+        plant, h = self.plant, self.params.timestep
+        remaining = nstep
+        while remaining:
+            thrusts, force = plant.inputs(self, command)
+            t = self.time()
+            n = remaining if plant.static_until(t, t + remaining * h) else 1
+            self._advance(thrusts, force, n)
+            remaining -= n
 
     def vehicle_state(self) -> QuadState:
         raise NotImplementedError
@@ -153,10 +190,17 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
 
     backend = "mujoco"
 
+    _model_path: Path | None = None
+    _nominal_model = None
+    _mass_key: tuple | None = None
+
     def _reload_from_data(self, data):
         # dm_control's reload ends with after_reset(), which needs these already.
         self._raw_model, self._raw_data = data.model.ptr, data.ptr
-        self.params, self.layout = inspect_model(self._raw_model)
+        if self._mass_key is None:  # a fresh model (not one of set_mass_properties')
+            self.params, self.layout = inspect_model(self._raw_model)
+            self._nominal_model = data.model
+            self.diverged = False
         qa, va = self.layout.qpos_adr, self.layout.qvel_adr
         # Views into MjData, kept so the hot loop does not rebuild them.
         self._pos = self._raw_data.qpos[qa : qa + 3]
@@ -166,17 +210,62 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
         self._ctrl = self._raw_data.ctrl
         self._warnings = self._raw_data.warning.number  # a live view of the counters
         self._vehicle_geoms = frozenset(self.layout.geom_ids)
-        self.diverged = False
         super()._reload_from_data(data)
 
     def step(self, nstep: int = 1) -> None:
         """Advance `nstep` physics steps; divergence is recorded, not raised."""
+        if self.plant is not None:
+            command = self._ctrl.copy()
+            self._step_plant(command, nstep)
+            np.copyto(self._ctrl, command)  # rotor_thrusts() reports the command
+            return
         w = self._warnings
         before = [w[i] for i in _DIVERGENCE_WARNINGS]
         mujoco.mj_step(self._raw_model, self._raw_data, nstep)
         self._state_changed()
         if [w[i] for i in _DIVERGENCE_WARNINGS] != before:
             self.diverged = True
+
+    def _advance(self, thrusts: np.ndarray, force: np.ndarray | None, n: int) -> None:
+        np.copyto(self._ctrl, thrusts)
+        self._raw_data.xfrc_applied[self.layout.body_id, :3] = 0.0 if force is None else force
+        w = self._warnings
+        before = [w[i] for i in _DIVERGENCE_WARNINGS]
+        mujoco.mj_step(self._raw_model, self._raw_data, n)
+        self._state_changed()
+        if [w[i] for i in _DIVERGENCE_WARNINGS] != before:
+            self.diverged = True
+
+    def set_mass_properties(self, props) -> None:
+        """Recompile the model through `mujoco.MjSpec` with the body's new mass, inertia,
+        centre of mass and principal axes, and carry the state (qpos, qvel, act, ctrl,
+        time, applied forces, warm start) over. Editing `body_mass` alone would leave the
+        derived constants (dof_M0, subtree masses, ...) at the old values."""
+        key = None if props is None else props.key()
+        if key == (self._mass_key or None):
+            return
+        if key is None:
+            model = self._nominal_model
+        else:
+            if self._model_path is None:
+                raise ModelError("changing the vehicle's mass needs the physics built from a file")
+            spec = mujoco.MjSpec.from_file(str(self._model_path))
+            body = spec.body(self.layout.body_name)
+            body.explicitinertial = True
+            body.mass = props.mass
+            body.inertia = props.inertia
+            body.ipos = props.com
+            body.iquat = props.axes
+            model = dm_mujoco.wrapper.MjModel(spec.compile())
+        old = self._raw_data
+        self._mass_key = key or ()
+        self._reload_from_model(model)
+        new = self._raw_data
+        for name in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "xfrc_applied"):
+            np.copyto(getattr(new, name), getattr(old, name))
+        new.time = old.time
+        mujoco.mj_forward(self._raw_model, new)
+        self._state_changed()
 
     def time(self) -> float:
         return self._raw_data.time
@@ -244,13 +333,36 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
 
     # dm_control Physics protocol ---------------------------------------------------------
     def step(self, n_sub_steps: int = 1) -> None:
-        self._x = self.dynamics.step(self._x, self._ctrl[None], n_sub_steps)
-        for _ in range(n_sub_steps):  # accumulate as MuJoCo does, so times match bit for bit
+        if self.plant is not None:
+            self._step_plant(self._ctrl, n_sub_steps)
+            return
+        self._advance(self._ctrl, None, n_sub_steps)
+
+    def _advance(self, thrusts: np.ndarray, force: np.ndarray | None, n: int) -> None:
+        self._x = self.dynamics.step(
+            self._x, thrusts[None], n, None if force is None else force[None]
+        )
+        for _ in range(n):  # accumulate as MuJoCo does, so times match bit for bit
             self._time += self.params.timestep
         self._state = None
         self._state_changed()
         if not np.all(np.isfinite(self._x)):
             self.diverged = True
+
+    def set_mass_properties(self, props) -> None:
+        """The model's mass and principal moments; the centre of mass must stay at the body
+        origin with principal axes along the body axes (what these models assume)."""
+        if props is None:
+            params = self.params
+        else:
+            if np.any(props.com != 0.0) or np.any(props.axes != [1.0, 0.0, 0.0, 0.0]):
+                raise ConfigError(
+                    f"a payload centre-of-mass offset is modelled on the mujoco backend only, "
+                    f"not on {self.backend}"
+                )
+            params = dataclasses.replace(self.params, mass=props.mass, inertia=props.inertia.copy())
+        if params is not self.dynamics.params:
+            self.dynamics = type(self.dynamics)(params)
 
     def time(self) -> float:
         return self._time
@@ -311,6 +423,8 @@ def make_physics(
     mj_model = load_mjcf(model_path)
     params, _ = inspect_model(mj_model, source=str(model_path))
     if backend == "mujoco":
-        return MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(mj_model))
+        physics = MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(mj_model))
+        physics._model_path = Path(model_path)
+        return physics
     dynamics = Eq1Model(params) if backend == "eq1" else RigidBodyModel(params)
     return AnalyticPhysics(dynamics, mj_model)

@@ -292,6 +292,7 @@ def fly(
     seed: int | None = 0,
     model_path: str | Path = DEFAULT_SCENE,
     random_init: bool = False,
+    scenario: str | None = None,
 ) -> Flight:
     """Fly `controller` on `task` for `seconds` s of simulated time; keep every pose."""
     from mjpid.controllers import make_controller
@@ -306,6 +307,7 @@ def fly(
         model_path=model_path,
         time_limit=seconds,
         random_init=random_init,
+        scenario=scenario,
     )
     ctrl = make_controller(controller, env.physics.params, env.control_timestep(), seed=seed)
     episode = run_episode(env, ctrl)
@@ -696,6 +698,7 @@ def render_rollout(
     random_init: bool = False,
     trail_seconds: float = 3.0,
     speed: float = 1.0,
+    scenario: str | None = None,
 ) -> RenderResult:
     """Fly `controller` on `task` and write a video of it to `out` (.mp4 or .gif).
 
@@ -719,11 +722,14 @@ def render_rollout(
             seed=seed,
             model_path=model_path,
             random_init=random_init,
+            scenario=scenario,
         )
         path_points = reference_path(flight.reference, seconds)
         overlay = TextOverlay(width, height)
-        labels = f"{task} | {flight.controller} | {backend}" + (
-            f" | x{speed:g}" if speed != 1 else ""
+        labels = (
+            f"{task} | {flight.controller} | {backend}"
+            + (f" | {scenario}" if scenario not in (None, "nominal") else "")
+            + (f" | x{speed:g}" if speed != 1 else "")
         )
         legend = (
             ("reference", _rgb(REFERENCE_RGBA)),

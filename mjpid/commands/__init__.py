@@ -32,3 +32,17 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
     parser.add_argument(
         "--random-init", action="store_true", help="perturb the initial position and attitude"
     )
+    add_scenario_argument(parser)
+
+
+def add_scenario_argument(parser: argparse.ArgumentParser, default: str | None = "nominal") -> None:
+    """--scenario: a preset, presets joined by '+', or a JSON file (docs/scenarios.md)."""
+    parser.add_argument(
+        "--scenario",
+        default=default,
+        metavar="NAME|FILE.json",
+        help="plant, wind and sensor effects: a preset (nominal, payload_30, payload_60, "
+        "payload_60_step, payload_drop_30, rotor_loss_60, inertia_200, wind_dryden, "
+        "sensor_noise, motor_lag, battery_sag, randomized), presets joined by '+', or a "
+        "JSON file (docs/scenarios.md)" + (" (default: %(default)s)" if default else ""),
+    )

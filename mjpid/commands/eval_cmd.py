@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
         model_path=args.model,
         random_init=args.random_init,
         online=args.online,
+        scenario=args.scenario,
     )
     print(render_metrics(result))
     if args.json:

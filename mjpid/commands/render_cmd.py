@@ -104,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         model_path=args.model,
         random_init=args.random_init,
         speed=args.speed,
+        scenario=args.scenario,
     )
     flown = (
         f"{result.flown_seconds:.2f} s"
@@ -132,7 +133,7 @@ def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
         *("--seconds", repr(args.seconds), "--camera", args.camera),
         *("--width", str(args.width), "--height", str(args.height), "--fps", repr(args.fps)),
         *("--speed", repr(args.speed)),
-        *("--seed", str(args.seed), "--model", str(args.model)),
+        *("--seed", str(args.seed), "--model", str(args.model), "--scenario", args.scenario),
         *(("--random-init",) if args.random_init else ()),
         *("--gl", gl, "--out", str(args.out)),
     ]

@@ -7,6 +7,8 @@ import argparse
 import shlex
 import sys
 
+from mjpid.commands import add_scenario_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=("a3c", "a2c"), help="training algorithm (default: a3c)")
@@ -25,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--backend", help="plant: mujoco, eq1 or rigid_body (default: mujoco)")
     parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
+    add_scenario_argument(parser, default=None)
     parser.add_argument(
         "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
     )
@@ -62,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         episode_seconds=args.episode_seconds,
         backend=args.backend,
         model=args.model,
+        scenario=args.scenario,
         seed=args.seed,
         checkpoint_every=args.checkpoint_every,
         objective=args.objective,

@@ -53,8 +53,11 @@ class Eq1Model:
         """`QuadState` from the native state (N, 12)."""
         return QuadState.from_euler(x[:, POS], x[:, VEL], x[:, EULER], x[:, EULER_RATE])
 
-    def derivative(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """dx/dt, shape=(N, 12), for inputs (u1, u2, u3, u4), shape=(N, 4)."""
+    def derivative(
+        self, x: np.ndarray, inputs: np.ndarray, accel: np.ndarray | None = None
+    ) -> np.ndarray:
+        """dx/dt, shape=(N, 12), for inputs (u1, u2, u3, u4), shape=(N, 4), plus an external
+        world-frame acceleration `accel` (force / m), m/s^2, shape=(N, 3)."""
         p = self.params
         jx, jy, jz = p.inertia
         m, g, l = p.mass, p.gravity, p.arm_length
@@ -70,24 +73,34 @@ class Eq1Model:
         dx[:, 3] = a * (cphi * stheta * cpsi + sphi * spsi)
         dx[:, 4] = a * (cphi * stheta * spsi - sphi * cpsi)
         dx[:, 5] = a * cphi * ctheta - g
+        if accel is not None:
+            dx[:, VEL] += accel
         dx[:, EULER] = x[:, EULER_RATE]
         dx[:, 9] = dtheta * dpsi * (jy - jz) / jx + l / jx * u2
         dx[:, 10] = dphi * dpsi * (jz - jx) / jy + l / jy * u3
         dx[:, 11] = dphi * dtheta * (jx - jy) / jz + u4 / jz
         return dx
 
-    def step(self, x: np.ndarray, thrusts: np.ndarray, n_steps: int = 1) -> np.ndarray:
-        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4).
+    def step(
+        self,
+        x: np.ndarray,
+        thrusts: np.ndarray,
+        n_steps: int = 1,
+        force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4),
+        and an external world-frame force at the centre of mass held, N, (N, 3).
 
         Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
         """
         f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
         u = self.mixer.inputs(f)
+        acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
         for _ in range(n_steps):
-            k1 = self.derivative(x, u)
-            k2 = self.derivative(x + 0.5 * h * k1, u)
-            k3 = self.derivative(x + 0.5 * h * k2, u)
-            k4 = self.derivative(x + h * k3, u)
+            k1 = self.derivative(x, u, acc)
+            k2 = self.derivative(x + 0.5 * h * k1, u, acc)
+            k3 = self.derivative(x + 0.5 * h * k2, u, acc)
+            k4 = self.derivative(x + h * k3, u, acc)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return x

@@ -56,8 +56,11 @@ class RigidBodyModel:
             body_rates=x[:, OMEGA].copy(),
         )
 
-    def derivative(self, x: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z N, tau_x, tau_y, tau_z N m), (N, 4).
+    def derivative(
+        self, x: np.ndarray, wrench: np.ndarray, accel: np.ndarray | None = None
+    ) -> np.ndarray:
+        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z N, tau_x, tau_y, tau_z N m), (N, 4),
+        plus an external world-frame acceleration `accel` (force / m), m/s^2, (N, 3).
 
         Written out by component: for a handful of vehicles numpy's per-call overhead,
         not arithmetic, is the cost.
@@ -80,25 +83,36 @@ class RigidBodyModel:
         dx[:, 7] = s * (qx * qz + w * qy)
         dx[:, 8] = s * (qy * qz - w * qx)
         dx[:, 9] = a - s * (qx * qx + qy * qy) - p.gravity
+        if accel is not None:
+            dx[:, VEL] += accel
         # omega' = J^-1 (tau - omega x J omega)
         dx[:, 10] = (wrench[:, 1] - (jz - jy) * wy * wz) / jx
         dx[:, 11] = (wrench[:, 2] - (jx - jz) * wz * wx) / jy
         dx[:, 12] = (wrench[:, 3] - (jy - jx) * wx * wy) / jz
         return dx
 
-    def step(self, x: np.ndarray, thrusts: np.ndarray, n_steps: int = 1) -> np.ndarray:
-        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4).
+    def step(
+        self,
+        x: np.ndarray,
+        thrusts: np.ndarray,
+        n_steps: int = 1,
+        force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4),
+        and an external world-frame force at the centre of mass held, N, (N, 3) (as
+        MuJoCo's xfrc_applied).
 
         Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
         """
         f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
         wrench = self.mixer.body_wrench(self.mixer.inputs(f))
+        acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
         for _ in range(n_steps):
-            k1 = self.derivative(x, wrench)
-            k2 = self.derivative(x + 0.5 * h * k1, wrench)
-            k3 = self.derivative(x + 0.5 * h * k2, wrench)
-            k4 = self.derivative(x + h * k3, wrench)
+            k1 = self.derivative(x, wrench, acc)
+            k2 = self.derivative(x + 0.5 * h * k1, wrench, acc)
+            k3 = self.derivative(x + 0.5 * h * k2, wrench, acc)
+            k4 = self.derivative(x + h * k3, wrench, acc)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             x[:, QUAT] /= np.linalg.norm(x[:, QUAT], axis=1, keepdims=True)
         return x

@@ -105,6 +105,9 @@ class TrainConfig:
     """Plant to train on: mujoco, eq1 or rigid_body."""
     model: str = ""
     """MJCF file of the plant; empty: the bundled scene."""
+    scenario: str = "nominal"
+    """Plant, wind and sensor effects (`mjpid.tasks.scenarios`): a preset, presets joined
+    by '+', or a JSON file; "randomized" draws a new one every episode."""
     seed: int = 0
     """Base seed: worker i uses seed + i for its environment and noise."""
     random_init: bool = True
@@ -125,6 +128,9 @@ class TrainConfig:
             raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
         if self.episode_seconds is not None and not self.episode_seconds > 0:
             raise ConfigError(f"episode_seconds must be positive, got {self.episode_seconds}")
+        from mjpid.tasks.scenarios import get_scenario
+
+        get_scenario(self.scenario)  # a bad name or file is refused here, not in a worker
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

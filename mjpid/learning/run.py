@@ -31,6 +31,7 @@ def make_env(config: TrainConfig, seed: int):
         backend=config.backend,
         seed=seed,
         model_path=config.model or DEFAULT_SCENE,
+        scenario=config.scenario,
         **kwargs,
     )
 

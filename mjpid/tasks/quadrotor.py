@@ -28,6 +28,7 @@ from mjpid.paths import DEFAULT_SCENE
 from mjpid.physics import BACKENDS, make_physics
 from mjpid.state import QuadState, wrap_angle
 from mjpid.tasks import references as refs
+from mjpid.tasks import scenarios as scen
 
 DEFAULT_CONTROL_TIMESTEP = 0.01  # s: 100 Hz, as in the paper's predecessor
 
@@ -81,7 +82,9 @@ class TrackingTask(base.Task):
         init_attitude_noise_deg: float = 5.0,
         max_tilt_deg: float = 75.0,
         reward_margin: float = 1.0,
+        scenario: scen.Scenario | str | None = None,
         random=None,
+        scenario_seed: int | None = None,
     ):
         """Args:
         reference: the trajectory to follow.
@@ -91,7 +94,11 @@ class TrackingTask(base.Task):
         max_tilt_deg: the episode ends when the body z axis tilts beyond this, deg.
         reward_margin: distance from the reference, m, at which the tracking reward
           has fallen to 0.1.
+        scenario: a `mjpid.tasks.scenarios.Scenario`, preset name or JSON file: plant,
+          wind and sensor effects (default nominal). A randomized one is drawn anew
+          each episode.
         random: seed or numpy RandomState for the initial-state noise.
+        scenario_seed: seed of the scenario's draws (gusts, sensor noise, randomized).
         """
         super().__init__(random=random)
         self.reference = reference
@@ -103,13 +110,28 @@ class TrackingTask(base.Task):
         self.reward_margin = reward_margin
         self.termination: str | None = None
         self._ref_cache: tuple = (None, None)
+        self.scenario = scen.get_scenario(scenario)
+        self._scenario_rng = np.random.default_rng(scenario_seed)
+        self.episode_scenario: scen.Scenario = self.scenario
+        """The scenario as drawn for the current episode."""
+        self._sensor: scen.SensorRuntime | None = None
 
     def initialize_episode(self, physics):
+        drawn = self.scenario.realize(self._scenario_rng)
+        self.episode_scenario = drawn
+        plant = any(isinstance(e, scen.PLANT_EFFECTS) for e in drawn.effects)
+        physics.set_plant(
+            scen.PlantRuntime(drawn, physics.params, self._scenario_rng) if plant else None
+        )
+        sensors = drawn.of_type(scen.SensorNoise)
+        self._sensor = scen.SensorRuntime(sensors[-1], self._scenario_rng) if sensors else None
         position = self.start_position.copy()
         euler = np.zeros(3)
-        if self.random_init:
-            position += self.random.uniform(-self.init_position_noise, self.init_position_noise, 3)
-            a = self.init_attitude_noise
+        starts = drawn.of_type(scen.InitialState)
+        if self.random_init or starts:
+            noise = starts[-1].position if starts else self.init_position_noise
+            a = math.radians(starts[-1].attitude_deg) if starts else self.init_attitude_noise
+            position += self.random.uniform(-noise, noise, 3)
             euler = self.random.uniform([-a, -a, -2 * a], [a, a, 2 * a])
         physics.set_vehicle_state(QuadState.from_euler(position, np.zeros(3), euler, np.zeros(3)))
         self.termination = None
@@ -142,20 +164,37 @@ class TrackingTask(base.Task):
         return self._ref_cache[1]
 
     def get_observation(self, physics):
-        """Named arrays: state (world frame, ZYX Euler), reference, tracking error."""
+        """Named arrays: the measured state (world frame, ZYX Euler; what the controller
+        sees, corrupted by the scenario's sensors), reference, tracking error, and the
+        true position, velocity and attitude (`true_*`, for metrics)."""
         k = physics.kinematics()
         ref_pos, ref_vel, ref_yaw = self._reference_at(physics.time())
+        if self._sensor is None:
+            pos, vel, euler, euler_rates, body_rates = (
+                k.position,
+                k.velocity,
+                k.euler,
+                k.euler_rates,
+                k.body_rates,
+            )
+        else:
+            pos, vel, euler, euler_rates, body_rates = self._sensor.measure(
+                k.position, k.velocity, k.euler, k.body_rates
+            )
         obs = collections.OrderedDict()
-        obs["position"] = k.position
-        obs["velocity"] = k.velocity
-        obs["euler"] = k.euler
-        obs["euler_rates"] = k.euler_rates
-        obs["body_rates"] = k.body_rates
+        obs["position"] = pos
+        obs["velocity"] = vel
+        obs["euler"] = euler
+        obs["euler_rates"] = euler_rates
+        obs["body_rates"] = body_rates
         obs["reference_position"] = ref_pos
         obs["reference_velocity"] = ref_vel
         obs["reference_yaw"] = np.array([ref_yaw])
-        obs["position_error"] = ref_pos - k.position
-        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - k.euler[2])])
+        obs["position_error"] = ref_pos - pos
+        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - euler[2])])
+        obs["true_position"] = k.position
+        obs["true_velocity"] = k.velocity
+        obs["true_euler"] = k.euler
         return obs
 
     def get_reward(self, physics):
@@ -209,7 +248,7 @@ def _tracking(
     control_timestep=DEFAULT_CONTROL_TIMESTEP,
     **task_kwargs,
 ):
-    task = TrackingTask(reference, start, random=seed, **task_kwargs)
+    task = TrackingTask(reference, start, random=seed, scenario_seed=seed, **task_kwargs)
     return _environment(task, backend, model_path, time_limit, control_timestep)
 
 
@@ -275,6 +314,7 @@ def load(
         "reference",
         "start",
         "random",
+        "scenario_seed",
     }
     unknown = sorted(set(task_kwargs) - allowed - {"backend", "seed", "model_path"})
     if unknown:
