@@ -5,12 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mjpid.control import CascadePID
+from mjpid.control import CascadeDesign, CascadePID
+from mjpid.control.gains import BAND_PID_CONFIG
 from mjpid.errors import ConfigError
 from mjpid.params import QuadrotorParams
 
-#: Controllers known by name; anything else must be a checkpoint file.
-CONTROLLER_NAMES = ("pid",)
+#: Controllers known by name; anything else must be a checkpoint file. "pid": the
+#: committed static PID (2-DOF, back-calculation); "pid_band": the original one
+#: (integral separation band), kept so comparisons stay reproducible.
+CONTROLLER_NAMES = ("pid", "pid_band")
 
 
 def make_controller(
@@ -20,9 +23,13 @@ def make_controller(
 
     online: for learned controllers, keep learning during the episode (frozen otherwise).
     """
-    if spec == "pid":
+    if spec in CONTROLLER_NAMES:
         if online:
-            raise ConfigError("--online applies to learned controllers (checkpoints), not 'pid'")
+            raise ConfigError(
+                f"--online applies to learned controllers (checkpoints), not '{spec}'"
+            )
+        if spec == "pid_band":
+            return CascadePID(params, CascadeDesign.load(BAND_PID_CONFIG), dt=dt, label="pid_band")
         return CascadePID(params, dt=dt)
     path = Path(spec)
     if path.is_dir() or path.suffix in (".pt", ".pth") or path.exists():

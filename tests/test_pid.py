@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from mjpid.control import CascadeDesign, CascadePID, LoopDesign
+from mjpid.control.gains import BAND_PID_CONFIG
+from mjpid.controllers import make_controller
 from mjpid.metrics import episode_metrics, run_episode
 from mjpid.physics import BACKENDS
 from mjpid.tasks import load
@@ -25,7 +29,8 @@ def test_pole_placement_puts_the_poles_where_designed():
 
 def test_committed_design_loads_and_records_its_source():
     design = CascadeDesign.load()
-    assert "tune_static_pid.py" in design.source
+    assert design.integral_mode == "back_calculation" and "2-DOF" in design.source
+    assert "tune_static_pid.py" in CascadeDesign.load(BAND_PID_CONFIG).source
     assert design.axis_gains().shape == (4, 3)
     assert np.all(design.axis_gains() > 0)
 
@@ -47,6 +52,11 @@ def _obs(**over):
 @pytest.fixture()
 def pid(reference):
     return CascadePID(reference[1], dt=0.01)
+
+
+@pytest.fixture()
+def band_pid(reference):
+    return CascadePID(reference[1], CascadeDesign.load(BAND_PID_CONFIG), dt=0.01)
 
 
 def test_at_the_setpoint_it_commands_hover(pid, reference):
@@ -93,7 +103,8 @@ def test_derivative_is_on_measurement_so_a_step_does_not_kick(pid):
     assert out.errors[3, 2] == -0.5
 
 
-def test_integral_is_clamped_separated_and_frozen_while_saturated(pid):
+def test_band_integral_is_clamped_separated_and_frozen_while_saturated(band_pid):
+    pid = band_pid
     z_loop = pid.design.z
     # Inside the band it integrates, up to the clamp.
     for _ in range(5000):
@@ -121,17 +132,21 @@ def test_hover_recovers_from_a_random_initial_state():
 
 # Measured (mjpid eval --task square --backend B): RMSE x / y / z / xyz, m. The three
 # models agree closely in closed loop, so one set of figures serves all backends.
-SQUARE_RMSE = {"x": 0.3162, "y": 0.2739, "z": 0.0345, "xyz": 0.4197}
+SQUARE_RMSE = {"x": 0.3182, "y": 0.2756, "z": 0.0272, "xyz": 0.4218}
+# The original static PID (controller "pid_band"), as measured before the redesign.
+BAND_SQUARE_RMSE = {"x": 0.3162, "y": 0.2739, "z": 0.0345, "xyz": 0.4197}
+
+
+def _fly_square(backend, controller="pid", **kwargs):
+    env = load("square", backend=backend, seed=0, **kwargs)
+    ctrl = make_controller(controller, env.physics.params, env.control_timestep())
+    episode = run_episode(env, ctrl)
+    return episode_metrics(episode, env.task.reference, env.physics.params.hover_thrust)
 
 
 @pytest.fixture(scope="module")
 def square_flights():
-    out = {}
-    for backend in BACKENDS:
-        env = load("square", backend=backend, seed=0)
-        episode = run_episode(env, CascadePID(env.physics.params, dt=env.control_timestep()))
-        out[backend] = episode_metrics(episode, env.task.reference, env.physics.params.hover_thrust)
-    return out
+    return {backend: _fly_square(backend) for backend in BACKENDS}
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -141,6 +156,76 @@ def test_static_pid_flies_the_square_on_every_backend(square_flights, backend):
     assert m["seconds"] == pytest.approx(100.0)
     for axis, value in SQUARE_RMSE.items():
         assert m["rmse_m"][axis] == pytest.approx(value, rel=0.005), axis
-    assert m["step_response"]["max_overshoot_pct"] < 3.0  # measured 2.3%
+    assert m["step_response"]["max_overshoot_pct"] < 0.5  # measured 0.22%
     assert m["step_response"]["unsettled"] == 0
-    assert m["saturation_frac"] < 0.01  # measured 0
+    assert m["saturation_frac"] < 0.01  # measured 0.07%
+
+
+def test_band_pid_keeps_its_square_figures():
+    m = _fly_square("mujoco", "pid_band")
+    for axis, value in BAND_SQUARE_RMSE.items():
+        assert m["rmse_m"][axis] == pytest.approx(value, rel=0.005), axis
+    assert 2.0 < m["step_response"]["max_overshoot_pct"] < 3.0  # measured 2.3%
+
+
+def _point_mass_z(pid, params, seconds, *, z0=1.0, z_ref=1.0, extra_accel=0.0):
+    """Fly the altitude loop on an ideal level point mass z'' = u1 / m - g + extra (exact
+    integration over each control step); returns times and heights."""
+    dt, z, v = pid.dt, z0, 0.0
+    out = []
+    for k in range(round(seconds / dt)):
+        obs = _obs(position=[0.0, 0.0, z], velocity=[0.0, 0.0, v], reference_position=[0, 0, z_ref])
+        u1 = pid.act(obs).inputs[0]
+        a = min(u1, 4 * params.thrust_max) / params.mass - params.gravity + extra_accel
+        z, v = z + v * dt + 0.5 * a * dt * dt, v + a * dt
+        out.append((k * dt, z))
+    return np.array(out)
+
+
+def test_two_dof_step_follows_the_second_order_pole_pair(pid, reference):
+    # b and the prefilter cancel the integral pole and the PI zero: a small z step reaches
+    # y through w^2 / (s^2 + 2 zeta w s + w^2), whose response is written out here.
+    loop = pid.design.z
+    assert loop.setpoint_weight() == pytest.approx(1 / (1 + 2 * 0.9 * 0.25))
+    traj = _point_mass_z(pid, reference[1], 6.0, z0=1.0, z_ref=1.1)
+    w, zeta = loop.bandwidth, loop.damping
+    wd = w * math.sqrt(1 - zeta**2)
+    t = traj[:, 0] + pid.dt  # height after step k
+    ideal = 1.0 + 0.1 * (
+        1
+        - np.exp(-zeta * w * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    )
+    assert np.max(np.abs(traj[:, 1] - ideal)) < 0.1 * 0.03  # within 3 % of the step (discrete)
+    overshoot = (traj[:, 1].max() - 1.1) / 0.1
+    assert overshoot < 0.005  # the second-order pair alone: 0.15 %
+    # The band PID's integral zero is not cancelled: its step overshoots more.
+    band = CascadePID(reference[1], CascadeDesign.load(BAND_PID_CONFIG), dt=0.01)
+    band_traj = _point_mass_z(band, reference[1], 6.0, z0=1.0, z_ref=1.05)
+    assert (band_traj[:, 1].max() - 1.05) / 0.05 > 0.05
+
+
+def test_two_dof_pid_removes_a_constant_load(pid, band_pid, reference):
+    # A 30 % payload the controller does not know about: -0.3 g / 1.3 of acceleration.
+    load_accel = -0.3 * reference[1].gravity / 1.3
+    new = _point_mass_z(pid, reference[1], 15.0, extra_accel=load_accel)
+    assert abs(new[-1, 1] - 1.0) < 1e-4
+    # The band PID leaves it as a proportional offset (its integral never starts).
+    old = _point_mass_z(band_pid, reference[1], 15.0, extra_accel=load_accel)
+    assert 1.0 - old[-1, 1] > 0.2
+
+
+def test_back_calculation_holds_the_integral_at_its_equilibrium(pid, reference):
+    # 5 m below the setpoint the vertical command saturates at the clamp a_max; the
+    # integral settles where e + (v - u) / (Ki Tt) = 0 with u = Kp e + Ki e_i, v = a_max
+    # (the prefilter has converged to r by then, so e = r - y), far inside its clamp.
+    loop, a_max = pid.design.z, pid.design.max_vertical_accel
+    kp, ki, _ = loop.gains()
+    tt = loop.tracking_time()
+    assert tt == pytest.approx(2 * math.sqrt(kp / ki * loop.gains()[2] / kp))
+    e = 5.0
+    for _ in range(3000):
+        out = pid.act(_obs(position=[0.0, 0.0, 1.0 - e], reference_position=[0, 0, 1.0]))
+    expected = (a_max - kp * e + ki * tt * e) / ki
+    assert out.errors[3, 1] == pytest.approx(expected, rel=1e-6)
+    assert abs(expected) < loop.integral_limit
+    assert out.commands[3] > a_max  # it did saturate

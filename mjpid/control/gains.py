@@ -10,6 +10,12 @@ poles at the roots of
 
 so  Kd = (2 zeta + alpha) w,  Kp = (1 + 2 zeta alpha) w^2,  Ki = alpha w^3.
 
+The 2-DOF form (`integral_mode="back_calculation"`) puts P and I on the weighted error
+e_w = b r + (1 - b) LP(r) - y, LP a first-order low-pass of time constant Kp / Ki: the
+prefilter's pole cancels the PI zero, and b = 1 / (1 + 2 zeta alpha) cancels the slow
+integral pole, so a step in r reaches y through w^2 / (s^2 + 2 zeta w s + w^2) alone
+(0.15 % overshoot at zeta 0.9) while the integral still removes any constant load.
+
 A loop is therefore designed by its bandwidth w (rad/s), damping zeta and integral
 ratio alpha; the numbers are model-independent and the gains have units of 1/s^2
 (Kp), 1/s^3 (Ki) and 1/s (Kd). The committed design (`mjpid/configs/static_pid.json`)
@@ -30,6 +36,9 @@ from mjpid.errors import ConfigError
 from mjpid.paths import PACKAGE_DIR
 
 STATIC_PID_CONFIG = PACKAGE_DIR / "configs" / "static_pid.json"
+#: The static PID before the 2-DOF redesign (integral separation band), kept as "pid_band".
+BAND_PID_CONFIG = PACKAGE_DIR / "configs" / "static_pid_band.json"
+INTEGRAL_MODES = ("band", "back_calculation")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +62,20 @@ class LoopDesign:
         """(Kp, Ki, Kd) for the design, shape=(3,)."""
         w, z, a = self.bandwidth, self.damping, self.integral_ratio
         return np.array([(1.0 + 2.0 * z * a) * w**2, a * w**3, (2.0 * z + a) * w])
+
+    def setpoint_weight(self) -> float:
+        """b = 1 / (1 + 2 zeta alpha) of the 2-DOF form: cancels the integral pole."""
+        return 1.0 / (1.0 + 2.0 * self.damping * self.integral_ratio)
+
+    def prefilter_time(self) -> float:
+        """Time constant Kp / Ki of the reference low-pass of the 2-DOF form, s (inf: none)."""
+        kp, ki, _ = self.gains()
+        return kp / ki if ki > 0 else float("inf")
+
+    def tracking_time(self) -> float:
+        """Back-calculation time constant Tt = 2 sqrt(Ti Td), Ti = Kp / Ki, Td = Kd / Kp, s."""
+        kp, ki, kd = self.gains()
+        return 2.0 * math.sqrt(kp / ki * kd / kp) if ki > 0 else float("inf")
 
     def closed_loop_poles(self) -> np.ndarray:
         """Roots of s^3 + Kd s^2 + Kp s + Ki (continuous time), shape=(3,)."""
@@ -78,6 +101,12 @@ class CascadeDesign:
     """Limit on the altitude loop's acceleration command, m/s^2."""
     min_tilt_cos: float = 0.5
     """Lower bound on cos(phi) cos(theta) in the tilt compensation of u1."""
+    integral_mode: str = "band"
+    """"band": integral separation (accumulates only while |e_p| < integral_band), clamped,
+    frozen while the mixer saturates (the original design, `pid_band`).
+    "back_calculation": 2-DOF PID (setpoint weighting with a reference prefilter on the
+    x/y and z loops), integral always on with back-calculation anti-windup on the
+    applied (post-limit) command, Tt = 2 sqrt(Ti Td); integral_band is ignored."""
     source: str = ""
     """How the design was obtained (free text, kept with the numbers)."""
 
@@ -90,6 +119,10 @@ class CascadeDesign:
                 )
         if not 0.0 < self.max_tilt_deg < 90.0:
             raise ConfigError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
+        if self.integral_mode not in INTEGRAL_MODES:
+            raise ConfigError(
+                f"integral_mode must be one of {', '.join(INTEGRAL_MODES)}, got '{self.integral_mode}'"
+            )
 
     @property
     def max_tilt(self) -> float:

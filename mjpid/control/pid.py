@@ -13,6 +13,18 @@ inside the loop's integral band), and e_d = r' - s' with s' the
 measured rate and r' the reference's analytic rate (zero for a waypoint step and for
 the attitude setpoints): derivative on measurement, so a setpoint jump never kicks.
 
+With the design's integral_mode "back_calculation" (the committed static PID; "band"
+is the original, `pid_band`) the loops are 2-DOF PIDs: on the x/y, z, roll and pitch
+loops e_p is the weighted error b r + (1 - b) LP(r) - y (setpoint weight b and reference
+low-pass LP of `LoopDesign`; LP starts at the first measured value, so the start is a
+step too; the roll and pitch setpoints jump with the waypoints; yaw keeps b = 1), e_i
+integrates e_p always, and back-calculation keeps it from winding up:
+
+    e_i <- e_i + dt (e_p + (v - u) / (Ki Tt))
+
+with u the loop's command and v what was applied after every limit: the tilt limit
+(x/y), the vertical-acceleration clamp and the mixer (z), the mixer (attitude).
+
 The four inner SISO loops (roll, pitch, yaw, z) are the ones the adaptive controller
 re-tunes; `act(observation, gains)` takes their gains per step.
 """
@@ -70,6 +82,14 @@ class CascadePID:
         loops = self.design.axis_loops()
         self._axis_limits = np.array([d.integral_limit for d in loops])
         self._axis_bands = np.array([d.integral_band for d in loops])
+        self.two_dof = self.design.integral_mode == "back_calculation"
+        xy, rp = self.design.xy, self.design.roll_pitch
+        weighted = (xy, xy, rp, rp, self.design.z)  # x, y, roll, pitch, z
+        self._weights = tuple(d.setpoint_weight() for d in weighted)
+        # exact first-order low-pass for a reference held over the step
+        self._lp_gains = tuple(1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted)
+        self._xy_tt = xy.tracking_time()
+        self._axis_tt = np.array([d.tracking_time() for d in loops])
         self._scale = np.array(
             [
                 params.inertia[0] / params.arm_length,
@@ -83,6 +103,7 @@ class CascadePID:
         self._xy_integral = [0.0, 0.0]
         self._axis_integral = np.zeros(4)
         self._saturated = False
+        self._ref_lp: list[float] | None = None  # LP(r) of x, y, roll, pitch, z (2-DOF form)
 
     # --------------------------------------------------------------------------------
     def axis_errors(
@@ -93,6 +114,8 @@ class CascadePID:
         Updates the integrators (unless the previous step saturated). The outer loop is
         scalar Python: at one vehicle, numpy's per-call cost would dominate.
         """
+        if self.two_dof:
+            return self._axis_errors_2dof(obs)
         g, dt = self.params.gravity, self.dt
         pos, vel = obs["position"], obs["velocity"]
         euler, rates = obs["euler"], obs["euler_rates"]
@@ -136,6 +159,92 @@ class CascadePID:
         errors[3, 2] = ref_vel[2] - vel[2]
         return references, measurements, errors
 
+    def _axis_errors_2dof(
+        self, obs: Mapping[str, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`axis_errors` of the 2-DOF form: weighted errors; the x/y integrators are
+        updated here (their limit, the tilt, is known here), the inner ones in
+        `apply_gains` once the mixer has spoken."""
+        g, dt = self.params.gravity, self.dt
+        pos, vel = obs["position"], obs["velocity"]
+        euler, rates = obs["euler"], obs["euler_rates"]
+        ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
+        if self._ref_lp is None:
+            self._ref_lp = [
+                float(pos[0]),
+                float(pos[1]),
+                float(euler[0]),
+                float(euler[1]),
+                float(pos[2]),
+            ]
+        lp, weights, lp_gains = self._ref_lp, self._weights, self._lp_gains
+
+        def weighted(i: int, r: float, y: float) -> float:
+            lp[i] += lp_gains[i] * (r - lp[i])
+            return weights[i] * r + (1.0 - weights[i]) * lp[i] - y
+
+        e_w = [
+            weighted(0, float(ref_pos[0]), float(pos[0])),
+            weighted(1, float(ref_pos[1]), float(pos[1])),
+        ]
+
+        kp, ki, kd = self._xy_gains
+        acc = [0.0, 0.0]
+        for i in (0, 1):
+            acc[i] = kp * e_w[i] + ki * self._xy_integral[i] + kd * float(ref_vel[i] - vel[i])
+        psi = float(euler[2])
+        c, s = math.cos(psi), math.sin(psi)
+        a_fwd = c * acc[0] + s * acc[1]
+        a_left = -s * acc[0] + c * acc[1]
+        limit = self.design.max_tilt
+        theta_d = min(max(math.atan2(a_fwd, g), -limit), limit)
+        # Roll for the lateral acceleration given the pitch actually commanded.
+        phi_d = min(max(math.atan2(-a_left, g / math.cos(theta_d)), -limit), limit)
+        # What the tilt limit lets through, back in the world frame (back-calculation).
+        fwd = g * math.tan(theta_d)
+        left = -g / math.cos(theta_d) * math.tan(phi_d)
+        applied = (c * fwd - s * left, s * fwd + c * left)
+        if ki > 0:
+            for i in (0, 1):
+                back = (applied[i] - acc[i]) / (ki * self._xy_tt)
+                stepped = self._xy_integral[i] + dt * (e_w[i] + back)
+                self._xy_integral[i] = min(max(stepped, -self._xy_limit), self._xy_limit)
+        psi_d = float(obs["reference_yaw"][0])
+
+        references = np.array([phi_d, theta_d, psi_d, ref_pos[2]])
+        measurements = np.array([euler[0], euler[1], psi, pos[2]])
+        errors = np.empty((4, 3))
+        errors[0, 0] = weighted(2, phi_d, float(euler[0]))
+        errors[1, 0] = weighted(3, theta_d, float(euler[1]))
+        errors[2, 0] = wrap_angle(psi_d - psi)
+        errors[3, 0] = weighted(4, float(ref_pos[2]), float(pos[2]))
+        errors[:, 1] = self._axis_integral
+        errors[:3, 2] = -rates
+        errors[3, 2] = ref_vel[2] - vel[2]
+        return references, measurements, errors
+
+    def _back_calculate(
+        self,
+        gains: np.ndarray,
+        errors: np.ndarray,
+        commands: np.ndarray,
+        thrusts: np.ndarray,
+        obs: Mapping[str, np.ndarray],
+    ) -> None:
+        """Step the inner integrators with back-calculation on what the mixer applied."""
+        p = self.params
+        achieved = self.mixer.inputs(thrusts)
+        euler = obs["euler"]
+        tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
+        applied = np.empty(4)
+        applied[:3] = achieved[1:] / self._scale
+        applied[3] = achieved[0] * tilt_cos / p.mass - p.gravity
+        ki = gains[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
+        stepped = self._axis_integral + self.dt * (errors[:, 0] + back)
+        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Per-axis accelerations (4,) -> (u1, u2, u3, u4) with gravity and tilt compensation."""
         p = self.params
@@ -168,6 +277,8 @@ class CascadePID:
         inputs = self.commands_to_inputs(commands, observation)
         mixed = self.mixer.mix(inputs[None])
         self._saturated = bool(mixed.saturated[0])
+        if self.two_dof:
+            self._back_calculate(gains, errors, commands, mixed.thrusts[0], observation)
         return ControlOutput(
             thrusts=mixed.thrusts[0],
             inputs=inputs,
