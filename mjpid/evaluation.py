@@ -48,7 +48,9 @@ def evaluate(
             str(controller),
         )
     episode = run_episode(env, ctrl)
-    metrics = episode_metrics(episode, env.task.reference, params.hover_thrust)
+    metrics = episode_metrics(
+        episode, env.task.reference, params.hover_thrust, env.task.episode_scenario.events
+    )
     result = {
         "task": task,
         "controller": getattr(ctrl, "label", ctrl.name),
@@ -90,13 +92,31 @@ def render_metrics(result: dict) -> str:
             "%",
         ],
         ["mean settling time (5% band)", _opt(sr["mean_settling_time_s"], "{:.2f}"), "s"],
+        ["settled RMSE 3-D (headline cost)", f"{result['headline_cost_m']:.4f}", "m"],
+        [
+            "steady-state error x / y / z",
+            " / ".join(_opt(result["steady_state_error_m"][a], "{:+.4f}") for a in "xyz"),
+            "m",
+        ],
+        *[
+            [
+                f"{e['kind']} at {e['time_s']:g} s: peak / recovery",
+                f"{e['peak_deviation_m']:.4f} / " + _opt(e["recovery_s"], "{:.2f}"),
+                "m / s",
+            ]
+            for e in result["events"]
+        ],
+        ["max tilt", f"{result['max_tilt_deg']:.1f}", "deg"],
         ["control effort (RMS thrust - hover)", f"{result['control_effort']:.4f}", "N"],
         ["saturated steps", f"{100 * result['saturation_frac']:.2f}", "%"],
         ["termination", result["termination"], ""],
         ["simulated / wall time", f"{result['seconds']:.2f} / {result['wall_s']:.2f}", "s"],
         ["real-time factor", f"{result['realtime_factor']:.1f}", "x"],
     ]
-    head = f"{result['controller']} on '{result['task']}', backend {result['backend']}, seed {result['seed']}"
+    head = (
+        f"{result['controller']} on '{result['task']}', backend {result['backend']}, "
+        f"scenario {result['scenario']['name']}, seed {result['seed']}"
+    )
     return head + "\n" + format_table(rows, ["metric", "value", "unit"])
 
 

@@ -12,13 +12,28 @@ from):
   step, 10-90% rise time.
 - control_effort: RMS over steps and rotors of thrust minus hover thrust, N.
 - saturation_frac: fraction of steps where the mixer had to change the request.
-- crashed / termination: whether and why the episode ended early ("time_limit" if not).
+- max_tilt_deg: largest angle between body z and world z, deg.
+- termination: why the episode ended ("time_limit" if it did not end early);
+  terminated: it ended early, for any reason; crashed: it hit the ground ("crash").
+- settled_rmse_m.{x,y,z,xyz}: the RMSE with the first SETTLE_WINDOW_S = 3 s after each
+  waypoint jump (and after the start, when the vehicle starts off the reference) left
+  out: the part no causal controller can follow. Smooth references count whole.
+  headline_cost_m = settled_rmse_m.xyz.
+- holds: the episode cut at every waypoint jump and scenario event; per hold (at least
+  5 s long) its settled RMSE (3-D, from 3 s after a jump) and its steady-state error, the
+  signed mean of reference minus position per axis over its last STEADY_TAIL_S = 2 s;
+  steady_state_error_m.{x,y,z} is the mean of those over the holds.
+- events: per scenario event (payload pick-up or drop, rotor fault) at t_e, until the
+  next jump or event: peak_deviation_m, the largest 3-D distance from the reference, and
+  recovery_s, the time from t_e after which the distance stays within RECOVERY_BAND_M =
+  5 cm (0 if it never left; None if it is not back by the window's end).
 - wall_s, realtime_factor: wall-clock time and simulated seconds per wall second.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Callable
 
@@ -30,6 +45,9 @@ from mjpid.tasks.references import Reference
 
 SETTLING_BAND = 0.05
 AXIS_NAMES = ("x", "y", "z")
+SETTLE_WINDOW_S = 3.0
+STEADY_TAIL_S = 2.0
+RECOVERY_BAND_M = 0.05
 
 
 @dataclasses.dataclass(eq=False)
@@ -74,8 +92,14 @@ class Episode:
     start_position: np.ndarray
 
     @property
-    def crashed(self) -> bool:
+    def terminated(self) -> bool:
+        """It ended before the time limit (crash, attitude limit, non-finite state)."""
         return self.termination != "time_limit"
+
+    @property
+    def crashed(self) -> bool:
+        """It hit the ground."""
+        return self.termination == "crash"
 
     @property
     def seconds(self) -> float:
@@ -177,6 +201,23 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
 
 
+def _horizon(t: np.ndarray) -> float:
+    return float(t[-1] + (t[1] - t[0])) if len(t) > 1 else 0.0
+
+
+def reference_jumps(
+    traj: Trajectory, reference: Reference, start_position: np.ndarray
+) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Waypoint jumps flown (time s, before, after), with the start as one when the vehicle
+    starts more than 1 cm off the reference."""
+    horizon = _horizon(traj.time)
+    jumps = []
+    first = reference.position(0.0)
+    if np.any(np.abs(first - start_position) > 0.01):
+        jumps.append((0.0, np.asarray(start_position, float), first))
+    return jumps + reference.steps(horizon)
+
+
 def step_responses(
     traj: Trajectory, reference: Reference, start_position: np.ndarray, band: float = SETTLING_BAND
 ) -> list[dict]:
@@ -184,12 +225,8 @@ def step_responses(
     t = traj.time
     if len(t) < 2:
         return []
-    horizon = t[-1] + (t[1] - t[0])
-    events = []
-    first = reference.position(0.0)
-    if np.any(np.abs(first - start_position) > 0.01):
-        events.append((0.0, np.asarray(start_position, float), first))
-    events += reference.steps(horizon)
+    horizon = _horizon(t)
+    events = reference_jumps(traj, reference, start_position)
     out = []
     for i, (t_step, before, after) in enumerate(events):
         t_end = events[i + 1][0] if i + 1 < len(events) else horizon
@@ -228,8 +265,89 @@ def step_responses(
     return out
 
 
-def episode_metrics(episode: Episode, reference: Reference, hover_thrust: float) -> dict:
-    """The metrics dict of one episode (keys as in DESIGN.md section 9, and more)."""
+def disturbance_metrics(
+    traj: Trajectory,
+    reference: Reference,
+    start_position: np.ndarray,
+    events: list[tuple[float, str]] = (),
+) -> dict:
+    """settled_rmse_m, headline_cost_m, steady_state_error_m, holds and events (module
+    docstring) of one trajectory; `events` are the scenario's (time s, what)."""
+    t = traj.time
+    err = traj.reference_position - traj.position
+    dist = np.linalg.norm(err, axis=1)
+    horizon = _horizon(t)
+    jumps = [j[0] for j in reference_jumps(traj, reference, start_position)]
+    settled = np.ones(len(t), dtype=bool)
+    for tj in jumps:
+        settled &= ~((t >= tj - 1e-9) & (t < tj + SETTLE_WINDOW_S - 1e-9))
+    settled_rmse = {
+        **{a: _rms(err[settled, i]) for i, a in enumerate(AXIS_NAMES)},
+        "xyz": _rms(dist[settled]),
+    }
+    event_times = [te for te, _ in events if te < horizon]
+    cuts = sorted({0.0, *jumps, *event_times, horizon})
+    holds = []
+    for a, b in itertools.pairwise(cuts):
+        if b - a < SETTLE_WINDOW_S + STEADY_TAIL_S - 1e-9:
+            continue
+        start = a + (SETTLE_WINDOW_S if any(abs(a - tj) < 1e-9 for tj in jumps) else 0.0)
+        body = (t >= start - 1e-9) & (t < b - 1e-9)
+        tail = (t >= b - STEADY_TAIL_S - 1e-9) & (t < b - 1e-9)
+        holds.append(
+            {
+                "start_s": float(a),
+                "end_s": float(b),
+                "settled_rmse_m": _rms(dist[body]),
+                "steady_state_error_m": {
+                    ax: float(np.mean(err[tail, i])) for i, ax in enumerate(AXIS_NAMES)
+                },
+            }
+        )
+    steady = {
+        ax: float(np.mean([h["steady_state_error_m"][ax] for h in holds])) if holds else None
+        for ax in AXIS_NAMES
+    }
+    out_events = []
+    for te, kind in events:
+        if te >= horizon:
+            continue
+        end = min([c for c in cuts if c > te + 1e-9], default=horizon)
+        window = (t >= te - 1e-9) & (t < end - 1e-9)
+        d, tw = dist[window], t[window]
+        outside = np.nonzero(d > RECOVERY_BAND_M)[0]
+        if len(outside) == 0:
+            recovery = 0.0
+        elif outside[-1] == len(d) - 1:
+            recovery = None
+        else:
+            recovery = float(tw[outside[-1] + 1] - te)
+        out_events.append(
+            {
+                "time_s": float(te),
+                "kind": kind,
+                "window_s": float(end - te),
+                "peak_deviation_m": float(d.max()) if len(d) else None,
+                "recovery_s": recovery,
+            }
+        )
+    return {
+        "settled_rmse_m": settled_rmse,
+        "headline_cost_m": settled_rmse["xyz"],
+        "steady_state_error_m": steady,
+        "holds": holds,
+        "events": out_events,
+    }
+
+
+def episode_metrics(
+    episode: Episode,
+    reference: Reference,
+    hover_thrust: float,
+    events: list[tuple[float, str]] = (),
+) -> dict:
+    """The metrics dict of one episode (module docstring); `events`: the scenario's
+    mid-episode changes (time s, what), e.g. `Scenario.events`."""
     traj = episode.trajectory
     err = traj.reference_position - traj.position
     att_err = traj.attitude_setpoint - traj.euler
@@ -238,9 +356,11 @@ def episode_metrics(episode: Episode, reference: Reference, hover_thrust: float)
     overshoots = [s["overshoot_pct"] for s in steps]
     settles = [s["settling_time_s"] for s in steps]
     seconds = episode.seconds
+    cos_tilt = np.cos(traj.euler[:, 0]) * np.cos(traj.euler[:, 1])
     return {
         "seconds": seconds,
         "steps": len(traj),
+        "terminated": episode.terminated,
         "crashed": episode.crashed,
         "termination": episode.termination,
         "rmse_m": {
@@ -270,7 +390,11 @@ def episode_metrics(episode: Episode, reference: Reference, hover_thrust: float)
             "unsettled": sum(s is None for s in settles),
             "steps": steps,
         },
+        **disturbance_metrics(traj, reference, episode.start_position, list(events)),
         "control_effort": _rms(traj.thrusts - hover_thrust),
+        "max_tilt_deg": float(np.degrees(np.max(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))))
+        if len(traj)
+        else 0.0,
         "saturation_frac": float(np.mean(traj.saturated)) if len(traj) else 0.0,
         "mean_reward": float(np.mean(traj.reward)) if len(traj) else 0.0,
         "wall_s": episode.wall_s,

@@ -277,3 +277,49 @@ def test_randomized_scenario_is_seeded_and_redrawn_each_episode():
     a, b, c = drawn(1), drawn(1), drawn(2)
     assert a == b and a != c
     assert len({s for s in a}) == 3  # a new draw per episode
+
+
+def _eval_json(tmp_path, *args):
+    from mjpid.cli import main
+
+    path = tmp_path / "e.json"
+    assert main(["eval", *args, "--json", str(path)]) == 0
+    return json.loads(path.read_text())
+
+
+def test_eval_json_records_the_scenario_and_the_disturbance_metrics(tmp_path):
+    r = _eval_json(tmp_path, "--scenario", "payload_60_step", "--seconds", "36")
+    assert r["scenario"]["name"] == "payload_60_step"
+    assert r["scenario"]["effects"][0] == {
+        "type": "payload",
+        "mass_fraction": 0.6,
+        "at": 30.0,
+        "drop": False,
+        "inertia_fraction": None,
+        "com_offset": [0.0, 0.0, 0.0],
+    }
+    assert set(r["steady_state_error_m"]) == {"x", "y", "z"}
+    assert r["headline_cost_m"] == r["settled_rmse_m"]["xyz"]
+    (event,) = r["events"]
+    assert event["time_s"] == 30.0 and event["kind"] == "payload_pickup"
+    assert 0.05 < event["peak_deviation_m"] < 0.5  # it sags, and recovers
+    assert 0.0 < event["recovery_s"] < 6.0
+    assert r["terminated"] is False and r["crashed"] is False
+
+
+@pytest.mark.slow
+def test_static_pid_meets_the_robustness_targets(tmp_path):
+    # issue 11, "done means", on MuJoCo, the square, seed 0.
+    nominal = _eval_json(tmp_path, "--scenario", "nominal")
+    assert nominal["rmse_m"]["xyz"] <= 0.425
+    assert nominal["step_response"]["max_overshoot_pct"] <= 5.0
+    heavy = _eval_json(tmp_path, "--scenario", "payload_30")
+    assert abs(heavy["steady_state_error_m"]["z"]) <= 0.01
+    for name in ("payload_60", "payload_60_step"):
+        r = _eval_json(tmp_path, "--scenario", name)
+        assert not r["terminated"], name
+    # The band PID fails the same targets (so the test can tell them apart).
+    band = _eval_json(tmp_path, "--scenario", "payload_30", "--controller", "pid_band")
+    assert band["steady_state_error_m"]["z"] > 0.4
+    band60 = _eval_json(tmp_path, "--scenario", "payload_60", "--controller", "pid_band")
+    assert band60["crashed"]

@@ -296,6 +296,14 @@ def helix(radius=1.0, height=0.5, climb=0.05, period=20.0, time_limit=40.0, **kw
     return _tracking(reference, tuple(reference.position(0.0)), time_limit=time_limit, **kwargs)
 
 
+@register("figure_eight")
+def figure_eight(a=1.5, b=1.5, height=1.0, period=20.0, time_limit=40.0, **kwargs):
+    """A horizontal figure eight (x = a sin wt, y = b/2 sin 2wt) at `height`, one lap per
+    `period` s (peak speed 0.67 m/s by default); starts at its centre, at rest."""
+    reference = refs.FigureEight(a=a, b=b, height=height, period=period)
+    return _tracking(reference, tuple(reference.position(0.0)), time_limit=time_limit, **kwargs)
+
+
 def load(
     task_name: str,
     *,

@@ -157,3 +157,34 @@ class Helix(Circle):
     @property
     def climb_rate(self) -> float:
         return self.climb
+
+
+@dataclasses.dataclass(frozen=True)
+class FigureEight(Reference):
+    """A horizontal figure eight (lemniscate of Gerono) about (cx, cy) at `height`:
+    x = cx + a sin(w t), y = cy + (b / 2) sin(2 w t), w = 2 pi / period; a smooth
+    reference whose RMSE is not dominated by jumps (peak speed sqrt(a^2 + b^2) w)."""
+
+    a: float = 1.5
+    b: float = 1.5
+    center: tuple[float, float] = (0.0, 0.0)
+    height: float = 1.0
+    period: float = 20.0
+
+    @property
+    def omega(self) -> float:
+        return 2.0 * np.pi / self.period
+
+    def position(self, t: float) -> np.ndarray:
+        w = self.omega
+        return np.array(
+            [
+                self.center[0] + self.a * np.sin(w * t),
+                self.center[1] + 0.5 * self.b * np.sin(2.0 * w * t),
+                self.height,
+            ]
+        )
+
+    def velocity(self, t: float) -> np.ndarray:
+        w = self.omega
+        return np.array([self.a * w * np.cos(w * t), self.b * w * np.cos(2.0 * w * t), 0.0])
