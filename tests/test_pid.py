@@ -29,7 +29,7 @@ def test_pole_placement_puts_the_poles_where_designed():
 
 def test_committed_design_loads_and_records_its_source():
     design = CascadeDesign.load()
-    assert design.integral_mode == "back_calculation" and "2-DOF" in design.source
+    assert design.integral_mode == "back_calculation" and "tune_static_pid.py" in design.source
     assert "tune_static_pid.py" in CascadeDesign.load(BAND_PID_CONFIG).source
     assert design.axis_gains().shape == (4, 3)
     assert np.all(design.axis_gains() > 0)
@@ -132,7 +132,7 @@ def test_hover_recovers_from_a_random_initial_state():
 
 # Measured (mjpid eval --task square --backend B): RMSE x / y / z / xyz, m. The three
 # models agree closely in closed loop, so one set of figures serves all backends.
-SQUARE_RMSE = {"x": 0.3182, "y": 0.2756, "z": 0.0272, "xyz": 0.4218}
+SQUARE_RMSE = {"x": 0.3077, "y": 0.2664, "z": 0.0245, "xyz": 0.4077}
 # The original static PID (controller "pid_band"), as measured before the redesign.
 BAND_SQUARE_RMSE = {"x": 0.3162, "y": 0.2739, "z": 0.0345, "xyz": 0.4197}
 
@@ -156,9 +156,9 @@ def test_static_pid_flies_the_square_on_every_backend(square_flights, backend):
     assert m["seconds"] == pytest.approx(100.0)
     for axis, value in SQUARE_RMSE.items():
         assert m["rmse_m"][axis] == pytest.approx(value, rel=0.005), axis
-    assert m["step_response"]["max_overshoot_pct"] < 0.5  # measured 0.22%
+    assert m["step_response"]["max_overshoot_pct"] < 0.5  # measured 0.28%
     assert m["step_response"]["unsettled"] == 0
-    assert m["saturation_frac"] < 0.01  # measured 0.07%
+    assert m["saturation_frac"] < 0.01  # measured 0
 
 
 def test_band_pid_keeps_its_square_figures():
@@ -229,3 +229,18 @@ def test_back_calculation_holds_the_integral_at_its_equilibrium(pid, reference):
     assert out.errors[3, 1] == pytest.approx(expected, rel=1e-6)
     assert abs(expected) < loop.integral_limit
     assert out.commands[3] > a_max  # it did saturate
+
+
+def test_near_full_thrust_the_attitude_keeps_its_torque(pid, band_pid, reference):
+    # 3 m below the setpoint and 0.3 rad off in roll: the altitude loop asks for more
+    # thrust than the rotors have. The 2-DOF PID lowers u1 so the roll torque fits; the
+    # band PID lets the mixer squeeze the torque.
+    p = reference[1]
+    obs = _obs(position=[0.0, 0.0, -2.0], euler=[0.3, 0.0, 0.0])
+    out = pid.act(obs)
+    assert out.thrusts.max() <= p.thrust_max + 1e-12
+    achieved = pid.mixer.inputs(out.thrusts)
+    assert achieved[1] == pytest.approx(out.inputs[1], rel=1e-9)  # the roll torque in full
+    assert out.inputs[0] == pytest.approx(4 * (p.thrust_max - abs(out.inputs[1]) / 2))
+    band = band_pid.act(obs)
+    assert band_pid.mixer.inputs(band.thrusts)[1] < 0.9 * band.inputs[1]

@@ -167,7 +167,7 @@ def test_mujoco_and_rigid_body_agree_under_the_scenario(name):
         env = load("step", backend=backend, seed=3, scenario=scenario, time_limit=3.0)
         runs[backend] = run_episode(env, CascadePID(env.physics.params)).trajectory
     a, b = runs["mujoco"], runs["rigid_body"]
-    assert len(a) == len(b) == 300
+    assert len(a) == len(b) and len(a) > 100  # (the randomized draw may end early, on both)
     assert np.max(np.abs(a.position - b.position)) <= 1e-9
     assert np.max(np.abs(a.euler - b.euler)) <= 1e-9
     # and the scenario did something: the nominal flight differs

@@ -107,6 +107,9 @@ class CascadeDesign:
     "back_calculation": 2-DOF PID (setpoint weighting with a reference prefilter on the
     x/y and z loops), integral always on with back-calculation anti-windup on the
     applied (post-limit) command, Tt = 2 sqrt(Ti Td); integral_band is ignored."""
+    attitude_weighting: bool = True
+    """back_calculation only: setpoint weighting on roll and pitch too (their setpoints
+    jump with the waypoints); False: b = 1 there (a faster, tilt-overshooting response)."""
     source: str = ""
     """How the design was obtained (free text, kept with the numbers)."""
 

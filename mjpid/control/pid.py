@@ -17,13 +17,16 @@ With the design's integral_mode "back_calculation" (the committed static PID; "b
 is the original, `pid_band`) the loops are 2-DOF PIDs: on the x/y, z, roll and pitch
 loops e_p is the weighted error b r + (1 - b) LP(r) - y (setpoint weight b and reference
 low-pass LP of `LoopDesign`; LP starts at the first measured value, so the start is a
-step too; the roll and pitch setpoints jump with the waypoints; yaw keeps b = 1), e_i
+step too; the roll and pitch setpoints jump with the waypoints, unless the design's
+attitude_weighting is off; yaw keeps b = 1), e_i
 integrates e_p always, and back-calculation keeps it from winding up:
 
     e_i <- e_i + dt (e_p + (v - u) / (Ki Tt))
 
 with u the loop's command and v what was applied after every limit: the tilt limit
-(x/y), the vertical-acceleration clamp and the mixer (z), the mixer (attitude).
+(x/y), the vertical-acceleration clamp, the attitude-first thrust cap (u1 lowered near
+full thrust so the roll and pitch torques fit the rotors) and the mixer (z), the mixer
+(attitude).
 
 The four inner SISO loops (roll, pitch, yaw, z) are the ones the adaptive controller
 re-tunes; `act(observation, gains)` takes their gains per step.
@@ -86,6 +89,8 @@ class CascadePID:
         xy, rp = self.design.xy, self.design.roll_pitch
         weighted = (xy, xy, rp, rp, self.design.z)  # x, y, roll, pitch, z
         self._weights = tuple(d.setpoint_weight() for d in weighted)
+        if not self.design.attitude_weighting:
+            self._weights = (self._weights[0], self._weights[1], 1.0, 1.0, self._weights[4])
         # exact first-order low-pass for a reference held over the step
         self._lp_gains = tuple(1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted)
         self._xy_tt = xy.tracking_time()
@@ -254,6 +259,12 @@ class CascadePID:
         u = np.empty(4)
         u[0] = p.mass * (p.gravity + a_z) / tilt_cos
         u[1:] = self._scale * commands[:3]
+        if self.two_dof:
+            # Attitude first: leave the rotors the headroom the roll and pitch torques need
+            # (near full thrust, the mixer would otherwise squeeze them out and the tilt
+            # run away); back-calculation sees the lower thrust as the applied command.
+            spread = max(abs(u[1]), abs(u[2])) / 2.0  # Eq. 2: f = u1/4 -+ u2/2, -+ u3/2
+            u[0] = min(u[0], 4.0 * (p.thrust_max - spread))
         return u
 
     def act(
