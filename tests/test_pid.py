@@ -132,7 +132,7 @@ def test_hover_recovers_from_a_random_initial_state():
 
 # Measured (mjpid eval --task square --backend B): RMSE x / y / z / xyz, m. The three
 # models agree closely in closed loop, so one set of figures serves all backends.
-SQUARE_RMSE = {"x": 0.3077, "y": 0.2664, "z": 0.0245, "xyz": 0.4077}
+SQUARE_RMSE = {"x": 0.3119, "y": 0.2701, "z": 0.0245, "xyz": 0.4133}
 # The original static PID (controller "pid_band"), as measured before the redesign.
 BAND_SQUARE_RMSE = {"x": 0.3162, "y": 0.2739, "z": 0.0345, "xyz": 0.4197}
 
@@ -244,3 +244,31 @@ def test_near_full_thrust_the_attitude_keeps_its_torque(pid, band_pid, reference
     assert out.inputs[0] == pytest.approx(4 * (p.thrust_max - abs(out.inputs[1]) / 2))
     band = band_pid.act(obs)
     assert band_pid.mixer.inputs(band.thrusts)[1] < 0.9 * band.inputs[1]
+
+
+def test_the_prefilter_follows_a_smooth_reference_without_lag(pid):
+    # A vehicle exactly on a reference climbing at 0.5 m/s: fed the reference's rate, the
+    # prefilter stays on it and the weighted error is zero; a filter that did not know
+    # the rate would lag by (1 - b) v Kp/Ki.
+    v, dt = 0.5, pid.dt
+    for k in range(200):
+        z = 1.0 + v * k * dt
+        out = pid.act(
+            _obs(
+                position=[0, 0, z],
+                velocity=[0, 0, v],
+                reference_position=[0, 0, z],
+                reference_velocity=[0, 0, v],
+            )
+        )
+        assert abs(out.errors[3, 0]) < 1e-9
+    loop = pid.design.z
+    pid.reset()
+    for k in range(200):
+        z = 1.0 + v * k * dt
+        out = pid.act(_obs(position=[0, 0, z], reference_position=[0, 0, z]))
+    # First-order low-pass of gain g per step on a ramp from rest on it: after k steps it
+    # lags by v dt (1 - g) / g (1 - (1 - g)^k)  (-> v Kp/Ki for small dt, large k).
+    g, k = 1 - math.exp(-dt / loop.prefilter_time()), 199
+    lag = v * dt * (1 - g) / g * (1 - (1 - g) ** k)
+    assert out.errors[3, 0] == pytest.approx(-(1 - loop.setpoint_weight()) * lag, rel=1e-9)

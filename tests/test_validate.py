@@ -142,15 +142,15 @@ def test_closed_loop_models_agree_as_measured():
 
     square = check_closed_loop(DEFAULT_MODEL, "square")
     # Measured: MuJoCo vs Eq. 1 2.9e-7 m / 1.4e-6 rad (one axis tilts at a time, yaw held at
-    # 0: Eq. 1 is nearly exact; 4.1e-7 m / 1.6e-6 rad with the 2-DOF PID); MuJoCo vs rigid
+    # 0: Eq. 1 is nearly exact; 3.6e-7 m / 1.1e-6 rad with the 2-DOF PID); MuJoCo vs rigid
     # body 2.2e-13 m / 3.9e-13 rad.
     assert 1e-8 < square["max_pos_diff_m"] < 1e-6
     assert 1e-7 < square["max_att_diff_rad"] < 5e-6
     assert square["rigid_body"]["max_pos_diff_m"] < 1e-10
     assert square["rigid_body"]["max_att_diff_rad"] < 1e-10
-    # The diagonal 3-D step tilts roll and pitch together: measured 2.66e-2 m / 0.154 rad
-    # with the 2-DOF static PID, whose tilt overshoots to 34 deg (9.1e-3 m / 5.7e-2 rad
+    # The diagonal 3-D step tilts roll and pitch together: measured 1.15e-2 m / 9.56e-2 rad
+    # with the 2-DOF static PID, whose tilt overshoots to 33 deg (9.1e-3 m / 5.7e-2 rad
     # with pid_band).
     step = check_closed_loop(DEFAULT_MODEL, "step")
-    assert step["max_pos_diff_m"] == pytest.approx(2.66e-2, rel=0.02)
-    assert step["max_att_diff_rad"] == pytest.approx(0.154, rel=0.02)
+    assert step["max_pos_diff_m"] == pytest.approx(1.15e-2, rel=0.02)
+    assert step["max_att_diff_rad"] == pytest.approx(9.56e-2, rel=0.02)

@@ -51,6 +51,7 @@ SCENARIOS = (
     "rotor_loss_60",
     "wind_dryden",
     "motor_lag+sensor_noise",  # 50 ms motor lag and 10 ms of latency: the phase margin
+    "inertia_200",  # half the attitude loops' gain: the cascade's margin
 )
 MAX_OVERSHOOT_PCT = 5.0
 MAX_SATURATION = 0.01

@@ -16,7 +16,9 @@ the attitude setpoints): derivative on measurement, so a setpoint jump never kic
 With the design's integral_mode "back_calculation" (the committed static PID; "band"
 is the original, `pid_band`) the loops are 2-DOF PIDs: on the x/y, z, roll and pitch
 loops e_p is the weighted error b r + (1 - b) LP(r) - y (setpoint weight b and reference
-low-pass LP of `LoopDesign`; LP starts at the first measured value, so the start is a
+low-pass LP of `LoopDesign`, fed the reference's analytic rate so that only jumps are
+filtered and smooth references are followed without lag; LP starts at the first
+measured value, so the start is a
 step too; the roll and pitch setpoints jump with the waypoints, unless the design's
 attitude_weighting is off; yaw keeps b = 1), e_i
 integrates e_p always, and back-calculation keeps it from winding up:
@@ -175,22 +177,27 @@ class CascadePID:
         euler, rates = obs["euler"], obs["euler_rates"]
         ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
         if self._ref_lp is None:
+            # Start at the measured state (one rate step back: the first update adds it).
             self._ref_lp = [
-                float(pos[0]),
-                float(pos[1]),
+                float(pos[0] - ref_vel[0] * dt),
+                float(pos[1] - ref_vel[1] * dt),
                 float(euler[0]),
                 float(euler[1]),
-                float(pos[2]),
+                float(pos[2] - ref_vel[2] * dt),
             ]
         lp, weights, lp_gains = self._ref_lp, self._weights, self._lp_gains
 
-        def weighted(i: int, r: float, y: float) -> float:
+        def weighted(i: int, r: float, y: float, rate: float = 0.0) -> float:
+            # The reference's own motion (its analytic rate) passes unfiltered: only what
+            # the rate does not explain (a waypoint jump) is low-passed, so a smooth
+            # reference is followed without the prefilter's lag.
+            lp[i] += rate * dt
             lp[i] += lp_gains[i] * (r - lp[i])
             return weights[i] * r + (1.0 - weights[i]) * lp[i] - y
 
         e_w = [
-            weighted(0, float(ref_pos[0]), float(pos[0])),
-            weighted(1, float(ref_pos[1]), float(pos[1])),
+            weighted(0, float(ref_pos[0]), float(pos[0]), float(ref_vel[0])),
+            weighted(1, float(ref_pos[1]), float(pos[1]), float(ref_vel[1])),
         ]
 
         kp, ki, kd = self._xy_gains
@@ -222,7 +229,7 @@ class CascadePID:
         errors[0, 0] = weighted(2, phi_d, float(euler[0]))
         errors[1, 0] = weighted(3, theta_d, float(euler[1]))
         errors[2, 0] = wrap_angle(psi_d - psi)
-        errors[3, 0] = weighted(4, float(ref_pos[2]), float(pos[2]))
+        errors[3, 0] = weighted(4, float(ref_pos[2]), float(pos[2]), float(ref_vel[2]))
         errors[:, 1] = self._axis_integral
         errors[:3, 2] = -rates
         errors[3, 2] = ref_vel[2] - vel[2]
