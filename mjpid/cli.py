@@ -22,6 +22,7 @@ COMMANDS = {
     "render": ("mjpid.commands.render_cmd", "off-screen video of a rollout (EGL, OSMesa fallback)"),
     "report": ("mjpid.commands.report_cmd", "the paper's figures and a metrics table from run folders"),
     "bench": ("mjpid.commands.bench_cmd", "throughput: physics, environment, controllers, training"),
+    "matrix": ("mjpid.commands.matrix_cmd", "every controller x task x scenario x seed: table, JSON, figure"),
 }
 # fmt: on
 

@@ -1,0 +1,433 @@
+"""`mjpid matrix --controllers pid[,pid_band,RUN...] --scenarios all|NAME,... --tasks
+square,figure_eight --seeds N --out DIR [--backend B] [--workers W] [--seconds S]`:
+every controller x task x scenario x seed, in parallel over the machine's cores.
+
+Writes DIR/matrix.json (every run's metrics), DIR/matrix.md (mean +- std of the headline
+cost per cell, crash counts, event metrics) and DIR/matrix.png (heat map of the cost
+relative to the first controller, and z / 3-D deviation traces around the scenario
+events). Seed s flies from a random initial state (seed s) and seeds the scenario's draws.
+
+The headline cost of a run is `headline_cost_m` (the position RMSE with the first 3 s
+after each waypoint jump left out; smooth references count whole); a run that ended
+early is scored as the worst cost of the runs that did not, in its (task, scenario) row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+#: Around each event, the traces in the figure: from 2 s before to 8 s after (or the next
+#: waypoint jump), s.
+TRACE_WINDOW = (-2.0, 8.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--controllers",
+        default="pid",
+        help="comma-separated: pid, pid_band or checkpoints; the first is the reference "
+        "of the relative cost (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--scenarios",
+        default="all",
+        help="'all' (every preset but randomized) or comma-separated presets, '+' "
+        "compositions or JSON files (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--tasks", default="square,figure_eight", help="comma-separated (default: %(default)s)"
+    )
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per cell (default: 3)")
+    parser.add_argument("--backend", default="mujoco", help="plant (default: %(default)s)")
+    parser.add_argument(
+        "--seconds", type=float, help="episode length, s (default: each task's own)"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel processes (default: the machine's cores, %(default)s)",
+    )
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+
+def _split(text: str) -> list[str]:
+    return [p.strip() for p in text.split(",") if p.strip()]
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjpid.errors import ConfigError
+
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    summary = run_matrix(
+        controllers=_split(args.controllers),
+        scenarios=_split(args.scenarios),
+        tasks=_split(args.tasks),
+        seeds=args.seeds,
+        out=args.out,
+        backend=args.backend,
+        seconds=args.seconds,
+        workers=args.workers,
+        progress=True,
+    )
+    print(summary)
+    return 0
+
+
+# ------------------------------------------------------------------------------------
+def _label(controller: str) -> str:
+    from mjpid.controllers import CONTROLLER_NAMES
+
+    return controller if controller in CONTROLLER_NAMES else Path(controller).name
+
+
+def _run_job(job: dict) -> dict:
+    """One episode (in a worker process): its compact metrics, and traces for events."""
+    import numpy as np
+
+    from mjpid.evaluation import evaluate
+
+    result, episode = evaluate(
+        task=job["task"],
+        controller=job["controller"],
+        backend=job["backend"],
+        seed=job["seed"],
+        seconds=job["seconds"],
+        random_init=True,
+        scenario=job["scenario"],
+    )
+    keep = (
+        "headline_cost_m",
+        "settled_rmse_m",
+        "rmse_m",
+        "steady_state_error_m",
+        "events",
+        "terminated",
+        "crashed",
+        "termination",
+        "seconds",
+        "max_tilt_deg",
+        "control_effort",
+        "saturation_frac",
+        "wall_s",
+    )
+    row = {k: job[k] for k in ("controller", "task", "scenario", "seed")}
+    row["label"] = _label(job["controller"])
+    row.update({k: result[k] for k in keep})
+    row["max_overshoot_pct"] = result["step_response"]["max_overshoot_pct"]
+    if result["events"] and job["seed"] == job["trace_seed"]:
+        traj = episode.trajectory
+        err = traj.reference_position - traj.position
+        traces = []
+        for e in result["events"]:
+            t0 = e["time_s"]
+            end = t0 + min(TRACE_WINDOW[1], e["window_s"])  # not into the next waypoint jump
+            w = (traj.time >= t0 + TRACE_WINDOW[0]) & (traj.time < end)
+            sl = np.nonzero(w)[0][::5]  # 20 Hz is plenty for a figure
+            traces.append(
+                {
+                    "time_s": (traj.time[sl] - t0).tolist(),
+                    "z_err_m": err[sl, 2].tolist(),
+                    "dist_m": np.linalg.norm(err[sl], axis=1).tolist(),
+                }
+            )
+        row["traces"] = traces
+    return row
+
+
+def run_matrix(
+    *,
+    controllers: list[str],
+    scenarios: list[str],
+    tasks: list[str],
+    seeds: int,
+    out: str | Path,
+    backend: str = "mujoco",
+    seconds: float | None = None,
+    workers: int = 1,
+    progress: bool = False,
+) -> str:
+    """Fly every combination, write matrix.json, matrix.md, matrix.png into `out`; returns
+    the markdown table."""
+    import multiprocessing
+
+    from mjpid.controllers import make_controller  # noqa: F401  (checked below)
+    from mjpid.errors import ConfigError
+    from mjpid.io import write_json
+    from mjpid.physics import BACKENDS
+    from mjpid.tasks import task_names
+    from mjpid.tasks.scenarios import EVALUATION_PRESETS, get_scenario
+
+    if scenarios == ["all"]:
+        scenarios = list(EVALUATION_PRESETS)
+    if not controllers or not scenarios or not tasks:
+        raise ConfigError("--controllers, --scenarios and --tasks each need at least one entry")
+    for s in scenarios:
+        get_scenario(s)  # refuse a bad name before starting anything
+    for t in tasks:
+        if t not in task_names():
+            raise ConfigError(f"unknown task '{t}'; choose from: {', '.join(task_names())}")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
+    if seconds is not None and not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    _check_controllers(controllers)
+    labels = [_label(c) for c in controllers]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"controllers need distinct names, got {', '.join(labels)}")
+
+    jobs = [
+        {
+            "controller": c,
+            "task": t,
+            "scenario": s,
+            "seed": seed,
+            "backend": backend,
+            "seconds": seconds,
+            "trace_seed": 0,
+        }
+        for t in tasks
+        for s in scenarios
+        for c in controllers
+        for seed in range(seeds)
+    ]
+    t0 = time.perf_counter()
+    rows = []
+    # spawn: MuJoCo and torch state must not be forked mid-flight.
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(processes=min(workers, len(jobs))) as pool:
+        for i, row in enumerate(pool.imap_unordered(_run_job, jobs), 1):
+            rows.append(row)
+            if progress:
+                print(
+                    f"\r[{i}/{len(jobs)}] {time.perf_counter() - t0:.0f} s",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    if progress:
+        print(file=sys.stderr)
+    key = {(j["task"], j["scenario"], j["controller"], j["seed"]): n for n, j in enumerate(jobs)}
+    rows.sort(key=lambda r: key[(r["task"], r["scenario"], r["controller"], r["seed"])])
+    cells = summarize(rows, labels, tasks, scenarios)
+    out = Path(out)
+    write_json(
+        out / "matrix.json",
+        {
+            "controllers": controllers,
+            "labels": labels,
+            "tasks": tasks,
+            "scenarios": scenarios,
+            "scenario_definitions": {s: get_scenario(s).to_dict() for s in scenarios},
+            "seeds": seeds,
+            "backend": backend,
+            "seconds": seconds,
+            "wall_s": time.perf_counter() - t0,
+            "workers": workers,
+            "cells": cells,
+            "runs": rows,
+        },
+    )
+    table = markdown(cells, labels, tasks, scenarios, seeds)
+    (out / "matrix.md").write_text(table)
+    plot_matrix(cells, rows, labels, tasks, scenarios, out / "matrix.png")
+    return table + f"\nwrote {out / 'matrix.json'}, {out / 'matrix.md'}, {out / 'matrix.png'}"
+
+
+def _check_controllers(controllers: list[str]) -> None:
+    from mjpid.controllers import CONTROLLER_NAMES
+    from mjpid.errors import ConfigError
+
+    for c in controllers:
+        if c not in CONTROLLER_NAMES and not Path(c).exists():
+            raise ConfigError(
+                f"unknown controller '{c}'; choose from: {', '.join(CONTROLLER_NAMES)}, "
+                "or a checkpoint path"
+            )
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    n = len(values)
+    mean = sum(values) / n
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / n)
+
+
+def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dict]:
+    """Per (task, scenario, controller): mean and std of the headline cost with early ends
+    scored as the worst finished cost of the row, early-end count, event metrics."""
+    cells = []
+    for t in tasks:
+        for s in scenarios:
+            row = [r for r in rows if r["task"] == t and r["scenario"] == s]
+            finished = [r["headline_cost_m"] for r in row if not r["terminated"]]
+            worst = max(finished) if finished else max(r["headline_cost_m"] for r in row)
+            for label in labels:
+                runs = [r for r in row if r["label"] == label]
+                costs = [worst if r["terminated"] else r["headline_cost_m"] for r in runs]
+                mean, std = _mean_std(costs)
+                cell = {
+                    "task": t,
+                    "scenario": s,
+                    "label": label,
+                    "runs": len(runs),
+                    "terminated": sum(r["terminated"] for r in runs),
+                    "cost_mean_m": mean,
+                    "cost_std_m": std,
+                    "rmse_xyz_mean_m": _mean_std([r["rmse_m"]["xyz"] for r in runs])[0],
+                    "max_tilt_deg": max(r["max_tilt_deg"] for r in runs),
+                    "control_effort_mean": _mean_std([r["control_effort"] for r in runs])[0],
+                }
+                ok = [r for r in runs if not r["terminated"]]
+                z_ss = [r["steady_state_error_m"]["z"] for r in ok]
+                z_ss = [v for v in z_ss if v is not None]
+                cell["steady_state_z_mean_m"] = _mean_std(z_ss)[0] if z_ss else None
+                events = [e for r in ok for e in r["events"]]
+                if events:
+                    peaks = [e["peak_deviation_m"] for e in events]
+                    rec = [e["recovery_s"] for e in events]
+                    cell["event_peak_mean_m"] = _mean_std(peaks)[0]
+                    done = [v for v in rec if v is not None]
+                    cell["event_recovery_mean_s"] = _mean_std(done)[0] if done else None
+                    cell["event_unrecovered"] = sum(v is None for v in rec)
+                cells.append(cell)
+    return cells
+
+
+def _cell(cells, t, s, label) -> dict:
+    return next(c for c in cells if c["task"] == t and c["scenario"] == s and c["label"] == label)
+
+
+def markdown(cells, labels, tasks, scenarios, seeds) -> str:
+    """The matrix as markdown: per task, headline cost mean +- std (m), early ends."""
+    ref = labels[0]
+    lines = [
+        f"Headline cost (m): position RMSE without the first 3 s after each waypoint jump, "
+        f"mean ± std over {seeds} seed(s); a run that ended early is scored as the worst "
+        f"finished cost of its row and counted in brackets; ×: cost relative to {ref}.",
+        "",
+    ]
+    for t in tasks:
+        lines.append(f"**{t}**")
+        lines.append("")
+        lines.append("| scenario | " + " | ".join(labels) + " |")
+        lines.append("|---|" + "---|" * len(labels))
+        for s in scenarios:
+            base = _cell(cells, t, s, ref)["cost_mean_m"]
+            parts = []
+            for label in labels:
+                c = _cell(cells, t, s, label)
+                text = f"{c['cost_mean_m']:.3f} ± {c['cost_std_m']:.3f}"
+                if label != ref and base > 0:
+                    text += f" ({c['cost_mean_m'] / base:.2f}×)"
+                if c["terminated"]:
+                    text += f" [{c['terminated']}/{c['runs']} ended early]"
+                parts.append(text)
+            lines.append(f"| {s} | " + " | ".join(parts) + " |")
+        lines.append("")
+    event_rows = [
+        (t, s) for t in tasks for s in scenarios if "event_peak_mean_m" in _cell(cells, t, s, ref)
+    ]
+    if event_rows:
+        lines.append("Scenario events: peak 3-D deviation (m) / time back within 5 cm (s), mean")
+        lines.append("")
+        lines.append("| task | scenario | " + " | ".join(labels) + " |")
+        lines.append("|---|---|" + "---|" * len(labels))
+        for t, s in event_rows:
+            parts = []
+            for label in labels:
+                c = _cell(cells, t, s, label)
+                if "event_peak_mean_m" not in c:
+                    parts.append("all ended early")
+                    continue
+                rec = c["event_recovery_mean_s"]
+                text = f"{c['event_peak_mean_m']:.3f} / " + ("–" if rec is None else f"{rec:.2f}")
+                if c["event_unrecovered"]:
+                    text += f" ({c['event_unrecovered']} not back)"
+                parts.append(text)
+            lines.append(f"| {t} | {s} | " + " | ".join(parts) + " |")
+        lines.append("")
+    lines.append("z steady-state error (m), mean over holds and finished seeds")
+    lines.append("")
+    lines.append("| task | scenario | " + " | ".join(labels) + " |")
+    lines.append("|---|---|" + "---|" * len(labels))
+    for t in tasks:
+        for s in scenarios:
+            vals = [_cell(cells, t, s, label)["steady_state_z_mean_m"] for label in labels]
+            lines.append(
+                f"| {t} | {s} | "
+                + " | ".join("–" if v is None else f"{v:+.3f}" for v in vals)
+                + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
+    """Heat map of cost relative to the first controller; traces around the events."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ref = labels[0]
+    names = [f"{t} / {s}" for t in tasks for s in scenarios]
+    rel = np.array(
+        [
+            [
+                _cell(cells, t, s, label)["cost_mean_m"]
+                / max(_cell(cells, t, s, ref)["cost_mean_m"], 1e-12)
+                for label in labels
+            ]
+            for t in tasks
+            for s in scenarios
+        ]
+    )
+    traced = [r for r in rows if "traces" in r and r["task"] == tasks[0]]
+    event_scenarios = [s for s in scenarios if any(r["scenario"] == s for r in traced)]
+    ncols = 1 + len(event_scenarios)
+    fig, axes = plt.subplots(
+        2 if event_scenarios else 1,
+        ncols,
+        figsize=(4 + 4.5 * len(event_scenarios), 0.35 * len(names) + 2.5),
+        squeeze=False,
+    )
+    ax = axes[0, 0]
+    im = ax.imshow(np.log2(rel), cmap="RdYlGn_r", vmin=-1, vmax=1, aspect="auto")
+    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right")
+    ax.set_yticks(range(len(names)), names, fontsize=7)
+    for i in range(rel.shape[0]):
+        for j in range(rel.shape[1]):
+            c = _cell(cells, names[i].split(" / ")[0], names[i].split(" / ")[1], labels[j])
+            mark = "*" if c["terminated"] else ""
+            ax.text(j, i, f"{rel[i, j]:.2f}{mark}", ha="center", va="center", fontsize=7)
+    ax.set_title(f"headline cost / {ref}'s (* ended early)")
+    fig.colorbar(im, ax=ax, label="log2 ratio")
+    if event_scenarios:
+        axes[1, 0].axis("off")
+    for k, s in enumerate(event_scenarios, 1):
+        for label in labels:
+            runs = [r for r in traced if r["scenario"] == s and r["label"] == label]
+            for r in runs[:1]:
+                tr = r["traces"][0]
+                axes[0, k].plot(tr["time_s"], tr["z_err_m"], label=label)
+                axes[1, k].plot(tr["time_s"], tr["dist_m"], label=label)
+        axes[0, k].set(
+            title=f"{tasks[0]} / {s}: z error", xlabel="time from event, s", ylabel="z_ref - z, m"
+        )
+        axes[1, k].set(
+            title="3-D distance from the reference", xlabel="time from event, s", ylabel="m"
+        )
+        axes[1, k].axhline(0.05, color="grey", lw=0.8, ls="--")
+        axes[0, k].legend(fontsize=7)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
