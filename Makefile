@@ -1,6 +1,6 @@
 # mjpid: two commands on a fresh machine.
 #   make demo   set up .venv, then run the main job (train/demo.py, ~5 min)
-#   make test   set up .venv, then run the tests
+#   make test   set up .venv, then run the tests (~4 min; the slow end-to-end ones: make test-slow)
 # The CPU build of torch is installed first so that no CUDA build is pulled in.
 
 VENV    ?= .venv
@@ -9,7 +9,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.mjpid-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test lint format clean
+.PHONY: setup demo test test-slow lint format clean
 
 setup: $(STAMP)
 
@@ -24,7 +24,11 @@ demo: setup
 	$(PY) train/demo.py --out out/demo-$$(date +%Y%m%d-%H%M%S)
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not slow"
+
+# Long end-to-end runs (CI runs them too); exit 5 means none are selected, which is fine.
+test-slow: setup
+	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
 lint: setup
 	$(VENV)/bin/ruff check .

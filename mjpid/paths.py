@@ -1,10 +1,13 @@
-"""Where the repository's data lives (models, configs)."""
+"""Where the package's data lives: the bundled models and configs.
+
+The models ship inside the package (``mjpid/models``), so a wheel or a non-editable
+install finds them; the repository's top-level ``models`` is a link to that folder.
+"""
 
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-REPO_ROOT = PACKAGE_DIR.parent
-MODELS_DIR = REPO_ROOT / "models"
+MODELS_DIR = PACKAGE_DIR / "models"
 
 #: The reference vehicle alone (no floor): what `validate` checks.
 DEFAULT_MODEL = MODELS_DIR / "quadrotor.xml"

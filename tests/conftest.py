@@ -1,18 +1,58 @@
-"""Shared fixtures: the reference model and a writer for other quadrotor MJCFs."""
+"""Shared fixtures: the reference model, a writer for other quadrotor MJCFs, a clean
+working directory, and skips (with the reason) for optional system libraries."""
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 
+from mjpid import render
 from mjpid.params import load_model
 from mjpid.paths import DEFAULT_MODEL
 
 from .mjcf_factory import write_quadrotor
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _run_in_a_scratch_folder(tmp_path_factory):
+    """Every test (and the subprocesses it starts) runs in a temporary working directory,
+    so nothing lands in the checkout: MuJoCo writes MUJOCO_LOG.TXT into the working
+    directory when a simulation warns, and relative output paths go there too."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path_factory.mktemp("cwd"))
+        yield
+
+
+@functools.cache
+def _gl_problem(backend: str) -> str | None:
+    """Why off-screen rendering with `backend` does not work here (None when it does)."""
+    return render.probe_gl(backend)
+
+
+def _require_gl(backend: str) -> None:
+    problem = _gl_problem(backend)
+    if problem is not None:
+        hint = f"; install it with: {render.OSMESA_INSTALL}" if backend == "osmesa" else ""
+        pytest.skip(f"{backend} off-screen rendering is not available ({problem}){hint}")
+
+
+@pytest.fixture
+def osmesa():
+    """Skip the test, saying why and how to install it, where OSMesa (libosmesa6) is absent."""
+    _require_gl("osmesa")
+
+
+@pytest.fixture
+def offscreen_gl():
+    """Skip the test, saying why, where neither EGL nor OSMesa renders off screen."""
+    if _gl_problem("egl") is not None:
+        _require_gl("osmesa")
+
+
 @pytest.fixture(scope="session")
 def reference():
-    """(MjModel, QuadrotorParams, ModelLayout) of models/quadrotor.xml."""
+    """(MjModel, QuadrotorParams, ModelLayout) of the bundled quadrotor.xml."""
     return load_model(DEFAULT_MODEL)
 
 

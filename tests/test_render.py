@@ -51,7 +51,7 @@ def _assert_moving_video(frames: np.ndarray, count: int) -> None:
 
 
 @pytest.mark.parametrize("ext", [".mp4", ".gif"])
-def test_render_writes_one_frame_every_1_over_fps_seconds(tmp_path, capfd, ext):
+def test_render_writes_one_frame_every_1_over_fps_seconds(tmp_path, capfd, ext, offscreen_gl):
     out = tmp_path / f"step{ext}"
     assert render_cmd.run(_args("--task", "step", *SMALL, "--out", str(out))) == 0
     _assert_moving_video(_frames(out), 20)
@@ -71,7 +71,7 @@ def test_frame_count_is_rounded_seconds_times_fps():
     assert len(render.frame_times(100.0, 10.0, speed=5.0)) == 200
 
 
-def test_analytic_backend_is_drawn_in_the_scene(tmp_path):
+def test_analytic_backend_is_drawn_in_the_scene(tmp_path, offscreen_gl):
     out = tmp_path / "rigid.mp4"
     result = render.render_rollout(
         out, "circle", backend="rigid_body", seconds=1.25, fps=12, width=64, height=48
@@ -92,7 +92,7 @@ def test_pose_is_interpolated_between_control_steps():
     np.testing.assert_array_equal(flight.pose(9.0)[0], flight.position[-1])
 
 
-def test_osmesa_on_request_and_in_a_fresh_process(tmp_path, capfd):
+def test_osmesa_on_request_and_in_a_fresh_process(tmp_path, capfd, osmesa):
     # This process's MuJoCo already uses EGL, so --gl osmesa re-runs in a new Python.
     out = tmp_path / "osmesa.gif"
     args = _args("--task", "circle", *SMALL, "--gl", "osmesa", "--out", str(out))
@@ -101,7 +101,7 @@ def test_osmesa_on_request_and_in_a_fresh_process(tmp_path, capfd):
     _assert_moving_video(_frames(out), 20)
 
 
-def test_egl_failure_falls_back_to_osmesa_and_says_so(tmp_path):
+def test_egl_failure_falls_back_to_osmesa_and_says_so(tmp_path, osmesa):
     out = tmp_path / "fallback.mp4"
     # An EGL device that does not exist makes EGL fail.
     proc = _mjpid(

@@ -1,0 +1,7 @@
+"""`python -m mjpid ...`: the same as the `mjpid` command."""
+
+import sys
+
+from mjpid.cli import main
+
+sys.exit(main())
