@@ -1,7 +1,10 @@
 """`mjpid validate`: the MuJoCo quadrotor checked against Eq. 2, Eq. 1 and a rigid body.
 
-Each check returns a plain dict (the JSON contract of DESIGN.md section 9):
+Each check returns a plain dict (its JSON keys are listed in docs/json.md), and
+`assess` marks each one passed or failed against a documented tolerance (`Tolerances`):
 
+- lift: the rotors can lift the vehicle with a margin to control it;
+- physics_step: the physics step is a whole fraction of the 100 Hz control period;
 - mixer: Eq. 2 round trip u -> rotor thrusts -> u on random inputs;
 - actuator_wrench: the generalized force MuJoCo applies (qfrc_actuator) against Eq. 2;
 - hover: the hover keyframe held open loop, position drift;
@@ -25,8 +28,42 @@ from mjpid.mixer import Mixer
 from mjpid.params import ModelLayout, QuadrotorParams, load_model
 from mjpid.physics import MujocoPhysics
 from mjpid.state import QuadState, attitude_error, quat_to_matrix
+from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
 DEFAULT_TILTS_DEG = (2.0, 5.0, 10.0, 20.0, 30.0)
+#: The control period every task flies at, s (100 Hz).
+CONTROL_PERIOD_S = DEFAULT_CONTROL_TIMESTEP
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """What each check must meet to pass (`mjpid validate` exits 1 when one fails).
+
+    The round-off bounds sit orders of magnitude above what the reference model measures
+    (1e-13 to 1e-15) and orders below any modelling error, so they fail on a real mismatch
+    (a wrong gear, a missing term) and never on floating-point noise.
+    """
+
+    thrust_to_weight_min: float = 1.2
+    """lift: all rotors at full thrust over the weight; at 1.2 hover needs 83 % of the
+    rotors' range, leaving the rest to steer (the reference model has 2.4)."""
+    mixer_roundtrip_max_err: float = 1e-9
+    """mixer: Eq. 2 round trip u -> rotor thrusts -> u, N and N m."""
+    actuator_wrench_max_err: float = 1e-9
+    """actuator_wrench: MuJoCo's qfrc_actuator against Eq. 2, N and N m."""
+    hover_max_drift_m: float = 1e-3
+    """hover: drift of the hover keyframe (or m g / 4 on each rotor) over the hover time, m."""
+    rigid_body_max_err: float = 1e-6
+    """mujoco_vs_rigid_body and closed_loop rigid body: position m and attitude rad; the
+    same ODE and integrator, so they agree to round-off."""
+    eq1_growth_exponent_min: float = 1.5
+    """mujoco_vs_eq1: Eq. 1's error must vanish like tilt^p with p at least this (measured
+    2.04 / 1.82): an error that does not shrink with the tilt is a modelling mismatch, not
+    the small-angle simplification."""
+    closed_loop_eq1_max_pos_diff_m: float = 1e-2
+    """closed_loop on the square: MuJoCo vs Eq. 1 under the static PID, m (measured 2.9e-7)."""
+    closed_loop_eq1_max_att_diff_rad: float = 1e-2
+    """closed_loop on the square: MuJoCo vs Eq. 1, rad (measured 1.4e-6)."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +86,32 @@ class ValidationConfig:
     """Length of each MuJoCo vs Eq. 1 manoeuvre, s."""
     tilts_deg: tuple[float, ...] = DEFAULT_TILTS_DEG
     """Attitude amplitudes of the Eq. 1 sweep, deg."""
+    tolerances: Tolerances = Tolerances()
+    """What each check must meet to pass."""
 
 
 # --------------------------------------------------------------------------------------
 # Checks
+
+
+def check_lift(params: QuadrotorParams) -> dict:
+    """Maximum total thrust over the weight, and the hover thrust per rotor."""
+    return {
+        "thrust_to_weight": float(params.thrust_to_weight),
+        "hover_thrust_N": float(params.hover_thrust),
+        "thrust_max_N": float(params.thrust_max),
+    }
+
+
+def check_physics_step(params: QuadrotorParams, control_period: float = CONTROL_PERIOD_S) -> dict:
+    """Whether the control period is a whole number (>= 1) of physics steps."""
+    ratio = control_period / params.timestep
+    return {
+        "timestep_s": float(params.timestep),
+        "control_period_s": float(control_period),
+        "steps_per_control_period": float(ratio),
+        "whole": bool(round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9),
+    }
 
 
 def check_mixer(params: QuadrotorParams, rng: np.random.Generator, samples: int) -> dict:
@@ -300,6 +359,8 @@ def run_validation(
             "timestep_s": params.timestep,
             "integrator": params.integrator,
         },
+        "lift": check_lift(params),
+        "physics_step": check_physics_step(params),
         "mixer": check_mixer(params, rng, config.samples),
         "actuator_wrench": check_actuator_wrench(model, layout, params, rng, config.samples),
         "hover": check_hover(model, layout, params, config.hover_seconds),
@@ -315,12 +376,90 @@ def run_validation(
             model, params, config.eq1_seconds, config.command_period, config.tilts_deg
         ),
     }
-    if closed_loop:
+    if closed_loop and not report["physics_step"]["whole"]:
+        report["closed_loop"] = {"skipped": "the physics step does not divide the control period"}
+    elif closed_loop:
         # The paper's square (the contract keys) and a diagonal 3-D step, whose
         # simultaneous roll and pitch is where Eq. 1's simplification shows.
         report["closed_loop"] = check_closed_loop(model_path, "square")
         report["closed_loop"]["other_tasks"] = [check_closed_loop(model_path, "step")]
+    return assess(report, config.tolerances)
+
+
+def assess(report: dict, tol: Tolerances) -> dict:
+    """Add `passed` (and the `tolerance` applied) to each check, and overall.
+
+    report["passed"] is True when every check passed; report["failed"] names those that did not.
+    """
+    rb = report["mujoco_vs_rigid_body"]
+    growth = report["mujoco_vs_eq1"]["growth_exponent"]
+    verdicts = {
+        "lift": (
+            report["lift"]["thrust_to_weight"] >= tol.thrust_to_weight_min,
+            {"thrust_to_weight_min": tol.thrust_to_weight_min},
+        ),
+        "physics_step": (report["physics_step"]["whole"], {"whole": True}),
+        "mixer": (
+            report["mixer"]["roundtrip_max_err"] <= tol.mixer_roundtrip_max_err,
+            {"roundtrip_max_err": tol.mixer_roundtrip_max_err},
+        ),
+        "actuator_wrench": (
+            report["actuator_wrench"]["max_err"] <= tol.actuator_wrench_max_err,
+            {"max_err": tol.actuator_wrench_max_err},
+        ),
+        "hover": (
+            report["hover"]["max_drift_m"] <= tol.hover_max_drift_m,
+            {"max_drift_m": tol.hover_max_drift_m},
+        ),
+        "mujoco_vs_rigid_body": (
+            max(rb["max_pos_err_m"], rb["max_att_err_rad"]) <= tol.rigid_body_max_err,
+            {"max_pos_err_m": tol.rigid_body_max_err, "max_att_err_rad": tol.rigid_body_max_err},
+        ),
+        "mujoco_vs_eq1": (
+            bool(growth) and min(growth.values()) >= tol.eq1_growth_exponent_min,
+            {"growth_exponent_min": tol.eq1_growth_exponent_min},
+        ),
+    }
+    cl = report.get("closed_loop")
+    if cl is not None:
+        verdicts["closed_loop"] = (
+            "skipped" not in cl and _closed_loop_passed(cl, tol),
+            {
+                "max_pos_diff_m": tol.closed_loop_eq1_max_pos_diff_m,
+                "max_att_diff_rad": tol.closed_loop_eq1_max_att_diff_rad,
+                "rigid_body.max_diff": tol.rigid_body_max_err,
+                "terminations": "time_limit",
+            },
+        )
+    for name, (passed, tolerance) in verdicts.items():
+        report[name]["passed"] = bool(passed)
+        report[name]["tolerance"] = tolerance
+    report["failed"] = [name for name, (passed, _) in verdicts.items() if not passed]
+    report["passed"] = not report["failed"]
     return report
+
+
+def _closed_loop_passed(cl: dict, tol: Tolerances) -> bool:
+    """Every flight reached the time limit, the rigid body agrees to round-off, and Eq. 1
+    agrees on the square within its tolerance (the diagonal step is reported only)."""
+    flights = [cl, *cl.get("other_tasks", [])]
+    ended = all(
+        t == "time_limit"
+        for c in flights
+        for key in ("eq1", "rigid_body")
+        for t in c[key]["terminations"]
+    )
+    rigid = all(
+        max(c["rigid_body"]["max_pos_diff_m"], c["rigid_body"]["max_att_diff_rad"])
+        <= tol.rigid_body_max_err
+        for c in flights
+    )
+    return (
+        ended
+        and rigid
+        and cl["max_pos_diff_m"] <= tol.closed_loop_eq1_max_pos_diff_m
+        and cl["max_att_diff_rad"] <= tol.closed_loop_eq1_max_att_diff_rad
+    )
 
 
 def without_series(report: dict) -> dict:
@@ -346,30 +485,68 @@ def render_report(report: dict) -> str:
         "",
     ]
     mixer, wrench, hover = report["mixer"], report["actuator_wrench"], report["hover"]
-    rb = report["mujoco_vs_rigid_body"]
+    rb, lift, step = report["mujoco_vs_rigid_body"], report["lift"], report["physics_step"]
+    rb_input = f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust"
     rows = [
+        [
+            "thrust / weight",
+            "all rotors at full thrust",
+            lift["thrust_to_weight"],
+            f">= {lift['tolerance']['thrust_to_weight_min']:g}",
+            "",
+            lift,
+        ],
+        [
+            "control steps per physics step",
+            f"{step['control_period_s'] * 1e3:g} ms / {step['timestep_s'] * 1e3:g} ms",
+            step["steps_per_control_period"],
+            "whole",
+            "",
+            step,
+        ],
         [
             "mixer round trip u -> f -> u",
             f"{mixer['samples']} random",
             mixer["roundtrip_max_err"],
+            f"<= {mixer['tolerance']['roundtrip_max_err']:g}",
             "N / N m",
+            mixer,
         ],
-        ["actuator wrench vs Eq. 2", f"{wrench['samples']} random", wrench["max_err"], "N / N m"],
-        ["hover keyframe drift", f"{hover['seconds']:g} s open loop", hover["max_drift_m"], "m"],
+        [
+            "actuator wrench vs Eq. 2",
+            f"{wrench['samples']} random",
+            wrench["max_err"],
+            f"<= {wrench['tolerance']['max_err']:g}",
+            "N / N m",
+            wrench,
+        ],
+        [
+            "hover keyframe drift",
+            f"{hover['seconds']:g} s open loop",
+            hover["max_drift_m"],
+            f"<= {hover['tolerance']['max_drift_m']:g}",
+            "m",
+            hover,
+        ],
         [
             "MuJoCo vs rigid body, position",
-            f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust",
+            rb_input,
             rb["max_pos_err_m"],
+            f"<= {rb['tolerance']['max_pos_err_m']:g}",
             "m",
+            rb,
         ],
         [
             "MuJoCo vs rigid body, attitude",
-            f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust",
+            rb_input,
             rb["max_att_err_rad"],
+            f"<= {rb['tolerance']['max_att_err_rad']:g}",
             "rad",
+            rb,
         ],
     ]
-    lines.append(format_table(rows, ["check", "input", "max error", "unit"]))
+    rows = [[*row[:5], _verdict(row[5])] for row in rows]
+    lines.append(format_table(rows, ["check", "input", "value", "tolerance", "unit", "result"]))
     lines.append(
         f"(Eq. 2 as printed would give a yaw torque of {mixer['printed_yaw_row_at_hover_Nm']:.4f} N m "
         "at hover; the corrected row gives 0.)"
@@ -392,10 +569,14 @@ def render_report(report: dict) -> str:
         g = eq1["growth_exponent"]
         lines.append(
             f"error grows as amplitude^p: p = {g['max_pos_err_m']:.2f} (position), "
-            f"{g['max_att_err_rad']:.2f} (attitude)"
+            f"{g['max_att_err_rad']:.2f} (attitude); must be >= "
+            f"{eq1['tolerance']['growth_exponent_min']:g}: {_verdict(eq1)}"
         )
-    if "closed_loop" in report:
-        cl = report["closed_loop"]
+    cl = report.get("closed_loop")
+    if cl is not None and "skipped" in cl:
+        lines += ["", f"closed loop: not flown ({cl['skipped']}): FAIL"]
+    elif cl is not None:
+        t = cl["tolerance"]
         lines += ["", "closed loop: the static PID flies each task on the three models:"]
         rows = [
             [
@@ -413,4 +594,19 @@ def render_report(report: dict) -> str:
                 rows, ["task", "comparison", "max pos diff, m", "max att diff, rad", "ended"]
             )
         )
+        lines.append(
+            f"every flight to the time limit, rigid body <= {t['rigid_body.max_diff']:g}, Eq. 1 on "
+            f"the square <= {t['max_pos_diff_m']:g} m / {t['max_att_diff_rad']:g} rad: {_verdict(cl)}"
+        )
+    lines += ["", _summary(report)]
     return "\n".join(lines)
+
+
+def _verdict(check: dict) -> str:
+    return "pass" if check["passed"] else "FAIL"
+
+
+def _summary(report: dict) -> str:
+    if report["passed"]:
+        return "validate: all checks passed"
+    return f"validate: FAILED: {', '.join(report['failed'])}"

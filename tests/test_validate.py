@@ -26,6 +26,8 @@ from mjpid.validate import (
     run_validation,
 )
 
+from .mjcf_factory import write_quadrotor
+
 
 def test_mixer_round_trip(reference):
     _, p, _ = reference
@@ -113,7 +115,13 @@ def test_cli_validate_writes_the_contract_keys(tmp_path):
     proc = _mjpid("validate", "--json", str(out), "--plot", str(plot))
     assert proc.returncode == 0, proc.stderr
     assert "MuJoCo vs rigid body" in proc.stdout
+    assert "validate: all checks passed" in proc.stdout
     r = json.loads(out.read_text())
+    assert r["passed"] is True and r["failed"] == []
+    for check in ("lift", "physics_step", "mixer", "actuator_wrench", "hover"):
+        assert r[check]["passed"] is True and "tolerance" in r[check]
+    for check in ("mujoco_vs_rigid_body", "mujoco_vs_eq1", "closed_loop"):
+        assert r[check]["passed"] is True
     assert r["mixer"]["roundtrip_max_err"] < 1e-12
     assert r["actuator_wrench"]["max_err"] < 1e-12
     assert r["hover"]["max_drift_m"] < 1e-12
@@ -151,3 +159,27 @@ def test_closed_loop_models_agree_as_measured():
     step = check_closed_loop(DEFAULT_MODEL, "step")
     assert step["max_pos_diff_m"] == pytest.approx(9.14e-3, rel=0.02)
     assert step["max_att_diff_rad"] == pytest.approx(5.72e-2, rel=0.02)
+
+
+@pytest.mark.parametrize(
+    ("variant", "failed"),
+    [
+        # Rotors that give 63 % of the weight: it falls (the hover drift shows it) and the
+        # static PID cannot fly the square.
+        ({"mass": 1.0, "thrust_max": 9.81 * 0.63 / 4}, {"lift", "hover", "closed_loop"}),
+        # A 0.5 s physics step cannot be stepped at the 100 Hz control period.
+        ({"timestep": 0.5}, {"physics_step", "closed_loop"}),
+    ],
+)
+def test_validate_fails_with_exit_status_1_naming_the_failed_checks(tmp_path, variant, failed):
+    model = write_quadrotor(tmp_path / "m.xml", **variant)
+    out = tmp_path / "out.json"
+    proc = _mjpid("validate", "--model", str(model), "--json", str(out))
+    assert proc.returncode == 1, proc.stderr
+    r = json.loads(out.read_text())
+    assert r["passed"] is False
+    assert failed <= set(r["failed"])
+    assert all(r[name]["passed"] is False for name in failed)
+    assert r["mixer"]["passed"] and r["actuator_wrench"]["passed"]  # these still hold
+    (verdict,) = [line for line in proc.stdout.splitlines() if line.startswith("validate: ")]
+    assert verdict.startswith("validate: FAILED: ") and all(name in verdict for name in failed)

@@ -1,4 +1,8 @@
-"""`mjpid validate [--model PATH] [--json PATH] [--plot PATH]`."""
+"""`mjpid validate [--model PATH] [--json PATH] [--plot PATH]`.
+
+Exit status: 0 when every check passes its tolerance, 1 when one fails (the table and
+the JSON say which), 2 on bad input.
+"""
 
 from __future__ import annotations
 
@@ -39,4 +43,4 @@ def run(args: argparse.Namespace) -> int:
 
         plot_validation(report, args.plot)
         print(f"wrote {args.plot}")
-    return 0
+    return 0 if report["passed"] else 1
