@@ -225,7 +225,7 @@ def step_responses(
 
 
 def episode_metrics(episode: Episode, reference: Reference, hover_thrust: float) -> dict:
-    """The metrics dict of one episode (keys as in DESIGN.md section 9, and more)."""
+    """The metrics dict of one episode (keys listed in docs/json.md)."""
     traj = episode.trajectory
     err = traj.reference_position - traj.position
     att_err = traj.attitude_setpoint - traj.euler

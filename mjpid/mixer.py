@@ -75,10 +75,6 @@ class Mixer:
         l = self.params.arm_length
         return inputs * np.array([1.0, l, l, 1.0])
 
-    def omega(self, thrusts: np.ndarray) -> np.ndarray:
-        """Rotor speeds Omega = sqrt(f / b), rad/s, from thrusts, N."""
-        return np.sqrt(np.maximum(thrusts, 0.0) / self.params.thrust_coefficient)
-
     # Saturation -----------------------------------------------------------------------
     def mix(self, inputs: np.ndarray) -> MixResult:
         """Rotor thrusts for (u1..u4), shape=(N, 4), fitted to the rotor limits.

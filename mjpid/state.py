@@ -170,11 +170,6 @@ class QuadState:
         return euler_rates_from_body_rates(self.euler, self.body_rates)
 
     @property
-    def rotation(self) -> np.ndarray:
-        """Rotation matrices body -> world, shape=(N, 3, 3)."""
-        return quat_to_matrix(self.quaternion)
-
-    @property
     def batch_size(self) -> int:
         return self.position.shape[0]
 
@@ -206,12 +201,3 @@ class QuadState:
         quaternion = np.zeros((n, 4))
         quaternion[:, 0] = 1.0
         return cls(position, np.zeros((n, 3)), quaternion, np.zeros((n, 3)))
-
-    def is_finite(self) -> np.ndarray:
-        """Whether each vehicle's state is all finite, shape=(N,)."""
-        return np.all(
-            np.isfinite(
-                np.concatenate([self.position, self.velocity, self.quaternion, self.body_rates], -1)
-            ),
-            axis=-1,
-        )

@@ -330,7 +330,7 @@ def check_closed_loop(
             "terminations": [flown["mujoco"].termination, flown[backend].termination],
             "series": {"time_s": ref.time[:n], "pos_diff_m": pos, "att_diff_rad": att},
         }
-        if backend == "eq1":  # the contract's top-level keys: MuJoCo vs Eq. 1
+        if backend == "eq1":  # the documented top-level keys (docs/json.md): MuJoCo vs Eq. 1
             out.update({k: summary[k] for k in ("max_pos_diff_m", "max_att_diff_rad")})
             out["series"] = summary["series"]
         out[backend] = {k: v for k, v in summary.items() if k != "series"}
@@ -379,7 +379,7 @@ def run_validation(
     if closed_loop and not report["physics_step"]["whole"]:
         report["closed_loop"] = {"skipped": "the physics step does not divide the control period"}
     elif closed_loop:
-        # The paper's square (the contract keys) and a diagonal 3-D step, whose
+        # The paper's square (the documented keys) and a diagonal 3-D step, whose
         # simultaneous roll and pitch is where Eq. 1's simplification shows.
         report["closed_loop"] = check_closed_loop(model_path, "square")
         report["closed_loop"]["other_tasks"] = [check_closed_loop(model_path, "step")]
@@ -427,7 +427,7 @@ def assess(report: dict, tol: Tolerances) -> dict:
             {
                 "max_pos_diff_m": tol.closed_loop_eq1_max_pos_diff_m,
                 "max_att_diff_rad": tol.closed_loop_eq1_max_att_diff_rad,
-                "rigid_body.max_diff": tol.rigid_body_max_err,
+                "rigid_body_max_diff": tol.rigid_body_max_err,
                 "terminations": "time_limit",
             },
         )
@@ -595,7 +595,7 @@ def render_report(report: dict) -> str:
             )
         )
         lines.append(
-            f"every flight to the time limit, rigid body <= {t['rigid_body.max_diff']:g}, Eq. 1 on "
+            f"every flight to the time limit, rigid body <= {t['rigid_body_max_diff']:g}, Eq. 1 on "
             f"the square <= {t['max_pos_diff_m']:g} m / {t['max_att_diff_rad']:g} rad: {_verdict(cl)}"
         )
     lines += ["", _summary(report)]

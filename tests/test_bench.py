@@ -1,10 +1,12 @@
-"""`mjpid bench --quick` runs end to end and writes the contract keys (no timing asserts)."""
+"""`mjpid bench --quick` runs end to end and writes the keys docs/json.md lists (no timing asserts)."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+
+from .docs_keys import documented_keys, missing_keys
 
 
 def test_quick_bench_writes_every_figure(tmp_path):
@@ -16,6 +18,7 @@ def test_quick_bench_writes_every_figure(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     r = json.loads(out.read_text())
+    assert missing_keys(r, documented_keys("bench")) == []
     keys = [
         ("physics_only", "steps_per_s"),
         ("physics_only", "realtime_factor"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -29,11 +30,17 @@ def installed_wheel(tmp_path_factory):
     """(wheel path, a folder the wheel was installed into with `pip --target`)."""
     if not (REPO / "pyproject.toml").is_file():
         pytest.skip("not running from a source checkout")
+    # Build from a copy of the sources: a build writes build/ and *.egg-info beside them.
+    source = tmp_path_factory.mktemp("src") / "mjpid"
+    ignore = shutil.ignore_patterns(
+        ".git", ".venv", "build", "*.egg-info", "__pycache__", "out", "runs"
+    )
+    shutil.copytree(REPO, source, symlinks=True, ignore=ignore)
     dist = tmp_path_factory.mktemp("dist")
     proc = _run(
         sys.executable,
         *("-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation"),
-        *("--wheel-dir", str(dist), str(REPO)),
+        *("--wheel-dir", str(dist), str(source)),
         cwd=dist,
     )
     assert proc.returncode == 0, proc.stderr

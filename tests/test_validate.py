@@ -26,6 +26,7 @@ from mjpid.validate import (
     run_validation,
 )
 
+from .docs_keys import documented_keys, missing_keys
 from .mjcf_factory import write_quadrotor
 
 
@@ -109,7 +110,7 @@ def _mjpid(*args):
     )
 
 
-def test_cli_validate_writes_the_contract_keys(tmp_path):
+def test_cli_validate_writes_the_documented_keys_and_passes(tmp_path):
     out = tmp_path / "out.json"
     plot = tmp_path / "v.png"
     proc = _mjpid("validate", "--json", str(out), "--plot", str(plot))
@@ -117,6 +118,7 @@ def test_cli_validate_writes_the_contract_keys(tmp_path):
     assert "MuJoCo vs rigid body" in proc.stdout
     assert "validate: all checks passed" in proc.stdout
     r = json.loads(out.read_text())
+    assert missing_keys(r, documented_keys("validate")) == []
     assert r["passed"] is True and r["failed"] == []
     for check in ("lift", "physics_step", "mixer", "actuator_wrench", "hover"):
         assert r[check]["passed"] is True and "tolerance" in r[check]

@@ -1,5 +1,5 @@
 """Tracking tasks (dm_control suite style) on the MuJoCo, Eq. 1 and rigid-body backends."""
 
-from mjpid.tasks.quadrotor import TERMINATIONS, TrackingTask, load, task_names
+from mjpid.tasks.quadrotor import TrackingTask, load, task_names
 
-__all__ = ["TERMINATIONS", "TrackingTask", "load", "task_names"]
+__all__ = ["TrackingTask", "load", "task_names"]

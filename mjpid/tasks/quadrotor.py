@@ -31,9 +31,6 @@ from mjpid.tasks import references as refs
 
 DEFAULT_CONTROL_TIMESTEP = 0.01  # s: 100 Hz, as in the paper's predecessor
 
-#: Why an episode ended early (the time limit is reported by the runner).
-TERMINATIONS = ("crash", "attitude_limit", "non_finite")
-
 _TASKS: dict[str, Callable[..., control.Environment]] = {}
 
 
