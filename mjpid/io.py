@@ -1,16 +1,104 @@
-"""Small I/O helpers: atomic writes, JSON with numpy values, plain-text tables."""
+"""Small I/O helpers: output paths checked before work starts, atomic writes, JSON with
+numpy values, plain-text tables."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from mjpid.errors import MjpidError
+
+#: Figure formats `--plot` accepts (what matplotlib writes from the suffix).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+class OutputError(MjpidError):
+    """An output path cannot be written: a directory, under a file, not writable, disk full."""
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+@contextlib.contextmanager
+def writing(path: str | Path) -> Iterator[None]:
+    """Turn an OSError raised while writing `path` into a one-line `OutputError`."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {_reason(exc)}") from None
+
+
+def _check_not_under_a_file(path: Path, option: str) -> None:
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"{option} {path}: {parent} is a file, not a folder")
+            return
+
+
+def _make_writable_folder(folder: Path, path: Path, option: str) -> None:
+    """Create `folder` (and its parents) if missing, then prove a file can be made in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".mjpid-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write in {folder}: {_reason(exc)}") from None
+
+
+def check_output_file(
+    path: str | Path,
+    option: str = "output",
+    *,
+    suffixes: Sequence[str] | None = None,
+    default_suffix: str | None = None,
+) -> Path:
+    """Check, before any work starts, that a file can be written at `path`; the path to write.
+
+    suffixes: the accepted extensions (lower case, e.g. PLOT_SUFFIXES); None accepts any.
+    default_suffix: appended to a path without an extension (what matplotlib would do),
+    so the returned path is the one that will be written. Missing parent folders are
+    created. Raises `OutputError` (one line, naming `option`) when the path is a
+    directory, lies under a file, or its folder is not writable.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{option} {path} is a directory; give a file name")
+    if default_suffix and not path.suffix:
+        path = path.with_name(path.name + default_suffix)
+        if path.is_dir():
+            raise OutputError(f"{option} {path} is a directory; give a file name")
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        got = f"'{path.suffix}'" if path.suffix else "no extension"
+        allowed = ", ".join(suffixes[:-1]) + " or " if len(suffixes) > 1 else ""
+        raise OutputError(f"{option} must end in {allowed}{suffixes[-1]}, got {got} ({path})")
+    _check_not_under_a_file(path, option)
+    _make_writable_folder(path.parent, path, option)
+    return path
+
+
+def check_output_dir(path: str | Path, option: str = "--out") -> Path:
+    """Check, before any work starts, that `path` is (or can be made) a writable folder.
+
+    Creates it (and its parents) when missing. Raises `OutputError` (one line) when it is
+    a file, lies under a file, or cannot be written.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {path} is a file, not a folder")
+    _check_not_under_a_file(path, option)
+    _make_writable_folder(path, path, option)
+    return path
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -53,9 +141,10 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, obj: Any) -> None:
-    """Atomically write `obj` as indented JSON (NaN/inf become null)."""
+    """Atomically write `obj` as indented JSON (NaN/inf become null); `OutputError` if it cannot."""
     text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
-    atomic_write_bytes(path, (text + "\n").encode())
+    with writing(path):
+        atomic_write_bytes(path, (text + "\n").encode())
 
 
 def format_value(value: Any) -> str:
