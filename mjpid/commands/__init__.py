@@ -7,7 +7,19 @@ from __future__ import annotations
 
 import argparse
 
+from mjpid.learning.config import SEED_MAX
 from mjpid.paths import DEFAULT_SCENE
+
+
+def parse_seed(text: str) -> int:
+    """argparse type of --seed: an integer in [0, SEED_MAX] (what numpy's seeding takes)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be an integer, got '{text}'") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"seed must be in [0, {SEED_MAX}], got {value}")
+    return value
 
 
 def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = "") -> None:
@@ -24,7 +36,10 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
         help=f"mujoco, eq1 or rigid_body{backend_help} (default: %(default)s)",
     )
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the initial state and learner (default: 0)"
+        "--seed",
+        type=parse_seed,
+        default=0,
+        help="seed of the initial state and learner (default: 0)",
     )
     parser.add_argument(
         "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"

@@ -7,6 +7,8 @@ import argparse
 import shlex
 import sys
 
+from mjpid.commands import parse_seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=("a3c", "a2c"), help="training algorithm (default: a3c)")
@@ -28,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
     )
-    parser.add_argument("--seed", type=int, help="base seed (default: 0)")
+    parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
         type=int,
@@ -49,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.learning.config import TrainConfig
+    from mjpid.io import check_output_dir
+    from mjpid.learning.config import TrainConfig, worker_warning
     from mjpid.learning.train import Interrupted, config_from_args, train
 
     base = TrainConfig.load(args.config) if args.config else TrainConfig()
@@ -67,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
         objective=args.objective,
         rollout_length=args.rollout_length,
     )
+    check_output_dir(args.out)
+    warning = worker_warning(config)
+    if warning:
+        print(f"mjpid train: warning: {warning}", file=sys.stderr, flush=True)
     command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         state = train(

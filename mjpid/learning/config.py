@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import os
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +21,76 @@ from mjpid.errors import ConfigError
 
 OBJECTIVES = ("paper", "tracking")
 ALGOS = ("a3c", "a2c")
+#: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
+SEED_MAX = 2**32 - 1
+
+
+def _describe(hint) -> str:
+    """What a value of type `hint` is called in an error message."""
+    if hint is type(None):
+        return "null"
+    names = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
+    if hint in names:
+        return names[hint]
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if typing.get_origin(hint) is tuple:
+        plural = {int: "integers", float: "finite numbers", str: "strings", bool: "booleans"}
+        items = plural.get(args[0], str(args[0]))
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a non-empty list of {items}"
+        return f"a list of {len(args)} {items}"
+    return getattr(hint, "__name__", str(hint))
+
+
+def _matches(value, hint) -> bool:
+    """Whether `value` is of the (dataclass field) type `hint`; numbers must be finite."""
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return (
+            isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        )
+    if hint is str:
+        return isinstance(value, str)
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return any(_matches(value, a) for a in args)
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return len(value) > 0 and all(_matches(v, args[0]) for v in value)
+        return len(value) == len(args) and all(
+            _matches(v, a) for v, a in zip(value, args, strict=True)
+        )
+    return isinstance(value, hint)
+
+
+def _check_types(obj, prefix: str = "") -> None:
+    """ConfigError (one line) for the first field of dataclass `obj` whose value has the wrong type."""
+    hints = typing.get_type_hints(type(obj))
+    for field in dataclasses.fields(obj):
+        value = getattr(obj, field.name)
+        if not _matches(value, hints[field.name]):
+            shown = list(value) if isinstance(value, tuple) else value
+            raise ConfigError(
+                f"{prefix}{field.name} must be {_describe(hints[field.name])}, "
+                f"got {json.dumps(shown) if _jsonable(shown) else repr(shown)}"
+            )
+
+
+def _jsonable(value) -> bool:
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +137,7 @@ class AgentConfig:
     """Normalisation of the PID outputs u (rad/s^2, ..., m/s^2)."""
 
     def __post_init__(self):
+        _check_types(self, "agent.")
         if self.objective not in OBJECTIVES:
             raise ConfigError(
                 f"objective must be one of {', '.join(OBJECTIVES)}, got '{self.objective}'"
@@ -84,6 +159,13 @@ class AgentConfig:
             values = getattr(self, name)
             if len(values) != 4 or any(v <= 0 for v in values):
                 raise ConfigError(f"{name} needs four positive numbers, got {values}")
+        for name in ("lr_tuner", "lr_sysid", "grad_clip"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("zeta", "value_weight", "kappa", "lambdas"):
+            values = getattr(self, name)
+            if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):
+                raise ConfigError(f"{name} must not be negative, got {values}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,6 +197,9 @@ class TrainConfig:
     """The agents' networks and objective."""
 
     def __post_init__(self):
+        if isinstance(self.agent, dict):  # the agent's fields as read from JSON
+            object.__setattr__(self, "agent", _agent_from_dict(self.agent))
+        _check_types(self)
         if self.algo not in ALGOS:
             raise ConfigError(f"algo must be one of {', '.join(ALGOS)}, got '{self.algo}'")
         if self.workers < 1:
@@ -125,14 +210,33 @@ class TrainConfig:
             raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
         if self.episode_seconds is not None and not self.episode_seconds > 0:
             raise ConfigError(f"episode_seconds must be positive, got {self.episode_seconds}")
+        if self.workers > self.episodes:
+            raise ConfigError(
+                f"workers ({self.workers}) must not exceed episodes ({self.episodes}): "
+                "the extra workers would have no episode to fly"
+            )
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed}")
+        # Workers and episodes derive their seeds from this one (see a3c.py, a2c.py).
+        span = self.workers + 1000 * self.episodes
+        if self.seed + span > SEED_MAX:
+            raise ConfigError(
+                f"seed {self.seed} is too large: this run derives seeds up to seed + {span}, "
+                f"which must stay <= {SEED_MAX}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(f"a config must be a JSON object of fields, got {_json_kind(data)}")
         data = dict(data)
-        agent = dict(data.pop("agent", {}) or {})
+        agent = data.pop("agent", None) or {}
+        if not isinstance(agent, dict):
+            raise ConfigError(f"agent must be a JSON object of fields, got {_json_kind(agent)}")
+        agent = dict(agent)
         known = {f.name for f in dataclasses.fields(cls)}
         known_agent = {f.name for f in dataclasses.fields(AgentConfig)}
         unknown = sorted(set(data) - known) + [
@@ -140,11 +244,8 @@ class TrainConfig:
         ]
         if unknown:
             raise ConfigError(f"unknown config field(s): {', '.join(unknown)}")
-        for key, value in agent.items():
-            if isinstance(value, list):
-                agent[key] = tuple(value)
         try:
-            return cls(agent=AgentConfig(**agent), **data)
+            return cls(agent=agent, **data)
         except TypeError as exc:
             raise ConfigError(f"bad config: {exc}") from None
 
@@ -152,8 +253,48 @@ class TrainConfig:
     def load(cls, path: str | Path) -> TrainConfig:
         path = Path(path)
         try:
-            return cls.from_dict(json.loads(path.read_text()))
+            return cls.from_dict(json.loads(path.read_text(encoding="utf-8")))
         except FileNotFoundError:
             raise ConfigError(f"config file not found: {path}") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"config file {path} is not text (not UTF-8)") from None
         except json.JSONDecodeError as exc:
             raise ConfigError(f"config file {path} is not valid JSON: {exc}") from None
+
+
+def _agent_from_dict(fields: dict[str, Any]) -> AgentConfig:
+    """An AgentConfig from JSON-like fields (lists become tuples)."""
+    unknown = sorted(set(fields) - {f.name for f in dataclasses.fields(AgentConfig)})
+    if unknown:
+        raise ConfigError(f"unknown config field(s): {', '.join('agent.' + k for k in unknown)}")
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    return AgentConfig(**fields)
+
+
+def _json_kind(value) -> str:
+    kinds = {list: "a list", str: "a string", bool: "true/false", type(None): "null"}
+    return kinds.get(type(value), "a number" if isinstance(value, int | float) else repr(value))
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def worker_warning(config: TrainConfig, cpus: int | None = None) -> str | None:
+    """A one-line warning when A3C asks for more worker processes than there are CPUs, else None.
+
+    A2C steps its environments in one process, so its worker count is not limited by CPUs.
+    """
+    cpus = usable_cpus() if cpus is None else cpus
+    if config.algo != "a3c" or config.workers <= cpus:
+        return None
+    return (
+        f"{config.workers} A3C workers on {cpus} CPU(s): they will share the cores, so each "
+        f"runs about {config.workers / cpus:.0f}x slower, and each worker process holds its "
+        "own copy of torch in memory"
+    )
