@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +32,8 @@ def evaluate(
     controller: a spec for `make_controller` ("pid" or a checkpoint path), or a callable
     (params, dt) -> controller for controllers built in code.
     """
-    if seconds is not None and not seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigError(f"--seconds must be a finite positive number, got {seconds:g}")
     kwargs = {"random_init": random_init}
     if seconds is not None:
         kwargs["time_limit"] = seconds
@@ -102,14 +103,16 @@ def _opt(value, fmt: str) -> str:
 
 
 def save_trajectory(path: str | Path, episode: Episode) -> None:
-    """Save an episode's trajectory arrays as .npz (keys: the Trajectory fields)."""
+    """Save an episode's trajectory arrays as .npz (keys: the Trajectory fields) at exactly
+    `path`; `OutputError` if it cannot be written."""
     import io
 
-    from mjpid.io import atomic_write_bytes
+    from mjpid.io import atomic_write_bytes, writing
 
     buf = io.BytesIO()
     fields = {
         f.name: getattr(episode.trajectory, f.name) for f in dataclasses.fields(episode.trajectory)
     }
     np.savez_compressed(buf, termination=np.array(episode.termination), **fields)
-    atomic_write_bytes(path, buf.getvalue())
+    with writing(path):
+        atomic_write_bytes(path, buf.getvalue())

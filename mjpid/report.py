@@ -16,11 +16,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from mjpid.errors import MjpidError
+from mjpid.io import atomic_write_bytes, check_output_dir, writing
 
 ALGO_LABELS = {"a3c": "A3C-PID", "a2c": "A2C-PID"}
 
@@ -73,8 +75,11 @@ class Run:
         path = self.path / "eval" / f"{name}.npz"
         if not path.exists():
             return None
-        with np.load(path) as data:
-            return {k: data[k] for k in data.files}
+        try:
+            with np.load(path) as data:
+                return {k: data[k] for k in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise ReportError(f"{path} is not a readable trajectory (.npz): {exc}") from None
 
 
 def load_run(path: str | Path) -> Run:
@@ -87,24 +92,13 @@ def load_run(path: str | Path) -> Run:
         raise ReportError(
             f"{path} is not a run folder (no config.json; expected what `mjpid train` writes)"
         )
-    try:
-        config = json.loads(config_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ReportError(f"{config_path} is not valid JSON: {exc}") from None
+    config = _read_json(config_path)
+    if not isinstance(config, dict):
+        raise ReportError(f"{config_path} must hold a JSON object")
     evals = {}
     for file in sorted((path / "eval").glob("*.json")):
-        try:
-            evals[file.stem] = json.loads(file.read_text())
-        except json.JSONDecodeError as exc:
-            raise ReportError(f"{file} is not valid JSON: {exc}") from None
-    metrics = []
-    metrics_path = path / "metrics.jsonl"
-    if metrics_path.exists():
-        for line in metrics_path.read_text().splitlines():
-            try:
-                metrics.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue  # a line cut short by a crash
+        evals[file.stem] = _read_json(file)
+    metrics = read_metrics_log(path / "metrics.jsonl")
     if config.get("controller") == "pid":
         kind = "static"
         if not evals:
@@ -131,6 +125,49 @@ def expand_run_folders(paths) -> list[Path]:
                 out += children
                 continue
         out.append(p)
+    return out
+
+
+def _read_json(path: Path):
+    """The JSON value in `path`, or `ReportError` (one line) when it cannot be read or parsed."""
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise ReportError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ReportError(f"{path} is not text (byte {exc.start} is not UTF-8)") from None
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{path} is not valid JSON: {exc}") from None
+
+
+def read_metrics_log(path: Path) -> list[dict]:
+    """The episode records of a metrics.jsonl; [] when there is none.
+
+    A last line that is not a whole record (cut short by a crash) is dropped; any other
+    line that is not a JSON object (binary bytes, a broken record) is a `ReportError`
+    naming it, since reporting without it would silently count fewer episodes.
+    """
+    try:
+        lines = path.read_bytes().splitlines()
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise ReportError(f"cannot read {path}: {exc.strerror or exc}") from None
+    out = []
+    for number, raw in enumerate(lines, start=1):
+        try:
+            record = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            record = None
+        if isinstance(record, dict):
+            out.append(record)
+        elif number == len(lines):
+            continue  # torn by a crash mid-write
+        else:
+            raise ReportError(
+                f"{path} line {number} is not a JSON record (corrupt run file; "
+                "remove or repair that line)"
+            )
     return out
 
 
@@ -204,9 +241,8 @@ def build_report(paths: list[str | Path], out: str | Path, command: str = "") ->
 
     if not paths:
         raise ReportError("give at least one run folder")
+    out = check_output_dir(out)
     runs = [load_run(p) for p in expand_run_folders(paths)]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     static = next((r for r in runs if r.kind == "static"), None)
     groups = group_runs(runs)
     if not groups:
@@ -226,15 +262,19 @@ def build_report(paths: list[str | Path], out: str | Path, command: str = "") ->
         figs = []
         if flown:
             f = out / f"tracking_xyz_{objective}.png"
-            plot_xyz_comparison(
+            _draw(
+                plot_xyz_comparison,
                 flown,
                 f,
                 title=f"Square trajectory, desired vs flown ({objective} objective, MuJoCo)",
             )
             figs.append(("Desired vs flown Z, X, Y (paper Figs. 6-8)", f.name))
             f = out / f"attitude_{objective}.png"
-            plot_attitude_comparison(
-                flown, f, title=f"Roll, pitch, yaw on the square ({objective} objective)"
+            _draw(
+                plot_attitude_comparison,
+                flown,
+                f,
+                title=f"Roll, pitch, yaw on the square ({objective} objective)",
             )
             figs.append(("Roll, pitch and yaw (paper Figs. 9-11)", f.name))
         series = {
@@ -243,31 +283,55 @@ def build_report(paths: list[str | Path], out: str | Path, command: str = "") ->
             if a in members
         }
         f = out / f"reward_{objective}.png"
-        plot_rewards_per_agent(
-            series, f, title=f"Received reward of each agent ({objective} objective)"
+        _draw(
+            plot_rewards_per_agent,
+            series,
+            f,
+            title=f"Received reward of each agent ({objective} objective)",
         )
         figs.append(("Received reward per agent (paper Fig. 12)", f.name))
         f = out / f"loss_{objective}.png"
-        plot_losses_per_agent(
-            series, f, title=f"Loss of each agent's networks ({objective} objective)"
+        _draw(
+            plot_losses_per_agent,
+            series,
+            f,
+            title=f"Loss of each agent's networks ({objective} objective)",
         )
         figs.append(("Loss of each agent's networks (paper Fig. 13)", f.name))
         level = loss_level([r for rs in members.values() for r in rs])
         f = out / f"convergence_{objective}.png"
-        plot_loss_convergence(
-            series, level, f, title=f"Total loss against updates and wall time ({objective})"
+        _draw(
+            plot_loss_convergence,
+            series,
+            level,
+            f,
+            title=f"Total loss against updates and wall time ({objective})",
         )
         figs.append(("Loss convergence against updates and wall time", f.name))
         static_gains = None if static is None else _static_gains(static)
         f = out / f"gains_{objective}.png"
-        plot_gains_over_training(
-            series, static_gains, f, title=f"PID gains over training ({objective} objective)"
+        _draw(
+            plot_gains_over_training,
+            series,
+            static_gains,
+            f,
+            title=f"PID gains over training ({objective} objective)",
         )
         figs.append(("Mean PID gains per episode over training", f.name))
         figures[objective] = figs
     report = out / "report.md"
-    report.write_text(render_markdown(runs, static, groups, figures, command))
+    with writing(report):
+        atomic_write_bytes(
+            report, render_markdown(runs, static, groups, figures, command).encode("utf-8")
+        )
     return report
+
+
+def _draw(plot, *args, **kwargs) -> None:
+    """plot(*args, **kwargs), whose last positional argument is the figure's path; an
+    OSError while writing it becomes a one-line `OutputError`."""
+    with writing(args[-1]):
+        plot(*args, **kwargs)
 
 
 def _static_gains(static: Run) -> np.ndarray | None:

@@ -15,15 +15,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", metavar="PATH", help="write the metrics as JSON")
     parser.add_argument(
-        "--plot", metavar="PATH", help="plot reference vs flown x, y, z, roll, pitch, yaw (PNG)"
+        "--plot",
+        metavar="PATH",
+        help="plot reference vs flown x, y, z, roll, pitch, yaw (.png, .pdf or .svg; "
+        "no extension: .png)",
     )
     parser.add_argument("--trajectory", metavar="PATH", help="save the flown trajectory (.npz)")
 
 
 def run(args: argparse.Namespace) -> int:
     from mjpid.evaluation import evaluate, render_metrics, save_trajectory
-    from mjpid.io import write_json
+    from mjpid.io import PLOT_SUFFIXES, check_output_file, write_json, writing
 
+    # Every output is checked before the flight, so a bad path costs no flying.
+    json_path = None if args.json is None else check_output_file(args.json, "--json")
+    trajectory_path = (
+        None
+        if args.trajectory is None
+        else check_output_file(args.trajectory, "--trajectory", suffixes=(".npz",))
+    )
+    plot_path = (
+        None
+        if args.plot is None
+        else check_output_file(args.plot, "--plot", suffixes=PLOT_SUFFIXES, default_suffix=".png")
+    )
     result, episode = evaluate(
         task=args.task,
         controller=args.controller,
@@ -35,17 +50,20 @@ def run(args: argparse.Namespace) -> int:
         online=args.online,
     )
     print(render_metrics(result))
-    if args.json:
-        write_json(args.json, result)
-        print(f"wrote {args.json}")
-    if args.trajectory:
-        save_trajectory(args.trajectory, episode)
-        print(f"wrote {args.trajectory}")
-    if args.plot:
+    if json_path is not None:
+        write_json(json_path, result)
+        print(f"wrote {json_path}")
+    if trajectory_path is not None:
+        save_trajectory(trajectory_path, episode)
+        print(f"wrote {trajectory_path}")
+    if plot_path is not None:
         from mjpid.plots import plot_tracking
 
-        plot_tracking({result["controller"]: episode.trajectory}, args.plot, title=_title(result))
-        print(f"wrote {args.plot}")
+        with writing(plot_path):
+            plot_tracking(
+                {result["controller"]: episode.trajectory}, plot_path, title=_title(result)
+            )
+        print(f"wrote {plot_path}")
     return 0
 
 

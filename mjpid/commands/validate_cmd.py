@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from mjpid.commands import parse_seed
 from mjpid.paths import DEFAULT_MODEL
 
 
@@ -16,9 +17,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--model", default=str(DEFAULT_MODEL), help="quadrotor MJCF (default: %(default)s)"
     )
     parser.add_argument("--json", metavar="PATH", help="write the report as JSON")
-    parser.add_argument("--plot", metavar="PATH", help="write the Eq. 1 error-growth figure (PNG)")
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the random inputs (default: 0)"
+        "--plot",
+        metavar="PATH",
+        help="write the Eq. 1 error-growth figure (.png, .pdf or .svg; no extension: .png)",
+    )
+    parser.add_argument(
+        "--seed", type=parse_seed, default=0, help="seed of the random inputs (default: 0)"
     )
     parser.add_argument(
         "--skip-closed-loop",
@@ -28,19 +33,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.io import write_json
+    from mjpid.io import PLOT_SUFFIXES, check_output_file, write_json, writing
     from mjpid.validate import ValidationConfig, render_report, run_validation, without_series
 
+    # Outputs are checked before the validation flies anything.
+    json_path = None if args.json is None else check_output_file(args.json, "--json")
+    plot_path = (
+        None
+        if args.plot is None
+        else check_output_file(args.plot, "--plot", suffixes=PLOT_SUFFIXES, default_suffix=".png")
+    )
     report = run_validation(
         args.model, ValidationConfig(seed=args.seed), closed_loop=not args.skip_closed_loop
     )
     print(render_report(report))
-    if args.json:
-        write_json(args.json, without_series(report))
-        print(f"\nwrote {args.json}")
-    if args.plot:
+    if json_path is not None:
+        write_json(json_path, without_series(report))
+        print(f"\nwrote {json_path}")
+    if plot_path is not None:
         from mjpid.plots import plot_validation
 
-        plot_validation(report, args.plot)
-        print(f"wrote {args.plot}")
+        with writing(plot_path):
+            plot_validation(report, plot_path)
+        print(f"wrote {plot_path}")
     return 0 if report["passed"] else 1
