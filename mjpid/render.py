@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from mjpid.errors import ConfigError, MjpidError
+from mjpid.io import writing
 from mjpid.paths import DEFAULT_SCENE
 
 GL_BACKENDS = ("egl", "osmesa")
@@ -223,6 +224,29 @@ def check_rollout_options(
             f"{seconds:g} s at {fps:g} fps and speed {speed:g} is less than one frame"
         )
     return path
+
+
+def check_frame_count(seconds: float, fps: float, speed: float, timestep: float) -> int:
+    """The number of frames, or ConfigError (one line) when there would be more frames
+    than physics steps (each frame would repeat an interpolated pose, at great cost).
+
+    seconds: simulated time, s; timestep: the model's physics step, s.
+    """
+    frames = round(seconds * fps / speed)
+    steps = round(seconds / timestep)
+    if frames > steps:
+        raise ConfigError(
+            f"{frames} frames from {steps} physics steps ({seconds:g} s at {timestep:g} s per "
+            f"step): at most one frame per physics step, i.e. --fps <= {speed / timestep:g} "
+            f"at --speed {speed:g}"
+        )
+    return frames
+
+
+def partial_path(path: str | Path, pid: int) -> Path:
+    """Where process `pid` writes the video `path` before it is complete (hidden, same folder)."""
+    path = Path(path)
+    return path.with_name(f".{path.stem}.{pid}.partial{path.suffix.lower()}")
 
 
 def frame_times(seconds: float, fps: float, speed: float = 1.0) -> np.ndarray:
@@ -567,28 +591,27 @@ class VideoRecorder:
         self.fps, self.width, self.height = float(fps), int(width), int(height)
         self.frames = 0
         """Frames added so far."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(
-            f".{self.path.stem}.{os.getpid()}.partial{self.path.suffix.lower()}"
-        )
+        self._tmp = partial_path(self.path, os.getpid())
         self._gif: list[np.ndarray] | None = None
         self._mp4 = None
-        if self.path.suffix.lower() == ".gif":
-            self._gif = []
-        else:
-            import imageio.v2 as imageio
+        with writing(self.path):
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if self.path.suffix.lower() == ".gif":
+                self._gif = []
+            else:
+                import imageio.v2 as imageio
 
-            self._mp4 = imageio.get_writer(
-                self._tmp,
-                format="FFMPEG",
-                mode="I",
-                fps=self.fps,
-                codec="libx264",
-                pixelformat="yuv420p",
-                quality=6,  # libx264 CRF 20
-                macro_block_size=1,  # sizes are checked to be even; never rescale
-                ffmpeg_log_level="error",
-            )
+                self._mp4 = imageio.get_writer(
+                    self._tmp,
+                    format="FFMPEG",
+                    mode="I",
+                    fps=self.fps,
+                    codec="libx264",
+                    pixelformat="yuv420p",
+                    quality=6,  # libx264 CRF 20
+                    macro_block_size=1,  # sizes are checked to be even; never rescale
+                    ffmpeg_log_level="error",
+                )
 
     def add(self, frame: np.ndarray) -> None:
         """Append one (height, width, 3) uint8 frame."""
@@ -600,27 +623,29 @@ class VideoRecorder:
         if self._gif is not None:
             self._gif.append(frame.copy())
         else:
-            self._mp4.append_data(frame)
+            with writing(self.path):
+                self._mp4.append_data(frame)
         self.frames += 1
 
     def close(self) -> Path:
-        """Finish the file and move it to `path`; returns `path`."""
+        """Finish the file and move it to `path`; returns `path` (`OutputError` if it cannot)."""
         try:
-            if self._gif is not None:
-                import imageio.v3 as iio
+            with writing(self.path):
+                if self._gif is not None:
+                    import imageio.v3 as iio
 
-                iio.imwrite(
-                    self._tmp,
-                    np.stack(self._gif),
-                    extension=".gif",
-                    duration=1000.0 / self.fps,  # ms per frame
-                    loop=0,
-                )
-                self._gif = None
-            elif self._mp4 is not None:
-                self._mp4.close()
-                self._mp4 = None
-            os.replace(self._tmp, self.path)
+                    iio.imwrite(
+                        self._tmp,
+                        np.stack(self._gif),
+                        extension=".gif",
+                        duration=1000.0 / self.fps,  # ms per frame
+                        loop=0,
+                    )
+                    self._gif = None
+                elif self._mp4 is not None:
+                    self._mp4.close()
+                    self._mp4 = None
+                os.replace(self._tmp, self.path)
         except BaseException:
             self.discard()
             raise
@@ -706,11 +731,13 @@ def render_rollout(
     the vehicle). trail_seconds: length of the flown trail, s. speed: simulated seconds
     per video second (1: real time; 4: a 4x time-lapse with round(seconds fps / 4) frames).
     Renders with this process's GL backend (see `choose_gl` and `use_gl_in_process`).
+    Refuses (ConfigError) more frames than the flight has physics steps, before flying.
     """
     path = check_rollout_options(
         out, seconds=seconds, fps=fps, width=width, height=height, speed=speed
     )
     with FrameRenderer(model_path, width, height, camera) as drawer:
+        check_frame_count(seconds, fps, speed, float(drawer.model.opt.timestep))
         flight = fly(
             task,
             controller,

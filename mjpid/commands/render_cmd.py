@@ -11,16 +11,53 @@ process already has another one, the command runs again in a fresh Python
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from mjpid.commands import add_flight_arguments
 
 #: Set in the environment of the fresh process: its --gl was already tried; never re-run.
 CHILD_ENV = "MJPID_RENDER_CHILD"
+#: Signals that stop a render like Ctrl-C does: the partial video is removed.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+#: How long a fresh render process may take to clean up after being stopped, s.
+CHILD_STOP_TIMEOUT_S = 30.0
+
+
+class Stopped(Exception):
+    """A stop signal arrived (SIGTERM, SIGHUP) while rendering."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stop_signals_raise() -> Iterator[None]:
+    """Within: SIGTERM and SIGHUP raise `Stopped` (once; repeats are ignored so that the
+    clean-up they trigger is not cut short). Only in the main thread (where Python
+    delivers signals); elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+        raise Stopped(signum)
+
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,7 +104,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Render; exit status 128 + signal number (with one line) when stopped by SIGTERM/SIGHUP."""
+    try:
+        with _stop_signals_raise():
+            return _render(args)
+    except Stopped as exc:
+        print(
+            f"mjpid render: stopped by {exc}; no video written (its partial file was removed)",
+            file=sys.stderr,
+        )
+        return 128 + exc.signum
+
+
+def _render(args: argparse.Namespace) -> int:
     from mjpid import render
+    from mjpid.io import check_output_file
 
     render.check_rollout_options(
         args.out,
@@ -77,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
         speed=args.speed,
     )
+    check_output_file(args.out, "--out", suffixes=render.VIDEO_FORMATS)
     child = os.environ.get(CHILD_ENV) == "1"
     if child and args.gl:
         gl = args.gl  # tried by the parent process
@@ -141,8 +193,32 @@ def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
     env = {**os.environ, **gl_environment(gl), CHILD_ENV: "1", "PYTHONPATH": python_path}
     sys.stdout.flush()
     sys.stderr.flush()
-    proc = subprocess.run([sys.executable, "-m", "mjpid.commands.render_cmd", *argv], env=env)
-    return proc.returncode
+    proc = subprocess.Popen([sys.executable, "-m", "mjpid.commands.render_cmd", *argv], env=env)
+    try:
+        return proc.wait()
+    except (Stopped, KeyboardInterrupt) as exc:
+        # The child removes its partial file and says so itself; give it the chance.
+        if isinstance(exc, Stopped):
+            proc.send_signal(exc.signum)
+        return _wait_or_kill(proc, Path(args.out))
+
+
+def _wait_or_kill(proc: subprocess.Popen, out: Path) -> int:
+    """The stopped child's exit status; killed (and its partial video removed) if it hangs."""
+    from mjpid.render import partial_path
+
+    try:
+        return proc.wait(timeout=CHILD_STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        partial_path(out, proc.pid).unlink(missing_ok=True)
+        print(
+            f"mjpid render: the render process did not stop within {CHILD_STOP_TIMEOUT_S:g} s; "
+            "killed it and removed its partial video",
+            file=sys.stderr,
+        )
+        return proc.returncode
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -158,6 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MjpidError as exc:
         print(f"mjpid render: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("mjpid render: interrupted; no video written", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
