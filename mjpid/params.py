@@ -18,6 +18,7 @@ z up); each actuator's control is the rotor thrust b Omega^2 in newtons, with ge
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import mujoco
@@ -196,6 +197,12 @@ def inspect_model(
             'principal axes along the body axes (inertial pos="0 0 0", diaginertia)'
         )
 
+    timestep = float(model.opt.timestep)
+    if not (math.isfinite(timestep) and timestep > 0.0):
+        raise ModelError(
+            f"{source}: <option timestep> must be a finite positive number of seconds, is {timestep}"
+        )
+
     g_vec = np.asarray(model.opt.gravity, dtype=float)
     if not (g_vec[0] == 0.0 and g_vec[1] == 0.0 and g_vec[2] < 0.0):
         raise ModelError(f"{source}: gravity must point along world -z, is {g_vec.tolist()}")
@@ -261,7 +268,7 @@ def inspect_model(
         thrust_min=lo[0],
         thrust_max=hi[0],
         gravity=float(-g_vec[2]),
-        timestep=float(model.opt.timestep),
+        timestep=timestep,
         integrator=integrator,
         ground_clearance=_collision_clearance(model, collision),
     )
