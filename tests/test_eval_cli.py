@@ -51,7 +51,11 @@ def test_eval_writes_the_contract_keys_and_a_plot(tmp_path):
         ),
         (("--backend", "bullet"), "choose from: mujoco, eq1, rigid_body"),
         (("--controller", "lqr"), "choose from: pid, or a checkpoint path"),
-        (("--seconds", "-1"), "must be positive"),
+        (("--seconds", "-1"), "must be a finite positive number"),
+        (("--seconds", "inf"), "must be a finite positive number"),
+        (("--seconds", "nan"), "must be a finite positive number"),
+        (("--seed", "-5"), "seed must be in [0, 4294967295], got -5"),
+        (("--plot", "x.xyz"), "--plot must end in .png, .pdf or .svg, got '.xyz'"),
         (("--model", "missing.xml"), "not found"),
     ],
 )
