@@ -213,7 +213,7 @@ class TrainConfig:
         if self.workers > self.episodes:
             raise ConfigError(
                 f"workers ({self.workers}) must not exceed episodes ({self.episodes}): "
-                "the extra workers would have no episode to fly"
+                f"the extra workers would have no episode to fly (use --workers {self.episodes})"
             )
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
