@@ -6,6 +6,10 @@ The GL backend is tried before rendering: EGL by default, OSMesa when EGL fails 
 one line) or when asked. MuJoCo fixes its GL backend when first imported, so when this
 process already has another one, the command runs again in a fresh Python
 (`python -m mjpid.commands.render_cmd ...`) with the chosen backend in its environment.
+
+--out is checked before anything is flown. SIGTERM and SIGHUP stop a render like Ctrl-C:
+the partial video is removed (by the fresh process too: the signal is passed on to it)
+and the command exits with 128 + the signal number and one line on stderr.
 """
 
 from __future__ import annotations
