@@ -131,6 +131,16 @@ def test_a_plot_path_without_extension_gets_png_and_that_path_is_printed(tmp_pat
     assert f"wrote {tmp_path / 'track.png'}\n" in out
 
 
+def test_a_plot_path_naming_an_existing_folder_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("mjpid.evaluation.evaluate", lambda **kw: pytest.fail("flew first"))
+    folder = tmp_path / "figures"
+    folder.mkdir()
+    assert cli.main(["eval", "--plot", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"mjpid eval: error: --plot {folder} is a directory; give a file name\n"
+    assert not (tmp_path / "figures.png").exists()
+
+
 def test_an_oserror_while_writing_later_is_one_line(tmp_path, monkeypatch, capsys):
     def disk_full(path, data):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -146,6 +156,18 @@ def test_an_oserror_while_writing_later_is_one_line(tmp_path, monkeypatch, capsy
     assert (
         err == f"mjpid eval: error: cannot write {tmp_path / 'm.json'}: No space left on device\n"
     )
+
+
+def test_an_oserror_while_saving_a_figure_is_one_line(tmp_path, monkeypatch, capsys):
+    def read_only_fs(fig, path):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+
+    monkeypatch.setattr("mjpid.plots._save", read_only_fs)
+    plot = tmp_path / "p.png"
+    status = cli.main(["eval", "--task", "hover", "--seconds", "0.3", "--plot", str(plot)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err == f"mjpid eval: error: cannot write {plot}: Read-only file system\n"
 
 
 # --- configs --------------------------------------------------------------------------
