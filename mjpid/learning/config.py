@@ -295,6 +295,6 @@ def worker_warning(config: TrainConfig, cpus: int | None = None) -> str | None:
         return None
     return (
         f"{config.workers} A3C workers on {cpus} CPU(s): they will share the cores, so each "
-        f"runs about {config.workers / cpus:.0f}x slower, and each worker process holds its "
+        f"runs about {config.workers / cpus:.2g}x slower, and each worker process holds its "
         "own copy of torch in memory"
     )
