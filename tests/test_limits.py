@@ -97,7 +97,8 @@ def test_frames_may_not_outnumber_physics_steps():
         render.check_frame_count(1.0, 4004.0, 4.0, 0.001)
 
 
-def test_render_refuses_more_frames_than_physics_steps_before_flying(tmp_path):
+def test_render_refuses_more_frames_than_physics_steps_before_flying(tmp_path, offscreen_gl):
+    # The model's timestep is known once MuJoCo is imported, i.e. after the GL choice.
     out = tmp_path / "v.mp4"
     t0 = time.perf_counter()
     proc = _mjpid("render", "--fps", "100000", "--seconds", "1", "--out", str(out))
@@ -121,19 +122,19 @@ def _wait_for(condition, timeout: float):
 
 # A render long enough to be stopped mid-way: 600 small frames (tens of seconds).
 LONG = ("--seconds", "20", "--fps", "30", "--width", "160", "--height", "120")
-# `mjpid render` in a process whose MuJoCo already uses another GL backend than the one
-# asked for, so that it renders in a fresh child process (render_cmd's re-run path).
+# `mjpid render` in a process whose MuJoCo already uses another GL backend (GLFW) than the
+# one asked for, so that it renders in a fresh child process (render_cmd's re-run path).
 _VIA_CHILD = (
-    "import sys, mujoco; from mjpid import cli; "
-    "sys.exit(cli.main(['render', *sys.argv[1:], '--gl', 'egl']))"
+    "import sys, mujoco; from mjpid import cli; sys.exit(cli.main(['render', *sys.argv[1:]]))"
 )
 
 
 @pytest.mark.parametrize("via_child", [False, True], ids=["in_process", "fresh_process"])
-def test_sigterm_during_render_removes_the_partial_file(tmp_path, via_child):
+def test_sigterm_during_render_removes_the_partial_file(tmp_path, via_child, offscreen_gl):
     out = tmp_path / "v.mp4"
     if via_child:
-        argv = [sys.executable, "-c", _VIA_CHILD, *LONG, "--out", str(out)]
+        gl = "egl" if render.probe_gl("egl") is None else "osmesa"
+        argv = [sys.executable, "-c", _VIA_CHILD, *LONG, "--gl", gl, "--out", str(out)]
         env = {**os.environ, "MUJOCO_GL": "glfw", "PYOPENGL_PLATFORM": ""}
     else:
         argv = [sys.executable, "-m", "mjpid.cli", "render", *LONG, "--out", str(out)]
@@ -146,6 +147,9 @@ def test_sigterm_during_render_removes_the_partial_file(tmp_path, via_child):
         if partial is None:
             proc.kill()
             pytest.fail(f"no partial video appeared: {proc.communicate()}")
+        # The partial file is named after the process writing it: the child, or this one.
+        writer = int(partial[0].name.split(".")[2])
+        assert (writer != proc.pid) == via_child
         proc.send_signal(signal.SIGTERM)
         _, stderr = proc.communicate(timeout=60)
     finally:
