@@ -19,3 +19,7 @@ class CheckpointError(MjpidError):
 
 class TrainingError(MjpidError):
     """Training cannot go on (a worker failed, a loss went non-finite)."""
+
+
+class OutputError(MjpidError):
+    """An output path cannot be written: a directory, under a file, not writable, disk full."""

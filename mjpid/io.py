@@ -14,14 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from mjpid.errors import MjpidError
+from mjpid.errors import OutputError
 
 #: Figure formats `--plot` accepts (what matplotlib writes from the suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
-
-
-class OutputError(MjpidError):
-    """An output path cannot be written: a directory, under a file, not writable, disk full."""
 
 
 def _reason(exc: OSError) -> str:

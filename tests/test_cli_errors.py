@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from mjpid import cli
-from mjpid.errors import ConfigError, ModelError
-from mjpid.io import OutputError, check_output_dir, check_output_file, write_json
+from mjpid.errors import ConfigError, ModelError, OutputError
+from mjpid.io import check_output_dir, check_output_file, write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.params import load_model
 from mjpid.report import ReportError, load_run
