@@ -1,12 +1,9 @@
-"""The docs stay true: docs/json.md's key lists match what the commands write, and the
-key checker itself catches a missing key."""
+"""The docs stay true: the key checker that test_eval_cli, test_validate and test_bench use
+against docs/json.md catches a missing key; nothing points outside the repository."""
 
 from __future__ import annotations
 
-import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 from .docs_keys import documented_keys, missing_keys
@@ -21,18 +18,6 @@ def test_the_key_checker_expands_braces_and_catches_what_is_missing():
     assert missing_keys(report, ["a.b", "c[].d"]) == []
     assert missing_keys(report, ["a.x", "c[].e", "z"]) == ["a.x", "c[].e", "z"]
     assert missing_keys({"c": []}, ["c[].d"]) == ["c[].d"]  # an empty list proves nothing
-
-
-def test_eval_json_has_every_documented_key(tmp_path):
-    out = tmp_path / "eval.json"
-    proc = subprocess.run(
-        [sys.executable, "-m", "mjpid", "eval", "--seconds", "3", "--json", str(out)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert missing_keys(json.loads(out.read_text()), documented_keys("eval")) == []
 
 
 def test_nothing_in_the_repository_points_outside_it():

@@ -1,4 +1,4 @@
-"""`mjpid eval`: the JSON contract and one-line errors."""
+"""`mjpid eval`: the JSON keys docs/json.md lists, and one-line errors."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from .docs_keys import documented_keys, missing_keys
+
 
 def _mjpid(*args):
     return subprocess.run(
@@ -15,7 +17,7 @@ def _mjpid(*args):
     )
 
 
-def test_eval_writes_the_contract_keys_and_a_plot(tmp_path):
+def test_eval_writes_the_documented_keys_and_a_plot(tmp_path):
     out, plot = tmp_path / "out.json", tmp_path / "track.png"
     proc = _mjpid(
         "eval",
@@ -31,9 +33,7 @@ def test_eval_writes_the_contract_keys_and_a_plot(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     r = json.loads(out.read_text())
-    for key in ("task", "controller", "backend", "seconds", "crashed", "termination", "control_effort",
-                "saturation_frac", "wall_s", "realtime_factor"):  # fmt: skip
-        assert key in r, key
+    assert missing_keys(r, documented_keys("eval")) == []
     assert set(r["rmse_m"]) == {"x", "y", "z", "xyz"}
     assert set(r["rmse_rad"]) == {"roll", "pitch", "yaw"}
     assert r["task"] == "hover" and r["controller"] == "pid" and r["backend"] == "mujoco"
