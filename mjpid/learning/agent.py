@@ -120,8 +120,6 @@ class AdaptivePID:
         self.record = record or optimizer is not None
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
-        self.updates = 0
-        self.last_losses: LossTerms | None = None
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
         self._gain_span = config.gain_range * self._static_np  # K^d = span * tanh(f_st)
         self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
@@ -288,8 +286,6 @@ class AdaptivePID:
         if terms is None:
             return None
         apply_update(self.nets, self.optimizer, terms.total, self.config.grad_clip)
-        self.updates += 1
-        self.last_losses = terms
         return terms
 
 

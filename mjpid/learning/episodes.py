@@ -32,10 +32,6 @@ class EpisodeStats:
         if terms is not None:
             self.terms.append(terms)
 
-    @property
-    def updates(self) -> int:
-        return len(self.terms)
-
     def as_metrics(self) -> dict:
         if not self.terms:
             return {"charts/updates": 0}
