@@ -17,7 +17,7 @@ import torch
 from mjpid.control import CascadeDesign
 from mjpid.errors import CheckpointError, ConfigError, TrainingError
 from mjpid.learning.a3c import make_shared_optimizer, train_a3c
-from mjpid.learning.checkpoint import load_checkpoint
+from mjpid.learning.checkpoint import load_checkpoint, read_payload, write_payload
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
 from mjpid.learning.run import RunState
@@ -235,9 +235,9 @@ def test_corrupt_or_foreign_checkpoints_are_refused(tmp_path):
         load_checkpoint(foreign)
     run = tmp_path / "run"
     train(small(), run, progress=False)
-    payload = torch.load(run / "checkpoint.pt", weights_only=True)
+    payload, _ = read_payload(run / "checkpoint.pt")
     payload["nets"]["tuner.mlp.out.weight"] = torch.zeros(2, 2, dtype=torch.float64)
-    torch.save(payload, tmp_path / "mismatch.pt")
+    write_payload(tmp_path / "mismatch.pt", payload)  # intact checksum, wrong shapes
     r = _mjpid("eval", "--controller", str(tmp_path / "mismatch.pt"), "--seconds", "1")
     assert (
         r.returncode == 2 and "do not match" in r.stderr and len(r.stderr.strip().splitlines()) == 1
