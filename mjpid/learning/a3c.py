@@ -11,14 +11,23 @@ step count is exact and equal to the number of updates. Runs are not bit-for-bit
 reproducible: the interleaving of the workers' updates depends on the OS scheduler.
 
 A worker that raises sends its traceback and the run stops with it; a worker that dies
-(killed, crashed) is noticed within half a second and the run stops with an error.
+(killed, crashed) is noticed within half a second, even while the others keep reporting,
+and the run stops with an error. Workers leave signals to the main process (Ctrl-C,
+SIGTERM and SIGHUP stop the run through it) and end on their own within half a second
+when it dies, however it dies (kill -9 included): the kernel's parent-death signal on
+Linux, and a watch of the parent's pid everywhere.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
 import queue as queue_lib
 import signal
 import sys
+import threading
+import time
 import traceback
 
 import torch
@@ -32,7 +41,12 @@ from mjpid.learning.run import RunState, make_env
 from mjpid.learning.shared_adam import SharedAdam
 
 POLL_S = 0.5
+"""Longest wait of the main process for a message, and of a worker watching its parent, s."""
 JOIN_TIMEOUT_S = 20.0
+#: prctl(2) option: the signal this process gets when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+#: Exit status of a worker that ended because the main process died.
+ORPHAN_EXIT = 3
 
 
 def make_shared_optimizer(nets: AgentNets, config) -> SharedAdam:
@@ -52,6 +66,23 @@ def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
         l.copy_(g)
 
 
+def exit_with_parent(parent: int) -> None:
+    """End this process as soon as `parent` (the pid it was started by) is no longer its
+    parent: SIGKILL from the kernel on Linux, and a daemon thread polling os.getppid()
+    every POLL_S (portable, and covers a parent that died before prctl was called)."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # on failure the poll still ends us
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(POLL_S)
+        os._exit(ORPHAN_EXIT)  # no cleanup: nothing of the run lives here, and a queue
+        # feeder blocked on a full pipe would otherwise keep the process alive
+
+    threading.Thread(target=watch, name="mjpid-parent-watch", daemon=True).start()
+
+
 def worker_main(
     index,
     config,
@@ -63,9 +94,12 @@ def worker_main(
     stop,
     messages,
     first_episode,
+    parent,
 ):
-    """One A3C worker (runs in its own process)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
+    """One A3C worker (runs in its own process; `parent` is the main process's pid)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)  # the main process stops the run (and us)
+    exit_with_parent(parent)
     try:
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
@@ -137,6 +171,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 stop,
                 messages,
                 state.episodes,
+                os.getpid(),
             ),
             name=f"mjpid-a3c-worker-{i}",
             daemon=True,
@@ -163,32 +198,37 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 raise TrainingError(f"A3C worker {index} failed:\n{payload.rstrip()}")
             elif kind == "done":
                 running.discard(index)
-            if kind is None:
-                for i in sorted(running):
-                    code = procs[i].exitcode
-                    if code not in (None, 0):
-                        _raise_for_dead_worker(i, code, messages)
             if should_stop():
-                raise KeyboardInterrupt
+                raise Stopped
+            # Every pass, not only when the queue is empty: others may keep reporting.
+            for i in sorted(running):
+                code = procs[i].exitcode
+                if code not in (None, 0):
+                    stop.set()
+                    _raise_for_dead_worker(i, code, messages)
     finally:
         stop.set()
-        for p in procs:
-            p.join(timeout=JOIN_TIMEOUT_S)
+        deadline = time.monotonic() + JOIN_TIMEOUT_S
+        while any(p.is_alive() for p in procs) and time.monotonic() < deadline:
+            with contextlib.suppress(queue_lib.Empty):  # drain: no worker waits on a full pipe
+                messages.get(timeout=0.1)
         for p in procs:
             if p.is_alive():
-                p.terminate()
+                p.kill()  # workers ignore SIGTERM
                 p.join(timeout=5)
         state.updates = int(optimizer.steps()[0])
 
 
 def _raise_for_dead_worker(index: int, code: int, messages) -> None:
-    """A worker exited non-zero: report its traceback if it sent one, else that it died."""
-    try:
-        while True:
-            kind, sender, payload = messages.get(timeout=1.0)
-            if kind == "error":
-                raise TrainingError(f"A3C worker {sender} failed:\n{payload.rstrip()}")
-    except queue_lib.Empty:
-        pass
+    """A worker exited non-zero: report its traceback if it sent one (waiting up to 1 s
+    for it), else that it died."""
+    deadline = time.monotonic() + 1.0
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            kind, sender, payload = messages.get(timeout=left)
+        except queue_lib.Empty:
+            break
+        if kind == "error":
+            raise TrainingError(f"A3C worker {sender} failed:\n{payload.rstrip()}")
     how = f"signal {-code}" if code < 0 else f"exit code {code}"
     raise TrainingError(f"A3C worker {index} died ({how}) without reporting; the run stopped")
