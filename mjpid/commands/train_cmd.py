@@ -43,16 +43,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="run folder")
     parser.add_argument(
-        "--resume", action="store_true", help="continue the run in DIR from its checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in DIR from its checkpoint, with its saved config "
+        "(flags may change --episodes and --checkpoint-every)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def run(args: argparse.Namespace) -> int:
     from mjpid.learning.config import TrainConfig
-    from mjpid.learning.train import Interrupted, config_from_args, train
+    from mjpid.learning.train import Interrupted, config_from_args, saved_config, train
 
-    base = TrainConfig.load(args.config) if args.config else TrainConfig()
+    if args.config:
+        base = TrainConfig.load(args.config)
+    elif args.resume:  # the flags need not be repeated; ones that disagree are refused
+        base = saved_config(args.out)
+    else:
+        base = TrainConfig()
     config = config_from_args(
         base,
         algo=args.algo,
@@ -74,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)
-        return 130
+        return exc.exit_code
     print(
         f"trained {state.episodes} episodes ({state.updates} updates, {state.sim_seconds:.0f} s simulated) "
         f"-> {args.out}/checkpoint.pt; fly it with: mjpid eval --controller {args.out}"

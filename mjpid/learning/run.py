@@ -1,11 +1,13 @@
 """What A3C and A2C share: the run's mutable state, environment construction, the run
-folder (config, metrics log, checkpoint) and the progress line."""
+folder (config, metrics log, checkpoint, lock) and the progress line."""
 
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -13,7 +15,8 @@ from pathlib import Path
 import torch
 
 from mjpid.control import CascadeDesign
-from mjpid.io import write_json
+from mjpid.errors import ConfigError
+from mjpid.io import atomic_write_bytes, write_json
 from mjpid.learning.checkpoint import CHECKPOINT_NAME, save_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
@@ -62,18 +65,97 @@ class RunState:
         }
 
 
+#: The marker in a run folder's config.json that says mjpid train wrote the folder.
+RUN_FORMAT = "mjpid-run"
+LOCK_NAME = ".lock"
+#: What a run folder may hold besides its own files: evaluations kept beside the run
+#: (`eval/`, as train/reproduce_paper.py writes them).
+EXTRA_NAMES = ("eval",)
+
+
 class RunFolder:
-    """DIR/config.json, DIR/metrics.jsonl (one line per episode), DIR/checkpoint.pt."""
+    """DIR/config.json, DIR/metrics.jsonl (one line per episode), DIR/checkpoint.pt, and
+    DIR/.lock, flock-ed by the one `mjpid train` writing the folder (the kernel drops the
+    lock when that process dies, however it dies)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.config_path = self.path / "config.json"
         self.metrics_path = self.path / "metrics.jsonl"
         self.checkpoint_path = self.path / CHECKPOINT_NAME
+        self.lock_path = self.path / LOCK_NAME
+        self._lock_fd: int | None = None
 
+    # ownership ------------------------------------------------------------------------
+    def lock(self) -> None:
+        """Create the folder if needed and take its lock; `ConfigError` if another
+        process holds it."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as exc:
+            raise ConfigError(f"cannot use {self.path} as a run folder: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise ConfigError(
+                f"{self.path} is in use by another mjpid train (pid {holder})"
+            ) from None
+        except OSError as exc:  # e.g. a file system without locks
+            os.close(fd)
+            raise ConfigError(f"cannot lock {self.lock_path}: {exc.strerror}") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._lock_fd = fd
+
+    def unlock(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the last descriptor drops the flock
+            self._lock_fd = None
+
+    def is_mjpid(self) -> bool:
+        """Whether config.json carries the run marker."""
+        try:
+            data = json.loads(self.config_path.read_bytes())
+        except (OSError, ValueError):
+            return False
+        return isinstance(data, dict) and data.get("format") == RUN_FORMAT
+
+    def foreign(self) -> str | None:
+        """Why mjpid may not write into this folder, or None: it is absent or empty, or
+        mjpid's (the marker in config.json; a folder from before the marker, with a
+        checkpoint, is taken for mjpid's and its checkpoint is checked on loading)."""
+        if not self.path.exists():
+            return None
+        if not self.path.is_dir():
+            return f"{self.path} is not a folder"
+        names = sorted(p.name for p in self.path.iterdir() if p.name != LOCK_NAME)
+        if not names or self.is_mjpid() or self.checkpoint_path.exists():
+            return None
+        if self.config_path.exists():
+            return f"{self.config_path} was not written by mjpid train; choose another --out"
+        shown = ", ".join(names[:3]) + (", ..." if len(names) > 3 else "")
+        return f"{self.path} holds files mjpid train did not write ({shown}); choose another --out"
+
+    def saved_train_config(self) -> dict | None:
+        """The train config a run that never reached a checkpoint recorded, or None."""
+        if not self.is_mjpid():
+            return None
+        saved = json.loads(self.config_path.read_bytes()).get("train")
+        return saved if isinstance(saved, dict) else None
+
+    # files ----------------------------------------------------------------------------
     def write_config(self, config: TrainConfig, design: CascadeDesign, extra: dict) -> None:
         write_json(
-            self.config_path, {"train": config.to_dict(), "static_pid": design.to_dict(), **extra}
+            self.config_path,
+            {
+                "format": RUN_FORMAT,
+                "train": config.to_dict(),
+                "static_pid": design.to_dict(),
+                **extra,
+            },
         )
 
     def append_metrics(self, line: dict) -> None:
@@ -82,17 +164,49 @@ class RunFolder:
             f.flush()
 
     def read_metrics(self) -> list[dict]:
+        """The log's complete lines in order; a torn (crash) or unreadable line is left out."""
         if not self.metrics_path.exists():
             return []
         out = []
-        for line in self.metrics_path.read_text().splitlines():
+        for raw in self.metrics_path.read_bytes().split(b"\n"):
             try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:  # a line cut short by a crash: skip it
+                line = json.loads(raw)
+            except ValueError:  # JSONDecodeError, UnicodeDecodeError: not a whole line
                 continue
+            if isinstance(line, dict):
+                out.append(line)
         return out
 
+    def cut_metrics(self, episodes: int) -> int:
+        """Make the log hold exactly episodes 1..`episodes`, once each (atomically); returns
+        how many lines were dropped. `ConfigError` if some of those episodes are missing."""
+        lines = self.read_metrics()
+        kept = []
+        for line in lines:
+            if len(kept) == episodes:
+                break
+            if type(line.get("episode")) is int and line["episode"] == len(kept) + 1:
+                kept.append(line)
+        if len(kept) < episodes:
+            raise ConfigError(
+                f"{self.metrics_path} lacks episodes {len(kept) + 1}..{episodes} of the checkpoint; "
+                "the log and the checkpoint cannot be made to agree"
+            )
+        raw = self.metrics_path.read_bytes() if self.metrics_path.exists() else b""
+        text = "".join(json.dumps(line) + "\n" for line in kept).encode()
+        if text != raw:
+            if episodes == 0:
+                self.metrics_path.unlink()
+            else:
+                atomic_write_bytes(self.metrics_path, text)
+        return sum(1 for segment in raw.split(b"\n") if segment) - len(kept)
+
     def save(self, state: RunState, session_start: float) -> None:
+        """Checkpoint the run, the metrics log on disk first (so the log never holds
+        fewer episodes than a checkpoint, even after a power cut)."""
+        if self.metrics_path.exists():
+            with self.metrics_path.open("rb") as f:
+                os.fsync(f.fileno())
         optimizer_state = state.optimizer.state_dict()
         save_checkpoint(
             self.checkpoint_path,
@@ -108,14 +222,13 @@ class RunFolder:
 class Progress:
     """A one-line progress display on stderr: episodes, reward, RMSE, elapsed time."""
 
-    def __init__(self, total: int, done: int = 0, enabled: bool = True):
-        self.total, self.done = total, done
+    def __init__(self, total: int, enabled: bool = True):
+        self.total = total
         self.enabled = enabled
         self.start = time.perf_counter()
         self.tty = sys.stderr.isatty()
 
     def update(self, done: int, metrics: dict) -> None:
-        self.done = done
         if not self.enabled:
             return
         elapsed = time.perf_counter() - self.start

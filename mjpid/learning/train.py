@@ -1,15 +1,25 @@
 """`mjpid train`: set up (or resume) a run folder, run A3C or A2C, save on the way out.
 
-DIR/config.json    everything needed to rerun (train config, static PID design, command)
+DIR/config.json    everything needed to rerun (train config, static PID design, command),
+                   marked "format": "mjpid-run"
 DIR/metrics.jsonl  one line per finished episode: episode, worker, namespaced metrics
 DIR/checkpoint.pt  nets, optimiser, progress; written atomically every N episodes, at
-                   the end, on Ctrl-C and when a worker fails
+                   the end, on Ctrl-C, SIGTERM or SIGHUP and when a worker fails (once
+                   at least one episode is done)
+DIR/.lock          held (flock) by the one train writing the folder
+
+On resume the log is cut back to the checkpoint's episodes, so episodes are 1..N, each
+once, however the last run ended. A run that ended before its first checkpoint leaves a
+folder that a fresh start or --resume begins again from episode 0.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import platform
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -28,16 +38,52 @@ from mjpid.learning.run import Progress, RunFolder, RunState, make_env
 
 #: Config fields a resumed run may change (the rest must match the checkpoint).
 RESUMABLE_CHANGES = ("episodes", "checkpoint_every")
+#: Signals that stop a run the way Ctrl-C does: save, then exit with 128 + the signal.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 class Interrupted(Exception):
-    """Ctrl-C: the run was saved and can be resumed."""
+    """Ctrl-C, SIGTERM or SIGHUP: the run was saved (if it had an episode) and can go on."""
 
-    def __init__(self, episodes: int, path: Path):
-        super().__init__(
-            f"interrupted; saved {path} at episode {episodes} (continue with --resume)"
-        )
+    def __init__(self, signum: int, episodes: int, path: Path, saved: bool):
+        name = signal.Signals(signum).name
+        if saved:
+            text = f"interrupted by {name}; saved {path} at episode {episodes} (continue with --resume)"
+        else:
+            text = (
+                f"interrupted by {name} before the first episode ended; nothing saved "
+                f"({path.parent} can be started again)"
+            )
+        super().__init__(text)
         self.episodes = episodes
+        self.exit_code = 128 + signum
+        """The shell's convention for a process ended by `signum`."""
+
+
+class _StopSignals:
+    """While active, SIGTERM and SIGHUP set `received` (read through `__call__`, the
+    trainers' should_stop) instead of killing the process. Only the main thread can
+    install handlers; elsewhere the signals keep their handlers."""
+
+    def __init__(self):
+        self.received: int | None = None
+        self._previous: dict = {}
+
+    def __call__(self) -> bool:
+        return self.received is not None
+
+    def _handle(self, signum, frame) -> None:
+        self.received = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def _check_resumable(saved: TrainConfig, wanted: TrainConfig, path: Path) -> None:
@@ -50,22 +96,59 @@ def _check_resumable(saved: TrainConfig, wanted: TrainConfig, path: Path) -> Non
         raise CheckpointError(f"{path} was made with a different config ({detail})")
 
 
+def saved_config(out: str | Path) -> TrainConfig:
+    """The config of the run in `out` (its checkpoint's, or, before the first checkpoint,
+    its config.json's): what --resume continues with."""
+    run = RunFolder(out)
+    problem = run.foreign()
+    if problem:
+        raise ConfigError(problem)
+    if run.checkpoint_path.exists():
+        return load_checkpoint(run.checkpoint_path)["config"]
+    saved = run.saved_train_config()
+    if saved is None:
+        raise CheckpointError(f"nothing to resume: {run.path} holds no mjpid run")
+    return TrainConfig.from_dict(saved)
+
+
 def prepare(
     config: TrainConfig, out: str | Path, *, resume: bool, command: str = ""
-) -> tuple[RunFolder, RunState]:
-    """Validate the config, create or resume the run folder, build nets and optimiser."""
+) -> tuple[RunFolder, RunState, list[str]]:
+    """Validate the config, lock and create or resume the run folder, build nets and
+    optimiser. Returns the folder (locked: the caller unlocks it), the state, and notes
+    for the user."""
     run = RunFolder(out)
     make_env(config, seed=config.seed)  # fails fast (one line) on a bad task, backend or model
+    problem = run.foreign()  # checked before creating anything, and again under the lock
+    if problem:
+        raise ConfigError(problem)
+    run.lock()
+    try:
+        return _prepare_locked(run, config, resume=resume, command=command)
+    except BaseException:
+        run.unlock()
+        raise
+
+
+def _prepare_locked(
+    run: RunFolder, config: TrainConfig, *, resume: bool, command: str
+) -> tuple[RunFolder, RunState, list[str]]:
+    problem = run.foreign()
+    if problem:
+        raise ConfigError(problem)
+    notes = []
     payload = None
-    if resume:
-        if not run.checkpoint_path.exists():
-            raise CheckpointError(f"nothing to resume: {run.checkpoint_path} does not exist")
+    if run.checkpoint_path.exists():
+        if not resume:
+            raise ConfigError(
+                f"{run.path} already holds a run; pass --resume to continue it, or choose another --out"
+            )
         payload = load_checkpoint(run.checkpoint_path)
         _check_resumable(payload["config"], config, run.checkpoint_path)
-    elif run.checkpoint_path.exists() or run.metrics_path.exists():
-        raise ConfigError(
-            f"{run.path} already holds a run; pass --resume to continue it, or choose another --out"
-        )
+    elif resume:
+        if not run.is_mjpid():
+            raise CheckpointError(f"nothing to resume: {run.path} holds no mjpid run")
+        notes.append(f"{run.path} has no checkpoint yet: starting from episode 0")
 
     torch.manual_seed(config.seed)
     if payload is not None:
@@ -84,20 +167,24 @@ def prepare(
         if payload["optimizer"] is not None:
             try:
                 optimizer.load_state_dict(payload["optimizer"])
-            except (ValueError, KeyError, RuntimeError) as exc:
+            except (ValueError, KeyError, RuntimeError, TypeError) as exc:
                 raise CheckpointError(
                     f"{run.checkpoint_path}: optimiser state does not fit: {exc}"
                 ) from None
         progress = payload["progress"]
-        state.episodes = state.last_checkpoint = int(progress["episodes"])
-        state.updates = int(progress["updates"])
+        state.episodes = state.last_checkpoint = progress["episodes"]
+        state.updates = progress["updates"]
         state.wall_s = float(progress["wall_s"])
         state.sim_seconds = float(progress.get("sim_seconds", 0.0))
         if state.episodes >= config.episodes:
             raise ConfigError(
                 f"the run already has {state.episodes} episodes; ask for more with --episodes N (N > {state.episodes})"
             )
-    run.path.mkdir(parents=True, exist_ok=True)
+    dropped = run.cut_metrics(state.episodes)
+    if dropped:
+        notes.append(
+            f"dropped {dropped} line(s) of {run.metrics_path} past the checkpoint's episode {state.episodes}"
+        )
     run.write_config(
         config,
         design,
@@ -107,7 +194,7 @@ def prepare(
             "versions": {"python": platform.python_version(), "torch": torch.__version__},
         },
     )
-    return run, state
+    return run, state, notes
 
 
 def train(
@@ -118,10 +205,29 @@ def train(
     progress: bool = True,
     command: str = "",
 ) -> RunState:
-    """Train; returns the final state. Raises `Interrupted` on Ctrl-C (after saving)."""
-    run, state = prepare(config, out, resume=resume, command=command)
+    """Train; returns the final state. Raises `Interrupted` on Ctrl-C, SIGTERM or SIGHUP
+    (after saving)."""
+    with _StopSignals() as stop:
+        run, state, notes = prepare(config, out, resume=resume, command=command)
+        try:
+            for note in notes:
+                print(f"mjpid train: {note}", file=sys.stderr)
+            _run(run, state, config, progress=progress, should_stop=stop)
+        except (KeyboardInterrupt, Stopped):
+            signum = stop.received or signal.SIGINT
+            raise Interrupted(
+                signum, state.episodes, run.checkpoint_path, state.episodes > 0
+            ) from None
+        finally:
+            run.unlock()
+    return state
+
+
+def _run(run: RunFolder, state: RunState, config: TrainConfig, *, progress, should_stop) -> None:
+    """The trainer, with logging, and a checkpoint however it ends (once an episode is
+    done: a run that never finished one leaves a folder that starts again from zero)."""
     session_start = time.perf_counter()
-    bar = Progress(config.episodes, state.episodes, enabled=progress)
+    bar = Progress(config.episodes, enabled=progress)
     t_run = state.wall_s
 
     def log(worker: int, metrics: dict) -> None:
@@ -145,15 +251,10 @@ def train(
 
     trainer = train_a3c if config.algo == "a3c" else train_a2c
     try:
-        trainer(state, log=log, checkpoint=checkpoint, should_stop=lambda: False)
-        checkpoint()
-    except (KeyboardInterrupt, Stopped):
-        checkpoint()
-        raise Interrupted(state.episodes, run.checkpoint_path) from None
-    except BaseException:
-        checkpoint()  # keep what was learned; the error still propagates
-        raise
-    return state
+        trainer(state, log=log, checkpoint=checkpoint, should_stop=should_stop)
+    finally:  # keep what was learned; an error or interruption still propagates
+        if state.episodes > 0:
+            checkpoint()
 
 
 def config_from_args(base: TrainConfig, **overrides) -> TrainConfig:
