@@ -9,6 +9,7 @@ Each test reproduces one row of the issue's table; the ones that need a real pro
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import signal
 import stat
@@ -17,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -268,6 +270,7 @@ def test_resume_of_a_run_without_checkpoint_starts_from_zero(tmp_path):
     r = _mjpid("train", "--out", str(run), "--resume", "--quiet")
     assert r.returncode == 0, r.stderr
     assert "no checkpoint yet: starting from episode 0" in r.stderr
+    assert "dropped 1 line(s)" in r.stderr
     assert episodes_in(run) == [1]  # the unsaved episode's line was replaced, not kept
 
 
@@ -431,7 +434,7 @@ def test_kill_9_of_the_main_process_leaves_no_workers_and_resume_does_not_duplic
     # is cut back to the checkpoint before it goes on: episodes 1..N, each once.
     r = _mjpid("train", "--out", str(run), "--resume", "--episodes", str(saved + 3), "--quiet")
     assert r.returncode == 0, r.stderr
-    assert "past the checkpoint's episode" in r.stderr
+    assert f"that no checkpoint holds (past episode {saved})" in r.stderr
     assert episodes_in(run) == list(range(1, saved + 4))
 
 
@@ -459,6 +462,78 @@ def test_a_dead_a3c_worker_is_noticed_while_the_other_keeps_reporting(tmp_path):
     assert stopped < 10, stopped
     done = load_checkpoint(run)["progress"]["episodes"]
     assert episodes_in(run) == list(range(1, done + 1))
+
+
+def test_a_dead_worker_is_noticed_within_the_poll_interval(monkeypatch):
+    from mjpid.learning import a3c
+    from mjpid.learning.run import RunState
+
+    config = small(algo="a3c", workers=2, episodes=300, episode_seconds=0.5)
+    nets = AgentNets(config.agent.hidden)
+    state = RunState(
+        config=config,
+        design=CascadeDesign.load(),
+        nets=nets,
+        optimizer=a3c.make_shared_optimizer(nets, config),
+    )
+    reported, killed, noticed = [], [], []
+
+    def log(worker, metrics):
+        reported.append(time.monotonic())
+        if len(reported) == 10:
+            victim = next(
+                p for p in multiprocessing.active_children() if p.name == "mjpid-a3c-worker-0"
+            )
+            os.kill(victim.pid, signal.SIGKILL)
+            killed.append(time.monotonic())
+
+    def spy(*args):
+        noticed.append(time.monotonic())
+        original(*args)
+
+    original = a3c._raise_for_dead_worker
+    monkeypatch.setattr(a3c, "_raise_for_dead_worker", spy)
+    with pytest.raises(TrainingError, match="A3C worker 0 died"):
+        a3c.train_a3c(state, log=log, checkpoint=lambda: None, should_stop=lambda: False)
+    gaps = np.diff(reported[2:10])
+    assert np.median(gaps) < a3c.POLL_S / 2  # the queue is never idle for a whole poll
+    print(
+        f"noticed {noticed[0] - killed[0]:.3f} s after the kill; reports every {np.median(gaps):.3f} s"
+    )
+    assert noticed[0] - killed[0] <= a3c.POLL_S + 0.2
+
+
+def _hold_forever(lock, ready) -> None:
+    lock.acquire()
+    ready.set()
+    time.sleep(600)
+
+
+def test_a_lock_whose_holder_was_killed_does_not_hang_the_others():
+    # A worker killed inside an optimiser step never releases the shared lock: the
+    # others (and the main process, to checkpoint) wait for it in POLL_S slices, asking
+    # each time whether to give up, instead of blocking forever.
+    from mjpid.learning.a3c import POLL_S, holding
+
+    ctx = multiprocessing.get_context("spawn")
+    lock, ready = ctx.Lock(), ctx.Event()
+    holder = ctx.Process(target=_hold_forever, args=(lock, ready), daemon=True)
+    holder.start()
+    assert ready.wait(60), "the holder did not start"
+    holder.kill()
+    holder.join(10)
+    asked = []
+
+    def give_up():
+        asked.append(time.monotonic())
+        if len(asked) == 2:
+            raise TrainingError("stop waiting")
+
+    t0 = time.monotonic()
+    with pytest.raises(TrainingError, match="stop waiting"), holding(lock, give_up):
+        pytest.fail("the lock of a dead process was taken")
+    assert asked[0] - t0 == pytest.approx(POLL_S, abs=0.2)
+    assert asked[1] - asked[0] == pytest.approx(POLL_S, abs=0.2)
 
 
 def test_two_trains_into_one_folder_at_once(tmp_path):

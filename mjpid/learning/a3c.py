@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 
 import torch
 import torch.multiprocessing as mp
@@ -66,6 +67,18 @@ def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
         l.copy_(g)
 
 
+@contextlib.contextmanager
+def holding(lock, give_up: Callable[[], None]):
+    """Hold the shared `lock`; while waiting for it, call give_up() every POLL_S (it
+    raises to stop waiting: a process killed while holding the lock never releases it)."""
+    while not lock.acquire(timeout=POLL_S):
+        give_up()
+    try:
+        yield
+    finally:
+        lock.release()
+
+
 def exit_with_parent(parent: int) -> None:
     """End this process as soon as `parent` (the pid it was started by) is no longer its
     parent: SIGKILL from the kernel on Linux, and a daemon thread polling os.getppid()
@@ -100,6 +113,14 @@ def worker_main(
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the main process stops the run (and us)
     exit_with_parent(parent)
+
+    def stopped() -> bool:
+        return bool(stop.value)
+
+    def stopping() -> None:
+        if stop.value:
+            raise Stopped
+
     try:
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
@@ -124,19 +145,19 @@ def worker_main(
             terms.total.backward()
             torch.nn.utils.clip_grad_norm_(local.parameters(), config.agent.grad_clip)
             push_gradients(global_nets, local)
-            with lock:
+            with holding(lock, stopping):
                 optimizer.step()
             for p in global_nets.parameters():
                 p.grad = None
             pull_weights(local, global_nets)  # Algorithm 1: synchronise before the next rollout
             return terms
 
-        while not stop.is_set():
-            with lock:
+        while not stopped():
+            with holding(lock, stopping):
                 if claimed.value >= config.episodes:
                     break
                 claimed.value += 1
-            episode, stats = learning_episode(env, agent, update, should_stop=stop.is_set)
+            episode, stats = learning_episode(env, agent, update, should_stop=stopped)
             messages.put(("episode", index, episode_summary(episode, env, stats)))
         messages.put(("done", index, None))
     except Stopped:
@@ -144,6 +165,9 @@ def worker_main(
     except BaseException:  # report everything, then exit non-zero
         messages.put(("error", index, traceback.format_exc()))
         sys.exit(1)
+    finally:
+        if stopped():  # the main process reads no more; a worker killed while writing
+            messages.cancel_join_thread()  # may hold the queue's lock: do not wait on it
 
 
 def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
@@ -153,9 +177,11 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
     optimizer: SharedAdam = state.optimizer
     state.nets.share_memory()
     optimizer.share_memory()
-    claimed = ctx.Value("i", state.episodes)
+    # Lock-free shared values: a worker killed while holding a lock would hang the rest
+    # (claimed is guarded by `lock`, which is only ever waited on through `holding`).
+    claimed = ctx.RawValue("i", state.episodes)
     lock = ctx.Lock()
-    stop = ctx.Event()
+    stop = ctx.RawValue("b", 0)
     messages = ctx.Queue()
     procs = [
         ctx.Process(
@@ -181,6 +207,14 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
     for p in procs:
         p.start()
     running = set(range(config.workers))
+
+    def check_workers() -> None:
+        for i in sorted(running):
+            code = procs[i].exitcode
+            if code not in (None, 0):
+                stop.value = 1
+                _raise_for_dead_worker(i, code, messages)
+
     try:
         while running:
             try:
@@ -192,7 +226,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 state.updates = int(optimizer.steps()[0])
                 log(index, payload)
                 if state.episodes - state.last_checkpoint >= config.checkpoint_every:
-                    with lock:
+                    with holding(lock, check_workers):
                         checkpoint()
             elif kind == "error":
                 raise TrainingError(f"A3C worker {index} failed:\n{payload.rstrip()}")
@@ -200,14 +234,10 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 running.discard(index)
             if should_stop():
                 raise Stopped
-            # Every pass, not only when the queue is empty: others may keep reporting.
-            for i in sorted(running):
-                code = procs[i].exitcode
-                if code not in (None, 0):
-                    stop.set()
-                    _raise_for_dead_worker(i, code, messages)
+            check_workers()  # every pass, not only when the queue is empty: others may
+            # keep reporting
     finally:
-        stop.set()
+        stop.value = 1
         deadline = time.monotonic() + JOIN_TIMEOUT_S
         while any(p.is_alive() for p in procs) and time.monotonic() < deadline:
             with contextlib.suppress(queue_lib.Empty):  # drain: no worker waits on a full pipe
@@ -220,12 +250,15 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
 
 
 def _raise_for_dead_worker(index: int, code: int, messages) -> None:
-    """A worker exited non-zero: report its traceback if it sent one (waiting up to 1 s
-    for it), else that it died."""
+    """A worker exited non-zero: report its traceback if it sent one, else that it died.
+
+    Its messages are in the pipe by now (a process flushes its queue before it exits);
+    the others' are read past, for at most a second.
+    """
     deadline = time.monotonic() + 1.0
-    while (left := deadline - time.monotonic()) > 0:
+    while time.monotonic() < deadline:
         try:
-            kind, sender, payload = messages.get(timeout=left)
+            kind, sender, payload = messages.get(timeout=0.1)
         except queue_lib.Empty:
             break
         if kind == "error":

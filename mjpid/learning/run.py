@@ -68,9 +68,6 @@ class RunState:
 #: The marker in a run folder's config.json that says mjpid train wrote the folder.
 RUN_FORMAT = "mjpid-run"
 LOCK_NAME = ".lock"
-#: What a run folder may hold besides its own files: evaluations kept beside the run
-#: (`eval/`, as train/reproduce_paper.py writes them).
-EXTRA_NAMES = ("eval",)
 
 
 class RunFolder:

@@ -183,7 +183,8 @@ def _prepare_locked(
     dropped = run.cut_metrics(state.episodes)
     if dropped:
         notes.append(
-            f"dropped {dropped} line(s) of {run.metrics_path} past the checkpoint's episode {state.episodes}"
+            f"dropped {dropped} line(s) of {run.metrics_path} that no checkpoint holds "
+            f"(past episode {state.episodes})"
         )
     run.write_config(
         config,
