@@ -16,6 +16,9 @@ import numpy as np
 
 from mjpid.errors import OutputError
 
+#: Name prefix of the empty file that proves a folder writable (deleted at once).
+PROBE_PREFIX = ".mjpid-probe-"
+
 #: Figure formats `--plot` accepts (what matplotlib writes from the suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
@@ -45,7 +48,7 @@ def _make_writable_folder(folder: Path, path: Path, option: str) -> None:
     """Create `folder` (and its parents) if missing, then prove a file can be made in it."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".mjpid-probe-", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=PROBE_PREFIX, dir=folder)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
@@ -100,12 +103,14 @@ def check_output_dir(path: str | Path, option: str = "--out") -> Path:
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write `data` to `path` via a temporary file in the same folder and a rename.
 
-    A reader (or a crash) never sees a half-written file.
+    A reader (or a crash) never sees a half-written file. The file gets the permissions
+    of any other file the user creates (0666 less the umask), not mkstemp's 0600.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -114,6 +119,13 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    """The process's umask (reading it means setting it: put it straight back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def to_jsonable(obj: Any) -> Any:
