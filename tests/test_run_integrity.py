@@ -97,14 +97,26 @@ def test_a_folder_locked_by_a_running_train_is_refused_with_one_line(tmp_path):
             ConfigError, match=rf"in use by another mjpid train \(pid {os.getpid()}\)"
         ):
             train(small(), run, progress=False)
-        r = _mjpid("train", "--algo", "a2c", "--episodes", "1", "--seconds", "1", "--out", str(run))
+        r = _mjpid(
+            "train",
+            "--algo",
+            "a2c",
+            "--workers",
+            "1",
+            "--episodes",
+            "1",
+            "--seconds",
+            "1",
+            "--out",
+            str(run),
+        )
         assert r.returncode == 2 and one_line(r.stderr), r.stderr
         assert f"is in use by another mjpid train (pid {os.getpid()})" in r.stderr
         assert not (run / "config.json").exists() and not (run / "metrics.jsonl").exists()
     finally:
         holder.unlock()
     # Released (as the kernel does when the holder dies): the folder can be used.
-    train(small(episodes=1), run, progress=False)
+    train(small(episodes=1, workers=1), run, progress=False)
     assert episodes_in(run) == [1]
 
 
@@ -112,7 +124,19 @@ def test_a_folder_holding_another_tools_files_is_refused_not_overwritten(tmp_pat
     theirs = tmp_path / "theirs"
     theirs.mkdir()
     (theirs / "config.json").write_text('{"learning_rate": 0.1}\n')
-    r = _mjpid("train", "--algo", "a2c", "--episodes", "1", "--seconds", "1", "--out", str(theirs))
+    r = _mjpid(
+        "train",
+        "--algo",
+        "a2c",
+        "--workers",
+        "1",
+        "--episodes",
+        "1",
+        "--seconds",
+        "1",
+        "--out",
+        str(theirs),
+    )
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "was not written by mjpid train" in r.stderr
     assert (theirs / "config.json").read_text() == '{"learning_rate": 0.1}\n'
@@ -127,7 +151,7 @@ def test_a_folder_holding_another_tools_files_is_refused_not_overwritten(tmp_pat
     # An empty folder that already exists is fine.
     empty = tmp_path / "empty"
     empty.mkdir()
-    train(small(episodes=1), empty, progress=False)
+    train(small(episodes=1, workers=1), empty, progress=False)
     assert json.loads((empty / "config.json").read_text())["format"] == "mjpid-run"
 
 
@@ -186,7 +210,7 @@ def test_a_checkpoint_with_64_flipped_bytes_is_refused_by_eval_and_resume(tmp_pa
 
 def test_one_flipped_byte_anywhere_in_a_checkpoint_is_refused(tmp_path):
     run = tmp_path / "run"
-    train(small(episodes=1), run, progress=False)
+    train(small(episodes=1, workers=1), run, progress=False)
     good = (run / "checkpoint.pt").read_bytes()
     load_checkpoint(run)  # the intact file loads
     bad = tmp_path / "bad.pt"
@@ -231,7 +255,7 @@ def test_a_checkpoint_without_its_progress_is_a_one_line_error(tmp_path):
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "incomplete checkpoint (no progress)" in r.stderr
     run = tmp_path / "run"
-    train(small(episodes=1), run, progress=False)
+    train(small(episodes=1, workers=1), run, progress=False)
     (run / "checkpoint.pt").write_bytes(new.read_bytes())
     with pytest.raises(CheckpointError, match=r"incomplete checkpoint \(no progress\)"):
         train(small(episodes=3), run, resume=True, progress=False)
@@ -259,13 +283,13 @@ def test_a_run_that_fails_before_its_first_episode_does_not_block_the_next(tmp_p
         train(small(), run, progress=False)
     assert not (run / "checkpoint.pt").exists()  # no 0-episode checkpoint that blocks a start
     monkeypatch.undo()
-    train(small(episodes=1), run, progress=False)  # a fresh start reuses the folder
+    train(small(episodes=1, workers=1), run, progress=False)  # a fresh start reuses the folder
     assert episodes_in(run) == [1]
 
 
 def test_resume_of_a_run_without_checkpoint_starts_from_zero(tmp_path):
     run = tmp_path / "run"
-    train(small(episodes=1), run, progress=False)
+    train(small(episodes=1, workers=1), run, progress=False)
     (run / "checkpoint.pt").unlink()  # as if it ended before its first checkpoint
     r = _mjpid("train", "--out", str(run), "--resume", "--quiet")
     assert r.returncode == 0, r.stderr
@@ -288,9 +312,9 @@ def test_nothing_to_resume_in_an_empty_or_missing_folder(tmp_path):
 def test_run_folder_files_follow_the_umask(tmp_path):
     previous = os.umask(0o022)
     try:
-        train(small(episodes=1), tmp_path / "a", progress=False)
+        train(small(episodes=1, workers=1), tmp_path / "a", progress=False)
         os.umask(0o077)
-        train(small(episodes=1), tmp_path / "b", progress=False)
+        train(small(episodes=1, workers=1), tmp_path / "b", progress=False)
     finally:
         os.umask(previous)
     for name, mode in (("a", 0o644), ("b", 0o600)):
@@ -356,7 +380,19 @@ def test_sigterm_before_the_first_episode_leaves_a_folder_that_starts_again(tmp_
     assert episodes_in(run) == [1]
     # ... nor, for a folder left the same way, for a fresh start.
     (run / "checkpoint.pt").unlink()
-    r = _mjpid("train", "--out", str(run), "--algo", "a2c", "--episodes", "1", "--seconds", "1")
+    r = _mjpid(
+        "train",
+        "--out",
+        str(run),
+        "--algo",
+        "a2c",
+        "--workers",
+        "1",
+        "--episodes",
+        "1",
+        "--seconds",
+        "1",
+    )
     assert r.returncode == 0, r.stderr
     assert episodes_in(run) == [1]
 
