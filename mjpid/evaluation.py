@@ -26,15 +26,17 @@ def evaluate(
     model_path: str | Path = DEFAULT_SCENE,
     random_init: bool = False,
     online: bool = False,
+    scenario: str | None = None,
 ) -> tuple[dict, Episode]:
     """Fly one episode; return (metrics dict with the eval JSON keys, the episode).
 
     controller: a spec for `make_controller` ("pid" or a checkpoint path), or a callable
     (params, dt) -> controller for controllers built in code.
+    scenario: plant, wind and sensor effects (`mjpid.tasks.scenarios`); default nominal.
     """
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise ConfigError(f"--seconds must be a finite positive number, got {seconds:g}")
-    kwargs = {"random_init": random_init}
+    kwargs = {"random_init": random_init, "scenario": scenario}
     if seconds is not None:
         kwargs["time_limit"] = seconds
     env = load(task, backend=backend, seed=seed, model_path=model_path, **kwargs)
@@ -47,7 +49,9 @@ def evaluate(
             str(controller),
         )
     episode = run_episode(env, ctrl)
-    metrics = episode_metrics(episode, env.task.reference, params.hover_thrust)
+    metrics = episode_metrics(
+        episode, env.task.reference, params.hover_thrust, env.task.episode_scenario.events
+    )
     result = {
         "task": task,
         "controller": getattr(ctrl, "label", ctrl.name),
@@ -56,6 +60,7 @@ def evaluate(
         "model": str(model_path),
         "seed": seed,
         "random_init": random_init,
+        "scenario": env.task.episode_scenario.to_dict(),
         "learning": "online" if online else "frozen",
         **metrics,
     }
@@ -88,13 +93,31 @@ def render_metrics(result: dict) -> str:
             "%",
         ],
         ["mean settling time (5% band)", _opt(sr["mean_settling_time_s"], "{:.2f}"), "s"],
+        ["settled RMSE 3-D (headline cost)", f"{result['headline_cost_m']:.4f}", "m"],
+        [
+            "steady-state error x / y / z",
+            " / ".join(_opt(result["steady_state_error_m"][a], "{:+.4f}") for a in "xyz"),
+            "m",
+        ],
+        *[
+            [
+                f"{e['kind']} at {e['time_s']:g} s: peak / recovery",
+                f"{e['peak_deviation_m']:.4f} / " + _opt(e["recovery_s"], "{:.2f}"),
+                "m / s",
+            ]
+            for e in result["events"]
+        ],
+        ["max tilt", f"{result['max_tilt_deg']:.1f}", "deg"],
         ["control effort (RMS thrust - hover)", f"{result['control_effort']:.4f}", "N"],
         ["saturated steps", f"{100 * result['saturation_frac']:.2f}", "%"],
         ["termination", result["termination"], ""],
         ["simulated / wall time", f"{result['seconds']:.2f} / {result['wall_s']:.2f}", "s"],
         ["real-time factor", f"{result['realtime_factor']:.1f}", "x"],
     ]
-    head = f"{result['controller']} on '{result['task']}', backend {result['backend']}, seed {result['seed']}"
+    head = (
+        f"{result['controller']} on '{result['task']}', backend {result['backend']}, "
+        f"scenario {result['scenario']['name']}, seed {result['seed']}"
+    )
     return head + "\n" + format_table(rows, ["metric", "value", "unit"])
 
 

@@ -61,9 +61,9 @@ class Tolerances:
     2.04 / 1.82): an error that does not shrink with the tilt is a modelling mismatch, not
     the small-angle simplification."""
     closed_loop_eq1_max_pos_diff_m: float = 1e-2
-    """closed_loop on the square: MuJoCo vs Eq. 1 under the static PID, m (measured 2.9e-7)."""
+    """closed_loop on the square: MuJoCo vs Eq. 1 under the static PID, m (measured 4.1e-7)."""
     closed_loop_eq1_max_att_diff_rad: float = 1e-2
-    """closed_loop on the square: MuJoCo vs Eq. 1, rad (measured 1.4e-6)."""
+    """closed_loop on the square: MuJoCo vs Eq. 1, rad (measured 1.6e-6)."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import argparse
 import shlex
 import sys
 
-from mjpid.commands import parse_seed
+from mjpid.commands import add_scenario_argument, parse_seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--backend", help="plant: mujoco, eq1 or rigid_body (default: mujoco)")
     parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
+    add_scenario_argument(parser, default=None)
     parser.add_argument(
         "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
     )
@@ -73,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         episode_seconds=args.episode_seconds,
         backend=args.backend,
         model=args.model,
+        scenario=args.scenario,
         seed=args.seed,
         checkpoint_every=args.checkpoint_every,
         objective=args.objective,

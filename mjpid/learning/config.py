@@ -187,6 +187,9 @@ class TrainConfig:
     """Plant to train on: mujoco, eq1 or rigid_body."""
     model: str = ""
     """MJCF file of the plant; empty: the bundled scene."""
+    scenario: str = "nominal"
+    """Plant, wind and sensor effects (`mjpid.tasks.scenarios`): a preset, presets joined
+    by '+', or a JSON file; "randomized" draws a new one every episode."""
     seed: int = 0
     """Base seed: worker i uses seed + i for its environment and noise."""
     random_init: bool = True
@@ -224,6 +227,9 @@ class TrainConfig:
                 f"seed {self.seed} is too large: this run derives seeds up to seed + {span}, "
                 f"which must stay <= {SEED_MAX}"
             )
+        from mjpid.tasks.scenarios import get_scenario
+
+        get_scenario(self.scenario)  # a bad name or file is refused here, not in a worker
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
