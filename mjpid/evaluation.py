@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +34,8 @@ def evaluate(
     (params, dt) -> controller for controllers built in code.
     scenario: plant, wind and sensor effects (`mjpid.tasks.scenarios`); default nominal.
     """
-    if seconds is not None and not seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigError(f"--seconds must be a finite positive number, got {seconds:g}")
     kwargs = {"random_init": random_init, "scenario": scenario}
     if seconds is not None:
         kwargs["time_limit"] = seconds
@@ -125,14 +126,16 @@ def _opt(value, fmt: str) -> str:
 
 
 def save_trajectory(path: str | Path, episode: Episode) -> None:
-    """Save an episode's trajectory arrays as .npz (keys: the Trajectory fields)."""
+    """Save an episode's trajectory arrays as .npz (keys: the Trajectory fields) at exactly
+    `path`; `OutputError` if it cannot be written."""
     import io
 
-    from mjpid.io import atomic_write_bytes
+    from mjpid.io import atomic_write_bytes, writing
 
     buf = io.BytesIO()
     fields = {
         f.name: getattr(episode.trajectory, f.name) for f in dataclasses.fields(episode.trajectory)
     }
     np.savez_compressed(buf, termination=np.array(episode.termination), **fields)
-    atomic_write_bytes(path, buf.getvalue())
+    with writing(path):
+        atomic_write_bytes(path, buf.getvalue())

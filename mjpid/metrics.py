@@ -346,7 +346,7 @@ def episode_metrics(
     hover_thrust: float,
     events: list[tuple[float, str]] = (),
 ) -> dict:
-    """The metrics dict of one episode (module docstring); `events`: the scenario's
+    """The metrics dict of one episode (keys listed in docs/json.md); `events`: the scenario's
     mid-episode changes (time s, what), e.g. `Scenario.events`."""
     traj = episode.trajectory
     err = traj.reference_position - traj.position

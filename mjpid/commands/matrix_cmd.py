@@ -67,10 +67,20 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seeds must be >= 1, got {args.seeds}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    from mjpid.io import check_output_dir
+
+    controllers, scenarios, tasks = plan_matrix(
+        _split(args.controllers),
+        _split(args.scenarios),
+        _split(args.tasks),
+        args.backend,
+        args.seconds,
+    )
+    check_output_dir(args.out, "--out")  # bad input first, then the folder, then the work
     summary = run_matrix(
-        controllers=_split(args.controllers),
-        scenarios=_split(args.scenarios),
-        tasks=_split(args.tasks),
+        controllers=controllers,
+        scenarios=scenarios,
+        tasks=tasks,
         seeds=args.seeds,
         out=args.out,
         backend=args.backend,
@@ -159,30 +169,11 @@ def run_matrix(
     the markdown table."""
     import multiprocessing
 
-    from mjpid.controllers import make_controller  # noqa: F401  (checked below)
-    from mjpid.errors import ConfigError
     from mjpid.io import write_json
-    from mjpid.physics import BACKENDS
-    from mjpid.tasks import task_names
-    from mjpid.tasks.scenarios import EVALUATION_PRESETS, get_scenario
+    from mjpid.tasks.scenarios import get_scenario
 
-    if scenarios == ["all"]:
-        scenarios = list(EVALUATION_PRESETS)
-    if not controllers or not scenarios or not tasks:
-        raise ConfigError("--controllers, --scenarios and --tasks each need at least one entry")
-    for s in scenarios:
-        get_scenario(s)  # refuse a bad name before starting anything
-    for t in tasks:
-        if t not in task_names():
-            raise ConfigError(f"unknown task '{t}'; choose from: {', '.join(task_names())}")
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
-    if seconds is not None and not seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
-    _check_controllers(controllers)
+    controllers, scenarios, tasks = plan_matrix(controllers, scenarios, tasks, backend, seconds)
     labels = [_label(c) for c in controllers]
-    if len(set(labels)) != len(labels):
-        raise ConfigError(f"controllers need distinct names, got {', '.join(labels)}")
 
     jobs = [
         {
@@ -240,6 +231,39 @@ def run_matrix(
     (out / "matrix.md").write_text(table)
     plot_matrix(cells, rows, labels, tasks, scenarios, out / "matrix.png")
     return table + f"\nwrote {out / 'matrix.json'}, {out / 'matrix.md'}, {out / 'matrix.png'}"
+
+
+def plan_matrix(
+    controllers: list[str],
+    scenarios: list[str],
+    tasks: list[str],
+    backend: str,
+    seconds: float | None,
+) -> tuple[list[str], list[str], list[str]]:
+    """Check the matrix's inputs (one-line `ConfigError`s); expand --scenarios all."""
+    from mjpid.errors import ConfigError
+    from mjpid.physics import BACKENDS
+    from mjpid.tasks import task_names
+    from mjpid.tasks.scenarios import EVALUATION_PRESETS, get_scenario
+
+    if scenarios == ["all"]:
+        scenarios = list(EVALUATION_PRESETS)
+    if not controllers or not scenarios or not tasks:
+        raise ConfigError("--controllers, --scenarios and --tasks each need at least one entry")
+    for s in scenarios:
+        get_scenario(s)  # refuse a bad name before starting anything
+    for t in tasks:
+        if t not in task_names():
+            raise ConfigError(f"unknown task '{t}'; choose from: {', '.join(task_names())}")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
+    if seconds is not None and not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    _check_controllers(controllers)
+    labels = [_label(c) for c in controllers]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"controllers need distinct names, got {', '.join(labels)}")
+    return controllers, scenarios, tasks
 
 
 def _check_controllers(controllers: list[str]) -> None:

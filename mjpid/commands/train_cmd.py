@@ -7,7 +7,7 @@ import argparse
 import shlex
 import sys
 
-from mjpid.commands import add_scenario_argument
+from mjpid.commands import add_scenario_argument, parse_seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
     )
-    parser.add_argument("--seed", type=int, help="base seed (default: 0)")
+    parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
         type=int,
@@ -46,16 +46,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="run folder")
     parser.add_argument(
-        "--resume", action="store_true", help="continue the run in DIR from its checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in DIR from its checkpoint, with its saved config "
+        "(flags may change --episodes and --checkpoint-every)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.learning.config import TrainConfig
-    from mjpid.learning.train import Interrupted, config_from_args, train
+    from mjpid.io import check_output_dir
+    from mjpid.learning.config import TrainConfig, worker_warning
+    from mjpid.learning.train import Interrupted, config_from_args, saved_config, train
 
-    base = TrainConfig.load(args.config) if args.config else TrainConfig()
+    if args.config:
+        base = TrainConfig.load(args.config)
+    elif args.resume:  # the flags need not be repeated; ones that disagree are refused
+        base = saved_config(args.out)
+    else:
+        base = TrainConfig()
     config = config_from_args(
         base,
         algo=args.algo,
@@ -71,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
         objective=args.objective,
         rollout_length=args.rollout_length,
     )
+    check_output_dir(args.out)
+    warning = worker_warning(config)
+    if warning:
+        print(f"mjpid train: warning: {warning}", file=sys.stderr, flush=True)
     command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         state = train(
@@ -78,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)
-        return 130
+        return exc.exit_code
     print(
         f"trained {state.episodes} episodes ({state.updates} updates, {state.sim_seconds:.0f} s simulated) "
         f"-> {args.out}/checkpoint.pt; fly it with: mjpid eval --controller {args.out}"

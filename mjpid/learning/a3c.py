@@ -11,15 +11,25 @@ step count is exact and equal to the number of updates. Runs are not bit-for-bit
 reproducible: the interleaving of the workers' updates depends on the OS scheduler.
 
 A worker that raises sends its traceback and the run stops with it; a worker that dies
-(killed, crashed) is noticed within half a second and the run stops with an error.
+(killed, crashed) is noticed within half a second, even while the others keep reporting,
+and the run stops with an error. Workers leave signals to the main process (Ctrl-C,
+SIGTERM and SIGHUP stop the run through it) and end on their own within half a second
+when it dies, however it dies (kill -9 included): the kernel's parent-death signal on
+Linux, and a watch of the parent's pid everywhere.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
 import queue as queue_lib
 import signal
 import sys
+import threading
+import time
 import traceback
+from collections.abc import Callable
 
 import torch
 import torch.multiprocessing as mp
@@ -32,7 +42,12 @@ from mjpid.learning.run import RunState, make_env
 from mjpid.learning.shared_adam import SharedAdam
 
 POLL_S = 0.5
+"""Longest wait of the main process for a message, and of a worker watching its parent, s."""
 JOIN_TIMEOUT_S = 20.0
+#: prctl(2) option: the signal this process gets when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+#: Exit status of a worker that ended because the main process died.
+ORPHAN_EXIT = 3
 
 
 def make_shared_optimizer(nets: AgentNets, config) -> SharedAdam:
@@ -52,6 +67,35 @@ def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
         l.copy_(g)
 
 
+@contextlib.contextmanager
+def holding(lock, give_up: Callable[[], None]):
+    """Hold the shared `lock`; while waiting for it, call give_up() every POLL_S (it
+    raises to stop waiting: a process killed while holding the lock never releases it)."""
+    while not lock.acquire(timeout=POLL_S):
+        give_up()
+    try:
+        yield
+    finally:
+        lock.release()
+
+
+def exit_with_parent(parent: int) -> None:
+    """End this process as soon as `parent` (the pid it was started by) is no longer its
+    parent: SIGKILL from the kernel on Linux, and a daemon thread polling os.getppid()
+    every POLL_S (portable, and covers a parent that died before prctl was called)."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # on failure the poll still ends us
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(POLL_S)
+        os._exit(ORPHAN_EXIT)  # no cleanup: nothing of the run lives here, and a queue
+        # feeder blocked on a full pipe would otherwise keep the process alive
+
+    threading.Thread(target=watch, name="mjpid-parent-watch", daemon=True).start()
+
+
 def worker_main(
     index,
     config,
@@ -63,9 +107,20 @@ def worker_main(
     stop,
     messages,
     first_episode,
+    parent,
 ):
-    """One A3C worker (runs in its own process)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
+    """One A3C worker (runs in its own process; `parent` is the main process's pid)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)  # the main process stops the run (and us)
+    exit_with_parent(parent)
+
+    def stopped() -> bool:
+        return bool(stop.value)
+
+    def stopping() -> None:
+        if stop.value:
+            raise Stopped
+
     try:
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
@@ -90,19 +145,19 @@ def worker_main(
             terms.total.backward()
             torch.nn.utils.clip_grad_norm_(local.parameters(), config.agent.grad_clip)
             push_gradients(global_nets, local)
-            with lock:
+            with holding(lock, stopping):
                 optimizer.step()
             for p in global_nets.parameters():
                 p.grad = None
             pull_weights(local, global_nets)  # Algorithm 1: synchronise before the next rollout
             return terms
 
-        while not stop.is_set():
-            with lock:
+        while not stopped():
+            with holding(lock, stopping):
                 if claimed.value >= config.episodes:
                     break
                 claimed.value += 1
-            episode, stats = learning_episode(env, agent, update, should_stop=stop.is_set)
+            episode, stats = learning_episode(env, agent, update, should_stop=stopped)
             messages.put(("episode", index, episode_summary(episode, env, stats)))
         messages.put(("done", index, None))
     except Stopped:
@@ -110,6 +165,9 @@ def worker_main(
     except BaseException:  # report everything, then exit non-zero
         messages.put(("error", index, traceback.format_exc()))
         sys.exit(1)
+    finally:
+        if stopped():  # the main process reads no more; a worker killed while writing
+            messages.cancel_join_thread()  # may hold the queue's lock: do not wait on it
 
 
 def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
@@ -119,9 +177,11 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
     optimizer: SharedAdam = state.optimizer
     state.nets.share_memory()
     optimizer.share_memory()
-    claimed = ctx.Value("i", state.episodes)
+    # Lock-free shared values: a worker killed while holding a lock would hang the rest
+    # (claimed is guarded by `lock`, which is only ever waited on through `holding`).
+    claimed = ctx.RawValue("i", state.episodes)
     lock = ctx.Lock()
-    stop = ctx.Event()
+    stop = ctx.RawValue("b", 0)
     messages = ctx.Queue()
     procs = [
         ctx.Process(
@@ -137,6 +197,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 stop,
                 messages,
                 state.episodes,
+                os.getpid(),
             ),
             name=f"mjpid-a3c-worker-{i}",
             daemon=True,
@@ -146,6 +207,14 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
     for p in procs:
         p.start()
     running = set(range(config.workers))
+
+    def check_workers() -> None:
+        for i in sorted(running):
+            code = procs[i].exitcode
+            if code not in (None, 0):
+                stop.value = 1
+                _raise_for_dead_worker(i, code, messages)
+
     try:
         while running:
             try:
@@ -157,38 +226,42 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 state.updates = int(optimizer.steps()[0])
                 log(index, payload)
                 if state.episodes - state.last_checkpoint >= config.checkpoint_every:
-                    with lock:
+                    with holding(lock, check_workers):
                         checkpoint()
             elif kind == "error":
                 raise TrainingError(f"A3C worker {index} failed:\n{payload.rstrip()}")
             elif kind == "done":
                 running.discard(index)
-            if kind is None:
-                for i in sorted(running):
-                    code = procs[i].exitcode
-                    if code not in (None, 0):
-                        _raise_for_dead_worker(i, code, messages)
             if should_stop():
-                raise KeyboardInterrupt
+                raise Stopped
+            check_workers()  # every pass, not only when the queue is empty: others may
+            # keep reporting
     finally:
-        stop.set()
-        for p in procs:
-            p.join(timeout=JOIN_TIMEOUT_S)
+        stop.value = 1
+        deadline = time.monotonic() + JOIN_TIMEOUT_S
+        while any(p.is_alive() for p in procs) and time.monotonic() < deadline:
+            with contextlib.suppress(queue_lib.Empty):  # drain: no worker waits on a full pipe
+                messages.get(timeout=0.1)
         for p in procs:
             if p.is_alive():
-                p.terminate()
+                p.kill()  # workers ignore SIGTERM
                 p.join(timeout=5)
         state.updates = int(optimizer.steps()[0])
 
 
 def _raise_for_dead_worker(index: int, code: int, messages) -> None:
-    """A worker exited non-zero: report its traceback if it sent one, else that it died."""
-    try:
-        while True:
-            kind, sender, payload = messages.get(timeout=1.0)
-            if kind == "error":
-                raise TrainingError(f"A3C worker {sender} failed:\n{payload.rstrip()}")
-    except queue_lib.Empty:
-        pass
+    """A worker exited non-zero: report its traceback if it sent one, else that it died.
+
+    Its messages are in the pipe by now (a process flushes its queue before it exits);
+    the others' are read past, for at most a second.
+    """
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        try:
+            kind, sender, payload = messages.get(timeout=0.1)
+        except queue_lib.Empty:
+            break
+        if kind == "error":
+            raise TrainingError(f"A3C worker {sender} failed:\n{payload.rstrip()}")
     how = f"signal {-code}" if code < 0 else f"exit code {code}"
     raise TrainingError(f"A3C worker {index} died ({how}) without reporting; the run stopped")
