@@ -33,6 +33,7 @@ OUTPUTS = {
     "render": [("--out", "file", ".mp4")],
     "train": [("--out", "dir", "")],
     "report": [("--out", "dir", "")],
+    "matrix": [("--out", "dir", "")],
 }  # fmt: skip
 #: command -> the functions that do its work (fly, train, render, read runs): none may run.
 WORK = {
@@ -42,6 +43,7 @@ WORK = {
     "render": [("mjpid.render", "choose_gl"), ("mjpid.render", "render_rollout")],
     "train": [("mjpid.learning.train", "train")],
     "report": [("mjpid.report", "load_run")],
+    "matrix": [("mjpid.commands.matrix_cmd", "run_matrix")],
 }
 BAD = ("under_a_file", "wrong_kind", "unwritable")
 
