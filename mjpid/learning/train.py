@@ -38,8 +38,11 @@ from mjpid.learning.run import Progress, RunFolder, RunState, make_env
 
 #: Config fields a resumed run may change (the rest must match the checkpoint).
 RESUMABLE_CHANGES = ("episodes", "checkpoint_every")
-#: Signals that stop a run the way Ctrl-C does: save, then exit with 128 + the signal.
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+#: Signals that stop a run: save, then exit with 128 + the signal. They set a flag that
+#: the trainers read between episodes and updates, so the episode count, the metrics log
+#: and the checkpoint never disagree (an exception raised mid-bookkeeping could leave a
+#: checkpoint counting an episode the log lacks).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class Interrupted(Exception):
@@ -61,8 +64,9 @@ class Interrupted(Exception):
 
 
 class _StopSignals:
-    """While active, SIGTERM and SIGHUP set `received` (read through `__call__`, the
-    trainers' should_stop) instead of killing the process. Only the main thread can
+    """While active, SIGINT, SIGTERM and SIGHUP set `received` (read through `__call__`,
+    the trainers' should_stop) instead of interrupting wherever the process is. A second
+    Ctrl-C while stopping raises KeyboardInterrupt at once. Only the main thread can
     install handlers; elsewhere the signals keep their handlers."""
 
     def __init__(self):
@@ -73,6 +77,8 @@ class _StopSignals:
         return self.received is not None
 
     def _handle(self, signum, frame) -> None:
+        if signum == signal.SIGINT and self.received is not None:
+            raise KeyboardInterrupt  # asked twice: stop now
         self.received = signum
 
     def __enter__(self):
