@@ -16,7 +16,8 @@ CONTROLLER_NAMES = ("pid",)
 def make_controller(
     spec: str, params: QuadrotorParams, dt: float, *, online: bool = False, seed: int | None = None
 ):
-    """A controller for `spec`: a name in CONTROLLER_NAMES or a checkpoint path.
+    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path, or
+    "sb3:PATH" (a Stable-Baselines3 model saved by train/sb3_baselines.py).
 
     online: for learned controllers, keep learning during the episode (frozen otherwise).
     """
@@ -24,11 +25,17 @@ def make_controller(
         if online:
             raise ConfigError("--online applies to learned controllers (checkpoints), not 'pid'")
         return CascadePID(params, dt=dt)
+    if spec.startswith("sb3:"):
+        if online:
+            raise ConfigError("--online applies to mjpid checkpoints, not to sb3: policies")
+        from mjpid.gym.sb3 import load_controller as load_sb3
+
+        return load_sb3(spec[len("sb3:") :], params, dt)
     path = Path(spec)
     if path.is_dir() or path.suffix in (".pt", ".pth") or path.exists():
         from mjpid.learning.checkpoint import load_controller
 
         return load_controller(path, params, dt, online=online, seed=seed)
     raise ConfigError(
-        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path"
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, or sb3:PATH"
     )

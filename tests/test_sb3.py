@@ -1,0 +1,113 @@
+"""Stable-Baselines3 on the mjpid environments: SB3's check_env, a short PPO run saved with
+SB3's `save` and flown through `mjpid eval --controller sb3:PATH`, checked against the
+same policy flown through the Gymnasium environment (a second loop)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+import zipfile
+
+import gymnasium
+import numpy as np
+import pytest
+
+import mjpid.gym  # noqa: F401  (registers the environments)
+from mjpid.gym.sb3 import save_model
+
+from .docs_keys import documented_keys, missing_keys
+
+sb3 = pytest.importorskip(
+    "stable_baselines3", reason="Stable-Baselines3 is not installed (pip install 'mjpid[sb3]')"
+)
+from stable_baselines3.common.env_checker import check_env  # noqa: E402
+
+
+def _mjpid(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mjpid.cli", *args], capture_output=True, text=True
+    )
+
+
+@pytest.mark.parametrize("env_id", ["mjpid/GainTuning-v0", "mjpid/RotorThrust-v0"])
+def test_sb3_check_env(env_id):
+    env = gymnasium.make(env_id, time_limit=0.5).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    others = [str(w.message) for w in caught if "infinity" not in str(w.message)]
+    assert others == []
+
+
+@pytest.fixture(scope="module")
+def ppo_model(tmp_path_factory):
+    """PPO trained for 2048 steps on GainTuning-v0 (5 s hover episodes), saved."""
+    kwargs = {"task": "hover", "time_limit": 5.0, "random_init": True}
+    env = gymnasium.make("mjpid/GainTuning-v0", **kwargs)
+    model = sb3.PPO("MlpPolicy", env, n_steps=512, batch_size=64, seed=0, device="cpu")
+    model.learn(total_timesteps=2048)
+    meta = {
+        "env_id": "mjpid/GainTuning-v0",
+        "env_kwargs": kwargs,
+        "algo": "ppo",
+        "training": {"env_steps": int(model.num_timesteps), "wall_s": 0.0, "seed": 0},
+    }
+    path = save_model(model, tmp_path_factory.mktemp("sb3") / "ppo", meta)
+    return model, path
+
+
+def test_ppo_flies_through_mjpid_eval_as_through_the_env(ppo_model, tmp_path):
+    model, path = ppo_model
+    assert path.suffix == ".zip" and model.num_timesteps == 2048
+    out = tmp_path / "eval.json"
+    proc = _mjpid(
+        "eval", "--task", "square", "--controller", f"sb3:{path}", "--seconds", "3",
+        "--seed", "4", "--json", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    assert missing_keys(r, documented_keys("eval")) == []
+    assert r["controller"] == "ppo-GainTuning-v0, 2,048 steps"
+    assert r["controller_spec"] == f"sb3:{path}"
+    # The same policy through the Gymnasium env, same task, seed and length.
+    env = gymnasium.make("mjpid/GainTuning-v0", task="square", time_limit=3.0)
+    obs, _ = env.reset(seed=4)
+    actions = []
+    while True:
+        action, _ = model.predict(obs, deterministic=True)
+        actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert np.ptp(np.array(actions), axis=0).max() > 0  # the gains do move: not the static PID
+    for key in ("x", "y", "z", "xyz"):
+        assert r["rmse_m"][key] == pytest.approx(info["metrics"]["rmse_m"][key], rel=1e-9)
+    assert r["mean_reward"] == pytest.approx(info["metrics"]["mean_reward"], rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("spec", "extra", "needle"),
+    [
+        ("sb3:/nonexistent/model.zip", (), "sb3 model not found: /nonexistent/model.zip"),
+        ("sb3:NOTZIP", (), "is not a Stable-Baselines3 model"),
+        ("sb3:PLAIN", (), "was not saved by train/sb3_baselines.py"),
+        ("sb3:MODEL", ("--online",), "--online applies to mjpid checkpoints"),
+    ],
+)
+def test_bad_sb3_specs_are_one_line_errors(spec, extra, needle, tmp_path, ppo_model):
+    not_zip = tmp_path / "x.zip"
+    not_zip.write_text("hello")
+    plain = tmp_path / "plain.zip"
+    with zipfile.ZipFile(plain, "w") as z:
+        z.writestr("data", json.dumps({"policy_class": "x"}))
+    spec = (
+        spec.replace("NOTZIP", str(not_zip))
+        .replace("PLAIN", str(plain))
+        .replace("MODEL", str(ppo_model[1]))
+    )
+    proc = _mjpid("eval", "--controller", spec, "--seconds", "0.1", *extra)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr

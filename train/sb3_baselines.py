@@ -1,0 +1,108 @@
+"""Stable-Baselines3 baselines on the mjpid Gymnasium environments, trained, saved with
+SB3's own `save`, and flown through `mjpid eval --controller sb3:PATH`.
+
+    python train/sb3_baselines.py --out runs/sb3 [--only ppo_gains ...] [--steps-scale 1]
+
+Baselines (SB3 default hyperparameters, one environment, CPU, one torch thread):
+
+- ppo_gains: PPO on mjpid/GainTuning-v0, the square, random initial states;
+- sac_gains: SAC on the same;
+- ppo_gains_randomized: PPO on GainTuning-v0 with scenario "randomized" (needs the
+  scenario layer of `mjpid.tasks`; refused with a one-line error where it is absent);
+- ppo_thrust: PPO on mjpid/RotorThrust-v0 (end to end, no PID).
+
+Each is trained for its budget of environment steps (BASELINES; --steps-scale scales
+them), then flown once on the nominal square (seed 0, nominal start, 100 s, frozen) as
+the README's table is. Writes OUT/NAME.zip, OUT/NAME.eval.json and OUT/summary.json
+(training cost: environment steps and wall time). Needs `pip install 'mjpid[sb3]'`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import gymnasium
+import torch
+
+import mjpid.gym  # noqa: F401  (registers the environments)
+from mjpid.errors import MjpidError
+from mjpid.evaluation import evaluate
+from mjpid.gym.sb3 import save_model, stable_baselines3
+from mjpid.io import write_json
+
+#: name -> (algorithm, env id, env kwargs, environment steps). Budgets fit a few minutes
+#: each on the 2-core reference machine.
+BASELINES = {
+    "ppo_gains": ("ppo", "mjpid/GainTuning-v0", {"random_init": True}, 100_000),
+    "sac_gains": ("sac", "mjpid/GainTuning-v0", {"random_init": True}, 20_000),
+    "ppo_gains_randomized": (
+        "ppo",
+        "mjpid/GainTuning-v0",
+        {"random_init": True, "scenario": "randomized"},
+        100_000,
+    ),
+    "ppo_thrust": ("ppo", "mjpid/RotorThrust-v0", {"random_init": True}, 100_000),
+}
+
+
+def train_baseline(
+    name: str, out: Path, *, steps: int, seed: int = 0, eval_task: str = "square"
+) -> dict:
+    """Train one baseline for `steps` environment steps, save it, fly it; its summary."""
+    sb3 = stable_baselines3()
+    algo, env_id, env_kwargs, _ = BASELINES[name]
+    env = gymnasium.make(env_id, **env_kwargs)
+    cls = getattr(sb3, algo.upper())
+    model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    env.close()
+    training = {"env_steps": int(model.num_timesteps), "wall_s": wall, "seed": seed}
+    path = save_model(
+        model,
+        out / name,
+        {"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo, "training": training},
+    )
+    result, _ = evaluate(task=eval_task, controller=f"sb3:{path}", seed=0)
+    result["training"] = training
+    write_json(out / f"{name}.eval.json", result)
+    return {"name": name, "model": str(path), **training, "rmse_xyz_m": result["rmse_m"]["xyz"]}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/sb3"))
+    parser.add_argument("--only", nargs="+", choices=list(BASELINES), help="baselines to train")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--steps-scale", type=float, default=1.0, help="multiply every budget (e.g. 0.05 to try)"
+    )
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    summary = []
+    try:
+        for name in args.only or list(BASELINES):
+            steps = max(1, round(BASELINES[name][3] * args.steps_scale))
+            print(f"== {name}: {steps:,} environment steps", flush=True)
+            s = train_baseline(name, args.out, steps=steps, seed=args.seed)
+            print(
+                f"   {s['wall_s']:.0f} s, RMSE 3-D on the square {s['rmse_xyz_m']:.3f} m",
+                flush=True,
+            )
+            summary.append(s)
+    except MjpidError as exc:
+        print(f"sb3_baselines: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if summary:
+            write_json(args.out / "summary.json", summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
