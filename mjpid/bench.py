@@ -9,6 +9,8 @@ per wall-clock second (100 Hz control, 1 ms physics).
   and their numpy models stepping N vehicles at once;
 - controller: cost per control step of the static PID, the adaptive PID forward only,
   and the adaptive PID with its learning update (amortised over the rollout);
+- gym_gain_tuning: the static PID's flight through `mjpid/GainTuning-v0` (action 0: the
+  same flight) against the dm_env loop, repetitions interleaved, and their ratio;
 - training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C.
 """
 
@@ -84,6 +86,44 @@ def bench_env(backend: str, seconds: float, reps: int) -> dict:
     controller = CascadePID(env.physics.params, dt=env.control_timestep())
     rate = _median_rate(lambda: _fly(env, controller, seconds), reps)
     return {"realtime_factor": rate, "seconds": seconds, "reps": reps}
+
+
+def bench_gym(seconds: float, reps: int) -> dict:
+    """GainTuning-v0 through `gymnasium.make` (its wrappers included) with action 0, which
+    flies the static PID, against the dm_env loop; repetitions alternate between the two
+    so that a busy machine slows both alike."""
+    import gymnasium
+
+    import mjpid.gym  # noqa: F401  (registers the environments)
+
+    env = load("square", backend="mujoco", seed=0)
+    controller = CascadePID(env.physics.params, dt=env.control_timestep())
+    genv = gymnasium.make("mjpid/GainTuning-v0", task="square")
+    zero = np.zeros(genv.action_space.shape, dtype=np.float32)
+
+    def fly_gym():
+        genv.reset(seed=0)
+        steps = round(seconds / CONTROL_DT)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = genv.step(zero)
+            if terminated or truncated:
+                genv.reset()
+        return steps * CONTROL_DT, time.perf_counter() - t0
+
+    dm, gym = [], []
+    for _ in range(reps):
+        dm.append(_median_rate(lambda: _fly(env, controller, seconds), 1))
+        gym.append(_median_rate(fly_gym, 1))
+    genv.close()
+    dm_rate, gym_rate = statistics.median(dm), statistics.median(gym)
+    return {
+        "realtime_factor": gym_rate,
+        "dm_env_realtime_factor": dm_rate,
+        "ratio_to_dm_env": gym_rate / dm_rate,
+        "seconds": seconds,
+        "reps": reps,
+    }
 
 
 def bench_batched(model_cls, sizes, seconds: float, reps: int) -> dict:
@@ -198,6 +238,7 @@ def run_bench(quick: bool = False) -> dict:
     env = bench_env("mujoco", sim, reps)
     eq1 = bench_env("eq1", sim / 4, reps)
     rigid = bench_env("rigid_body", sim / 4, reps)
+    gym = bench_gym(sim, reps)
     sizes = (1, 16, 256) if quick else (1, 16, 256, 1024)
     batched_eq1 = bench_batched(Eq1Model, sizes, 0.5 if quick else 2.0, reps)
     batched_rigid = bench_batched(RigidBodyModel, sizes, 0.5 if quick else 2.0, reps)
@@ -212,6 +253,7 @@ def run_bench(quick: bool = False) -> dict:
         "env_static_pid": {**env, "ratio_to_physics": env["realtime_factor"] / physics_rtf},
         "env_eq1_static_pid": eq1,
         "env_rigid_body_static_pid": rigid,
+        "gym_gain_tuning": gym,
         "batched_eq1": batched_eq1,
         "batched_rigid_body": batched_rigid,
         "controller_per_step": controllers,
@@ -259,6 +301,12 @@ def render_bench(r: dict) -> str:
             "",
             f"{r['env_rigid_body_static_pid']['realtime_factor']:.1f}x",
             "",
+        ],
+        [
+            "static PID through Gymnasium GainTuning-v0",
+            f"dm_env {r['gym_gain_tuning']['dm_env_realtime_factor']:.0f}x",
+            f"{r['gym_gain_tuning']['realtime_factor']:.0f}x",
+            f"{r['gym_gain_tuning']['ratio_to_dm_env']:.2f} of dm_env",
         ],
     ]
     for name, key in (("Eq. 1", "batched_eq1"), ("rigid body", "batched_rigid_body")):

@@ -102,7 +102,9 @@ class GainTuningCore:
         x[:3, 4] = rates
         x[3, 4] = vel[2]
         x[:, 5] = self._prev_u
-        return (x / self._scale).astype(np.float32).ravel()
+        out = np.empty(self.observation_size, dtype=np.float32)
+        np.divide(x, self._scale, out=out.reshape(4, 6))  # one pass, cast to float32
+        return out
 
     def gains(self, action: np.ndarray) -> np.ndarray:
         """(Kp, Ki, Kd) per axis, shape=(4, 3), for an action of shape (12,) in [-1, 1]."""
@@ -245,7 +247,8 @@ class _TrackingEnv(gymnasium.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_space.shape:
             raise ConfigError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        a = np.clip(a, -1.0, 1.0)  # NaN stays NaN: the task then ends the episode
+        # Clipped like SB3 does; NaN stays NaN (the task then ends the episode).
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
         obs = self._ts.observation
         out = self.core.act(obs, a)
         now = self.dm_env.physics.time()
