@@ -16,8 +16,8 @@
 Both: reward = the task's tracking reward (in [0, 1], `TrackingTask.get_reward`), one
 step = one control period (10 ms by default); `terminated` when the task ends the
 episode (crash, attitude limit, non-finite state or action), `truncated` at its time
-limit; `info["termination"]` says why ("time_limit" when truncated, None while flying)
-and, at the last step, `info["metrics"]` holds the episode's metrics (the `mjpid eval`
+limit. The last step's `info` holds "termination" (why: "time_limit" when truncated),
+"time_s", "scenario" and "metrics", the episode's metrics (the `mjpid eval`
 JSON keys of `mjpid.metrics.episode_metrics`). `reset(seed=s)` starts the episode that
 `mjpid eval --seed s` flies; later resets without a seed continue that seed's stream.
 
@@ -84,6 +84,8 @@ class GainTuningCore:
             ],
             axis=1,
         )  # (4, 6): e_p, e_i, e_d, s, s_dot, u
+        self._inverse_scale = 1.0 / self._scale
+        self._buffer = np.empty((4, 6))
         self.reset()
 
     def reset(self) -> None:
@@ -96,19 +98,17 @@ class GainTuningCore:
         refs, meas, errors = self.cascade.axis_errors(obs)
         self._pending = (refs, meas, errors)
         rates, vel = obs["euler_rates"], obs["velocity"]
-        x = np.empty((4, 6))
+        x = self._buffer  # reused: the returned array is a fresh float32 copy
         x[:, :3] = errors
         x[:, 3] = meas
         x[:3, 4] = rates
         x[3, 4] = vel[2]
         x[:, 5] = self._prev_u
-        out = np.empty(self.observation_size, dtype=np.float32)
-        np.divide(x, self._scale, out=out.reshape(4, 6))  # one pass, cast to float32
-        return out
+        return (x * self._inverse_scale).ravel().astype(np.float32)
 
     def gains(self, action: np.ndarray) -> np.ndarray:
         """(Kp, Ki, Kd) per axis, shape=(4, 3), for an action of shape (12,) in [-1, 1]."""
-        return self.static_gains + self._span * np.asarray(action, dtype=float).reshape(4, 3)
+        return self.static_gains + self._span * np.reshape(action, (4, 3))
 
     def act(self, obs: Mapping[str, np.ndarray], action: np.ndarray) -> ControlOutput:
         if self._pending is None:
@@ -221,6 +221,8 @@ class _TrackingEnv(gymnasium.Env):
         self._render_args = (width, height, camera)
         self._renderer = None
         self._ts = None
+        self._ended = False
+        self._action_shape = self.action_space.shape
         self._recorder: EpisodeRecorder | None = None
         self._t0 = 0.0
 
@@ -237,37 +239,43 @@ class _TrackingEnv(gymnasium.Env):
         self._ts = self.dm_env.reset()
         self._recorder = EpisodeRecorder(self._ts.observation["position"])
         self._t0 = time.perf_counter()
-        return self.core.observe(self._ts.observation), self._info(None)
+        self._ended = False
+        return self.core.observe(self._ts.observation), {"scenario": self.scenario}
 
     def step(self, action):
-        if self._ts is None:
-            raise ConfigError("call reset() before step()")
-        if self._ts.last():
-            raise ConfigError("the episode has ended; call reset()")
+        if self._ts is None or self._ended:
+            raise ConfigError(
+                "call reset() before step()"
+                if self._ts is None
+                else "the episode has ended; call reset()"
+            )
         a = np.asarray(action, dtype=float)
-        if a.shape != self.action_space.shape:
-            raise ConfigError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if a.shape != self._action_shape:
+            raise ConfigError(f"action must have shape {self._action_shape}, got {a.shape}")
         # Clipped like SB3 does; NaN stays NaN (the task then ends the episode).
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        a = a.clip(-1.0, 1.0)
         obs = self._ts.observation
         out = self.core.act(obs, a)
         now = self.dm_env.physics.time()
         ts = self._ts = self.dm_env.step(out.thrusts)
         self._recorder.add(now, obs, out, ts.reward)
-        terminated = self.dm_env.task.termination is not None
-        truncated = ts.last() and not terminated
         observation = self.core.observe(ts.observation)
-        if not (terminated or truncated):
-            return observation, float(ts.reward), False, False, self._info(None)
-        reason = self.dm_env.task.termination or "time_limit"
+        if not ts.last():
+            return observation, ts.reward, False, False, {}
+        # The episode ends: dm_control's LAST step is a termination or the time limit.
+        self._ended = True
+        reason = self.dm_env.task.termination
+        terminated = reason is not None
+        reason = reason or "time_limit"
         episode = self._recorder.episode(reason, time.perf_counter() - self._t0)
         info = self._info(reason)
         info["metrics"] = episode_metrics(
             episode, self.dm_env.task.reference, self.params.hover_thrust
         )
-        return observation, float(ts.reward), terminated, truncated, info
+        return observation, ts.reward, terminated, not terminated, info
 
-    def _info(self, termination: str | None) -> dict:
+    def _info(self, termination: str) -> dict:
+        """The last step's info (a step inside the episode returns an empty one)."""
         return {
             "termination": termination,
             "time_s": self.dm_env.physics.time(),
