@@ -28,7 +28,8 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
     parser.add_argument(
         "--controller",
         default="pid",
-        help="'pid' or a checkpoint (file or run folder) (default: %(default)s)",
+        help="'pid' (2-DOF static PID), 'pid_band' (the original one), a checkpoint (file or "
+        "run folder) or sb3:PATH (a Stable-Baselines3 model) (default: %(default)s)",
     )
     parser.add_argument(
         "--backend",
