@@ -19,6 +19,7 @@ mixer works in thrusts: u = A f with A = E2 / b.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -55,6 +56,8 @@ class Mixer:
         self.allocation_inv = np.linalg.inv(self.allocation)
         self.thrust_min = params.thrust_min
         self.thrust_max = params.thrust_max
+        # Rows of A^-1 as Python floats: the one-vehicle saturation path in scalar math.
+        self._inv_rows = [tuple(float(v) for v in row) for row in self.allocation_inv]
 
     # Eq. 2 and its inverse ------------------------------------------------------------
     def inputs_from_omega(self, omega: np.ndarray) -> np.ndarray:
@@ -88,6 +91,8 @@ class Mixer:
         exact = u @ self.allocation_inv.T
         if exact.min() >= lo and exact.max() <= hi:  # the common case: nothing to fit
             return MixResult(thrusts=exact, saturated=np.zeros(len(u), dtype=bool))
+        if len(u) == 1:  # one vehicle (the control loop): the same fit in scalar math
+            return self._mix_one(u[0])
         u1 = np.clip(u[:, 0], 4.0 * lo, 4.0 * hi)
         base = (u1 / 4.0)[:, None]  # the thrust-only part of f (first column of A^-1 = 1/4)
         inv = self.allocation_inv
@@ -105,4 +110,32 @@ class Mixer:
         s_yaw = fit(base + s_rp * roll_pitch, yaw)
         thrusts = np.clip(base + s_rp * roll_pitch + s_yaw * yaw, lo, hi)
         saturated = (u1 != u[:, 0]) | (s_rp[:, 0] < 1.0) | (s_yaw[:, 0] < 1.0)
+        # A request that fits as it is keeps its exact thrusts, whatever the others in the
+        # batch need (the fit above could scale its roll/pitch part alone back in vain).
+        fits = ((exact >= lo) & (exact <= hi)).all(axis=1)
+        thrusts[fits], saturated[fits] = exact[fits], False
         return MixResult(thrusts=thrusts, saturated=saturated)
+
+    def _mix_one(self, u: np.ndarray) -> MixResult:
+        """`mix` for one request (u1..u4), shape=(4,), in Python floats: the same priorities
+        and the same arithmetic, without numpy's per-call overhead on 4 numbers."""
+        lo, hi = self.thrust_min, self.thrust_max
+        u0, u2, u3, u4 = (float(v) for v in u)
+        u1 = min(max(u0, 4.0 * lo), 4.0 * hi)
+        base = u1 / 4.0
+        roll_pitch = [r[1] * u2 + r[2] * u3 for r in self._inv_rows]
+        yaw = [r[3] * u4 for r in self._inv_rows]
+
+        def fit(offsets: list[float], delta: list[float]) -> float:
+            room = math.inf
+            for offset, d in zip(offsets, delta, strict=True):
+                if abs(d) > 1e-15:
+                    room = min(room, ((hi if d > 0 else lo) - offset) / d)
+            return min(max(room, 0.0), 1.0)
+
+        s_rp = fit([base] * 4, roll_pitch)
+        offsets = [base + s_rp * d for d in roll_pitch]
+        s_yaw = fit(offsets, yaw)
+        thrusts = [min(max(o + s_yaw * d, lo), hi) for o, d in zip(offsets, yaw, strict=True)]
+        saturated = u1 != u0 or s_rp < 1.0 or s_yaw < 1.0
+        return MixResult(thrusts=np.array([thrusts]), saturated=np.array([saturated]))

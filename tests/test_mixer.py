@@ -102,3 +102,24 @@ def test_thrust_beyond_four_rotors_is_clipped(mixer, reference):
     assert out.saturated.tolist() == [True, True]
     np.testing.assert_allclose(out.thrusts[0], p.thrust_max)
     np.testing.assert_allclose(out.thrusts[1], p.thrust_min)
+
+
+def test_one_vehicle_saturation_path_matches_the_batched_one(mixer, reference):
+    # The control loop mixes one request at a time through a scalar path; it must fit
+    # exactly what the batched path fits, saturated or not, and a request's thrusts must
+    # not depend on the other requests in its batch (a feasible one stays exact).
+    _, p, _ = reference
+    rng = np.random.default_rng(7)
+    u = np.column_stack(
+        [
+            rng.uniform(-1.0, 4.4 * p.thrust_max, 2000),
+            rng.uniform(-2.0, 2.0, (2000, 2)),
+            rng.uniform(-0.05, 0.05, 2000),
+        ]
+    )
+    batched = mixer.mix(u)
+    assert 0.2 < batched.saturated.mean() < 1.0  # both branches of the fit are exercised
+    for i in range(len(u)):
+        one = mixer.mix(u[i])
+        np.testing.assert_allclose(one.thrusts[0], batched.thrusts[i], rtol=0, atol=1e-12)
+        assert one.saturated[0] == batched.saturated[i]
