@@ -3,8 +3,8 @@ the square, evaluate them beside the static PID, draw the paper's figures and a 
 
     python train/demo.py [--out out/demo] [--episodes 40]
 
-About 5 minutes on the 2-core reference machine (validation 0.5 min, training 2 min,
-evaluation 0.5 min, report 0.2 min, video 2 min). Ends by printing where everything is.
+About 7 minutes on the 2-core reference machine (measured 6.6 min; training 2 x 2 min,
+validation, evaluation and report 1 min, video 2.5 min). Ends by printing where everything is.
 """
 
 from __future__ import annotations
