@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from mjpid.errors import OutputError
+from mjpid.errors import ConfigError, OutputError
 
 #: Name prefix of the empty file that proves a folder writable (deleted at once).
 PROBE_PREFIX = ".mjpid-probe-"
@@ -98,6 +98,22 @@ def check_output_dir(path: str | Path, option: str = "--out") -> Path:
     _check_not_under_a_file(path, option)
     _make_writable_folder(path, path, option)
     return path
+
+
+def read_json_file(path: str | Path, what: str) -> Any:
+    """The JSON value in the input file `path`; a one-line `ConfigError` naming `what`
+    (e.g. "config file") when it is missing, unreadable, not UTF-8 text or not JSON."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path} is not text (not UTF-8)") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not valid JSON: {exc}") from None
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

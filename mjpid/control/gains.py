@@ -26,13 +26,13 @@ file records how.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from mjpid.errors import ConfigError
+from mjpid.io import read_json_file
 from mjpid.paths import PACKAGE_DIR
 
 STATIC_PID_CONFIG = PACKAGE_DIR / "configs" / "static_pid.json"
@@ -153,11 +153,4 @@ class CascadeDesign:
 
     @classmethod
     def load(cls, path: str | Path = STATIC_PID_CONFIG) -> CascadeDesign:
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"PID design file not found: {path}") from None
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"PID design file {path} is not valid JSON: {exc}") from None
-        return cls.from_dict(data)
+        return cls.from_dict(read_json_file(path, "PID design file"))

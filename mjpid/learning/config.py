@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mjpid.errors import ConfigError
+from mjpid.io import read_json_file
 
 OBJECTIVES = ("paper", "tracking")
 ALGOS = ("a3c", "a2c")
@@ -257,17 +258,7 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> TrainConfig:
-        path = Path(path)
-        try:
-            return cls.from_dict(json.loads(path.read_text(encoding="utf-8")))
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {path}") from None
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"config file {path} is not text (not UTF-8)") from None
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"config file {path} is not valid JSON: {exc}") from None
+        return cls.from_dict(read_json_file(path, "config file"))
 
 
 def _agent_from_dict(fields: dict[str, Any]) -> AgentConfig:

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import json
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjpid.errors import ConfigError
+from mjpid.io import read_json_file
 from mjpid.params import QuadrotorParams
 from mjpid.state import euler_rates_from_body_rates
 
@@ -429,14 +428,7 @@ def get_scenario(spec: str | Scenario | None) -> Scenario:
         return spec
     spec = str(spec)
     if spec.endswith(".json"):
-        path = Path(spec)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"scenario file not found: {path}") from None
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"scenario file {path} is not valid JSON: {exc}") from None
-        return scenario_from_dict(data)
+        return scenario_from_dict(read_json_file(spec, "scenario file"))
     parts = spec.split("+")
     unknown = [p for p in parts if p not in PRESETS]
     if unknown:
