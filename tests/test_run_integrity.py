@@ -32,6 +32,14 @@ from mjpid.learning.train import train
 from .test_train import _mjpid, _spawned_workers, metrics, small
 
 
+def _train_one_episode(out):
+    """`mjpid train` of one 1 s A2C episode into `out`, in a subprocess."""
+    return _mjpid(
+        "train", "--algo", "a2c", "--workers", "1", "--episodes", "1", "--seconds", "1",
+        "--out", str(out),
+    )  # fmt: skip
+
+
 def episodes_in(run: Path) -> list[int]:
     return [m["episode"] for m in metrics(run)]
 
@@ -97,19 +105,7 @@ def test_a_folder_locked_by_a_running_train_is_refused_with_one_line(tmp_path):
             ConfigError, match=rf"in use by another mjpid train \(pid {os.getpid()}\)"
         ):
             train(small(), run, progress=False)
-        r = _mjpid(
-            "train",
-            "--algo",
-            "a2c",
-            "--workers",
-            "1",
-            "--episodes",
-            "1",
-            "--seconds",
-            "1",
-            "--out",
-            str(run),
-        )
+        r = _train_one_episode(run)
         assert r.returncode == 2 and one_line(r.stderr), r.stderr
         assert f"is in use by another mjpid train (pid {os.getpid()})" in r.stderr
         assert not (run / "config.json").exists() and not (run / "metrics.jsonl").exists()
@@ -124,19 +120,7 @@ def test_a_folder_holding_another_tools_files_is_refused_not_overwritten(tmp_pat
     theirs = tmp_path / "theirs"
     theirs.mkdir()
     (theirs / "config.json").write_text('{"learning_rate": 0.1}\n')
-    r = _mjpid(
-        "train",
-        "--algo",
-        "a2c",
-        "--workers",
-        "1",
-        "--episodes",
-        "1",
-        "--seconds",
-        "1",
-        "--out",
-        str(theirs),
-    )
+    r = _train_one_episode(theirs)
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "was not written by mjpid train" in r.stderr
     assert (theirs / "config.json").read_text() == '{"learning_rate": 0.1}\n'
@@ -380,19 +364,7 @@ def test_sigterm_before_the_first_episode_leaves_a_folder_that_starts_again(tmp_
     assert episodes_in(run) == [1]
     # ... nor, for a folder left the same way, for a fresh start.
     (run / "checkpoint.pt").unlink()
-    r = _mjpid(
-        "train",
-        "--out",
-        str(run),
-        "--algo",
-        "a2c",
-        "--workers",
-        "1",
-        "--episodes",
-        "1",
-        "--seconds",
-        "1",
-    )
+    r = _train_one_episode(run)
     assert r.returncode == 0, r.stderr
     assert episodes_in(run) == [1]
 
