@@ -323,3 +323,47 @@ def test_static_pid_meets_the_robustness_targets(tmp_path):
     assert band["steady_state_error_m"]["z"] > 0.4
     band60 = _eval_json(tmp_path, "--scenario", "payload_60", "--controller", "pid_band")
     assert band60["crashed"]
+
+
+# The held-out region of each effect (docs/scenarios.md), written out by hand: training
+# draws stay below/above these, every evaluation preset lies beyond them.
+HELD_OUT = {
+    "payload": lambda e: e.mass_fraction > 0.4,
+    "inertia_scale": lambda e: e.factor > 1.5,
+    "rotor_fault": lambda e: e.efficiency < 0.75,
+    "motor_lag": lambda e: e.time_constant > 0.035,
+    "battery_sag": lambda e: e.rate > 0.002,
+    "wind": lambda e: math.hypot(*e.mean[:2]) > 2.5 or e.turbulence in ("moderate", "severe"),
+    "sensor_noise": lambda e: e.position_std > 0.005 or e.latency_steps > 0,
+}
+
+
+def test_every_evaluation_preset_lies_in_the_held_out_region():
+    for name in ("payload_60", "payload_60_step", "rotor_loss_60", "inertia_200"):
+        (effect,) = sc.PRESETS[name].effects
+        assert HELD_OUT[sc.effect_to_dict(effect)["type"]](effect), name
+    for name in ("wind_dryden", "sensor_noise", "motor_lag", "battery_sag"):
+        (effect,) = sc.PRESETS[name].effects
+        assert HELD_OUT[sc.effect_to_dict(effect)["type"]](effect), name
+
+
+def test_randomized_training_draws_never_reach_the_held_out_values():
+    rng = np.random.default_rng(7)
+    seen: dict[str, list] = {k: [] for k in HELD_OUT}
+    onsets = []
+    for _ in range(4000):
+        for effect in sc.RandomizedScenario().realize(rng).effects:
+            kind = sc.effect_to_dict(effect)["type"]
+            if kind == "initial_state":
+                continue
+            assert not HELD_OUT[kind](effect), effect
+            seen[kind].append(effect)
+            if getattr(effect, "at", 0.0) > 0:
+                onsets.append(effect.at)
+    assert all(len(v) > 1500 for v in seen.values())  # p = 0.5 of 4000 episodes
+    # The ranges are used up to their edges, and onsets fall inside a 40 s episode.
+    assert max(e.mass_fraction for e in seen["payload"]) > 0.39
+    assert min(e.efficiency for e in seen["rotor_fault"]) < 0.76
+    assert max(e.factor for e in seen["inertia_scale"]) > 1.49
+    assert 5.0 <= min(onsets) < 5.5 and 34.5 < max(onsets) <= 35.0
+    assert {e.turbulence for e in seen["wind"]} == {"none", "light"}
