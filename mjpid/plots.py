@@ -300,3 +300,55 @@ def plot_gains_over_training(series: dict, static_gains, path: str | Path, title
         fig.suptitle(title + "  (mean over seeds; the range is K^s (1 ± gain_range))")
     fig.tight_layout()
     _save(fig, path)
+
+
+#: Rows of the gain-trace figure: (title, axis index in (roll, pitch, yaw, z)).
+_GAIN_TRACE_ROWS = (("z", 3), ("roll", 0), ("pitch", 1))
+
+
+def plot_gain_traces(panels: dict, path: str | Path, title: str = "") -> None:
+    """Gain multipliers and feed-forward around scenario events: one column per event,
+    rows z / roll / pitch K / K^s (Kp solid, Ki dashed, Kd dotted) and the feed-forward
+    estimate (z m/s^2 solid, roll and pitch rad/s^2 dashed / dotted), one colour per
+    controller.
+
+    panels: event title -> controller label -> trace with "time_s" (s from the event,
+    shape=(N,)), "gain_multiplier" (K / K^s, shape=(N, 4, 3)) and "feedforward" (per axis
+    roll, pitch, yaw, z, shape=(N, 4)); what `mjpid matrix` keeps around each event.
+    """
+    styles = ("-", "--", ":")
+    rows = len(_GAIN_TRACE_ROWS) + 1
+    fig, axes = plt.subplots(
+        rows, len(panels), figsize=(5.5 * len(panels), 2.4 * rows), sharex="col", squeeze=False
+    )
+    for col, (event, traces) in enumerate(panels.items()):
+        for (label, tr), color in zip(traces.items(), COLORS, strict=False):
+            t = np.asarray(tr["time_s"])
+            mult = np.asarray(tr["gain_multiplier"]).reshape(len(t), 4, 3)
+            ff = np.asarray(tr["feedforward"]).reshape(len(t), 4)
+            for row, (_, axis) in enumerate(_GAIN_TRACE_ROWS):
+                for g, gain in enumerate(("Kp", "Ki", "Kd")):
+                    axes[row, col].plot(
+                        t, mult[:, axis, g], color=color, ls=styles[g], lw=1.2,
+                        label=f"{label} {gain}",
+                    )  # fmt: skip
+            for k, axis in enumerate((3, 0, 1)):
+                axes[-1, col].plot(
+                    t, ff[:, axis], color=color, ls=styles[k], lw=1.2,
+                    label=f"{label} {('z', 'roll', 'pitch')[k]}",
+                )  # fmt: skip
+        axes[0, col].set_title(event)
+        for row, (name, _) in enumerate(_GAIN_TRACE_ROWS):
+            axes[row, col].set_ylabel(f"{name} K / K^s")
+            axes[row, col].axhline(1.0, color="k", lw=0.6)
+        axes[-1, col].set_ylabel("feed-forward, m/s² (z), rad/s²")
+        axes[-1, col].set_xlabel("time from the event, s")
+        for ax in axes[:, col]:
+            ax.axvline(0.0, color="grey", lw=0.8, ls="--")
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=6, ncol=2)
+    axes[-1, 0].legend(fontsize=6, ncol=2)
+    if title:
+        fig.suptitle(f"Gains and feed-forward around the events ({title})")
+    fig.tight_layout()
+    _save(fig, path)

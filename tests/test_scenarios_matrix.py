@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from mjpid.commands.matrix_cmd import markdown, summarize
+from mjpid.commands.matrix_cmd import _label, markdown, parse_controller, summarize
 
 
 def _row(label, cost, *, terminated=False, seed=0, events=()):
@@ -61,6 +61,9 @@ def _mjpid(*args):
         (("--tasks", "loop"), "unknown task 'loop'"),
         (("--controllers", "lqr"), "unknown controller 'lqr'"),
         (("--seeds", "0"), "--seeds must be >= 1"),
+        (("--controllers", "online:pid"), "--online applies to learned controllers"),
+        (("--backend", "mujoco,warp"), "unknown backend 'warp'"),
+        (("--backend", "eq1,eq1"), "names a backend twice"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
@@ -89,3 +92,90 @@ def test_a_small_matrix_end_to_end(tmp_path):
     table = (out / "matrix.md").read_text()
     assert "| nominal |" in table and "pid_band" in table
     assert (out / "matrix.png").stat().st_size > 10_000
+
+
+def test_controller_specs_and_their_labels():
+    assert parse_controller("online:runs/a3c_s0") == ("runs/a3c_s0", True)
+    assert parse_controller("runs/a3c_s0") == ("runs/a3c_s0", False)
+    assert _label("online:runs/a3c_s0") == "a3c_s0 (online)"
+    assert _label("runs/a3c_s0/") == "a3c_s0"
+    assert _label("gains:mjpid/configs/gains/best_fixed_pm50.json") == "best_fixed_pm50"
+    assert _label("sb3:runs/sb3/ppo_gains.zip") == "ppo_gains.zip"
+    assert _label("pid") == "pid"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A checkpoint after one 2 s A2C episode (its gains already differ from K^s)."""
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.train import train
+
+    run = tmp_path_factory.mktemp("runs") / "a2c_tiny"
+    config = TrainConfig.from_dict(
+        {"algo": "a2c", "workers": 1, "episodes": 1, "episode_seconds": 2.0, "task": "hover"}
+    )
+    train(config, run, progress=False)
+    return run
+
+
+@pytest.mark.slow
+def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path, tiny_run):
+    import numpy as np
+
+    from mjpid.control import CascadePID
+    from mjpid.evaluation import evaluate
+    from mjpid.params import load_model
+    from mjpid.paths import DEFAULT_SCENE
+
+    scenario = tmp_path / "events.json"
+    scenario.write_text(
+        json.dumps(
+            {
+                "name": "events",
+                "effects": [
+                    {"type": "payload", "mass_fraction": 0.3, "at": 1.0},
+                    {"type": "rotor_fault", "rotors": [1], "efficiency": 0.8, "at": 2.0},
+                ],
+            }
+        )
+    )
+    out = tmp_path / "m"
+    proc = _mjpid(
+        "matrix",
+        *("--controllers", f"pid,{tiny_run},online:{tiny_run}", "--scenarios", str(scenario)),
+        *("--tasks", "hover", "--seeds", "1", "--seconds", "3", "--workers", "2"),
+        *("--backend", "mujoco,eq1", "--out", str(out)),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "## backend eq1" in proc.stdout
+    for backend in ("mujoco", "eq1"):
+        data = json.loads((out / backend / "matrix.json").read_text())
+        assert data["backend"] == backend
+        assert data["labels"] == ["pid", "a2c_tiny", "a2c_tiny (online)"]
+        runs = {r["label"]: r for r in data["runs"]}
+        assert runs["a2c_tiny (online)"]["learning"] == "online"
+        assert runs["a2c_tiny"]["learning"] == "frozen"
+        assert (out / backend / "gain_traces.png").stat().st_size > 20_000
+        for r in runs.values():
+            assert [t["kind"] for t in r["traces"]] == ["payload_pickup", "rotor_fault"]
+            for tr in r["traces"]:
+                n = len(tr["time_s"])
+                assert np.shape(tr["gain_multiplier"]) == (n, 4, 3)
+                assert np.shape(tr["feedforward"]) == (n, 4)
+        # The static PID flies K^s itself; the learned ones stay within K^s (1 +- 0.5).
+        assert np.all(np.asarray(runs["pid"]["traces"][0]["gain_multiplier"]) == 1.0)
+        for label in ("a2c_tiny", "a2c_tiny (online)"):
+            m = np.asarray(runs[label]["traces"][0]["gain_multiplier"])
+            assert np.all((m >= 0.5) & (m <= 1.5)) and np.any(np.abs(m - 1.0) > 1e-6)
+    # The frozen trace is the episode's gains over the static PID's, every 5th step from
+    # 2 s before the event to the next event (an independent fly of the same episode).
+    _, episode = evaluate(
+        "hover", str(tiny_run), "mujoco", seed=0, seconds=3.0, random_init=True,
+        scenario=str(scenario),
+    )  # fmt: skip
+    traj = episode.trajectory
+    ks = CascadePID(load_model(DEFAULT_SCENE)[1]).static_gains
+    window = np.nonzero((traj.time >= 1.0 - 2.0) & (traj.time < 2.0))[0][::5]
+    data = json.loads((out / "mujoco" / "matrix.json").read_text())
+    frozen = next(r for r in data["runs"] if r["label"] == "a2c_tiny")
+    np.testing.assert_allclose(frozen["traces"][0]["gain_multiplier"], traj.gains[window] / ks)

@@ -1,11 +1,19 @@
-"""`mjpid matrix --controllers pid[,pid_band,RUN...] --scenarios all|NAME,... --tasks
-square,figure_eight --seeds N --out DIR [--backend B] [--workers W] [--seconds S]`:
-every controller x task x scenario x seed, in parallel over the machine's cores.
+"""`mjpid matrix --controllers pid[,pid_band,RUN,online:RUN...] --scenarios all|NAME,...
+--tasks square,figure_eight --seeds N --out DIR [--backend B[,B...]] [--workers W]
+[--seconds S]`: every controller x task x scenario x seed, in parallel over the
+machine's cores.
+
+Controllers are `make_controller` specs (names, checkpoints, `sb3:PATH`, ...), and
+`online:RUN`: checkpoint RUN learning online during each episode (labelled "RUN
+(online)"; plain RUN flies frozen weights).
 
 Writes DIR/matrix.json (every run's metrics), DIR/matrix.md (mean +- std of the headline
-cost per cell, crash counts, event metrics) and DIR/matrix.png (heat map of the cost
+cost per cell, crash counts, event metrics), DIR/matrix.png (heat map of the cost
 relative to the first controller, and z / 3-D deviation traces around the scenario
-events). Seed s flies from a random initial state (seed s) and seeds the scenario's draws.
+events) and, when a scenario has events, DIR/gain_traces.png (gain multipliers K / K^s
+and feed-forward around each event, `mjpid.plots.plot_gain_traces`). Several backends
+(`--backend mujoco,eq1`) give one such folder each, DIR/<backend>/. Seed s flies from a
+random initial state (seed s) and seeds the scenario's draws.
 
 The headline cost of a run is `headline_cost_m` (the position RMSE with the first 3 s
 after each waypoint jump left out; smooth references count whole); a run that ended
@@ -21,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+from mjpid.errors import ConfigError
+
 #: Around each event, the traces in the figure: from 2 s before to 8 s after (or the next
 #: waypoint jump), s.
 TRACE_WINDOW = (-2.0, 8.0)
@@ -30,8 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--controllers",
         default="pid",
-        help="comma-separated: pid, pid_band or checkpoints; the first is the reference "
-        "of the relative cost (default: %(default)s)",
+        help="comma-separated controller specs (pid, pid_band, checkpoints, sb3:PATH, ...) "
+        "or online:RUN (checkpoint RUN learning online); the first is the reference of the "
+        "relative cost (default: %(default)s)",
     )
     parser.add_argument(
         "--scenarios",
@@ -43,7 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--tasks", default="square,figure_eight", help="comma-separated (default: %(default)s)"
     )
     parser.add_argument("--seeds", type=int, default=3, help="seeds per cell (default: 3)")
-    parser.add_argument("--backend", default="mujoco", help="plant (default: %(default)s)")
+    parser.add_argument(
+        "--backend",
+        default="mujoco",
+        help="plant, or several comma-separated (one output folder each, DIR/<backend>/) "
+        "(default: %(default)s)",
+    )
     parser.add_argument(
         "--seconds", type=float, help="episode length, s (default: each task's own)"
     )
@@ -61,53 +77,119 @@ def _split(text: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.errors import ConfigError
-
     if args.seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {args.seeds}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     from mjpid.io import check_output_dir
 
-    controllers, scenarios, tasks = plan_matrix(
-        _split(args.controllers),
-        _split(args.scenarios),
-        _split(args.tasks),
-        args.backend,
-        args.seconds,
+    backends = _split(args.backend)
+    controllers, scenarios, tasks = _plan_all(
+        _split(args.controllers), _split(args.scenarios), _split(args.tasks), backends, args.seconds
     )
     check_output_dir(args.out, "--out")  # bad input first, then the folder, then the work
-    summary = run_matrix(
+    summaries = run_matrices(
         controllers=controllers,
         scenarios=scenarios,
         tasks=tasks,
         seeds=args.seeds,
         out=args.out,
-        backend=args.backend,
+        backends=backends,
         seconds=args.seconds,
         workers=args.workers,
         progress=True,
     )
-    print(summary)
+    for backend, summary in summaries.items():
+        if len(summaries) > 1:
+            print(f"\n## backend {backend}\n")
+        print(summary)
     return 0
 
 
+def _plan_all(controllers, scenarios, tasks, backends, seconds):
+    """`plan_matrix` for several backends (each checked, named once)."""
+    from mjpid.physics import BACKENDS
+
+    if not backends:
+        raise ConfigError("--backend needs at least one entry")
+    if len(set(backends)) != len(backends):
+        raise ConfigError(f"--backend names a backend twice: {','.join(backends)}")
+    for b in backends:
+        if b not in BACKENDS:
+            raise ConfigError(f"unknown backend '{b}'; choose from: {', '.join(BACKENDS)}")
+    return plan_matrix(controllers, scenarios, tasks, backends[0], seconds)
+
+
+def matrix_folder(out: str | Path, backend: str, backends: list[str]) -> Path:
+    """Where the matrix of `backend` goes: OUT itself for one backend, OUT/<backend> else."""
+    return Path(out) if len(backends) == 1 else Path(out) / backend
+
+
+def run_matrices(*, backends: list[str], out: str | Path, **kwargs) -> dict[str, str]:
+    """`run_matrix` once per backend, into `matrix_folder`; backend -> markdown summary."""
+    return {
+        b: run_matrix(backend=b, out=matrix_folder(out, b, backends), **kwargs) for b in backends
+    }
+
+
 # ------------------------------------------------------------------------------------
+ONLINE_PREFIX = "online:"
+
+
+def parse_controller(controller: str) -> tuple[str, bool]:
+    """(the `make_controller` spec, online) of a matrix controller: `online:RUN` flies
+    checkpoint RUN learning online, anything else as `make_controller` builds it."""
+    if controller.startswith(ONLINE_PREFIX):
+        return controller[len(ONLINE_PREFIX) :], True
+    return controller, False
+
+
 def _label(controller: str) -> str:
+    """A short name for tables: names stay, files give their name (without a .json
+    suffix), `online:RUN` gives "RUN (online)"."""
+    spec, online = parse_controller(controller)
+    if online:
+        return f"{_label(spec)} (online)"
     from mjpid.controllers import CONTROLLER_NAMES
 
-    return controller if controller in CONTROLLER_NAMES else Path(controller).name
+    if spec in CONTROLLER_NAMES:
+        return spec
+    path = spec.split(":", 1)[1] if ":" in spec else spec  # sb3:PATH, gains:FILE
+    name = Path(path).name
+    return name[: -len(".json")] if name.endswith(".json") else name
+
+
+def _static_gains(ctrl, params):
+    """K^s, (Kp, Ki, Kd) per axis (roll, pitch, yaw, z), shape=(4, 3): the static design a
+    controller scales; a controller that records none scales the committed static PID."""
+    import numpy as np
+
+    from mjpid.control import CascadePID
+
+    gains = getattr(ctrl, "static_gains", None)
+    if gains is None:
+        gains = CascadePID(params).static_gains
+    return np.asarray(gains, dtype=float)
 
 
 def _run_job(job: dict) -> dict:
     """One episode (in a worker process): its compact metrics, and traces for events."""
     import numpy as np
 
+    from mjpid.controllers import make_controller
     from mjpid.evaluation import evaluate
+
+    spec, online = parse_controller(job["controller"])
+    built = {}
+
+    def build(params, dt):
+        built["ctrl"] = make_controller(spec, params, dt, online=online, seed=job["seed"])
+        built["params"] = params
+        return built["ctrl"]
 
     result, episode = evaluate(
         task=job["task"],
-        controller=job["controller"],
+        controller=build,
         backend=job["backend"],
         seed=job["seed"],
         seconds=job["seconds"],
@@ -131,11 +213,18 @@ def _run_job(job: dict) -> dict:
     )
     row = {k: job[k] for k in ("controller", "task", "scenario", "seed")}
     row["label"] = _label(job["controller"])
+    row["learning"] = "online" if online else "frozen"
     row.update({k: result[k] for k in keep})
     row["max_overshoot_pct"] = result["step_response"]["max_overshoot_pct"]
     if result["events"] and job["seed"] == job["trace_seed"]:
         traj = episode.trajectory
         err = traj.reference_position - traj.position
+        static = _static_gains(built["ctrl"], built["params"])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mult = np.where(static != 0, traj.gains / static, 1.0)  # K / K^s
+        # Feed-forward per axis (Trajectory.feedforward); zeros where nothing records one.
+        ff = getattr(traj, "feedforward", None)
+        ff = np.zeros((len(traj), 4)) if ff is None else ff
         traces = []
         for e in result["events"]:
             t0 = e["time_s"]
@@ -147,6 +236,10 @@ def _run_job(job: dict) -> dict:
                     "time_s": (traj.time[sl] - t0).tolist(),
                     "z_err_m": err[sl, 2].tolist(),
                     "dist_m": np.linalg.norm(err[sl], axis=1).tolist(),
+                    "kind": e["kind"],
+                    "event_time_s": t0,
+                    "gain_multiplier": mult[sl].tolist(),
+                    "feedforward": ff[sl].tolist(),
                 }
             )
         row["traces"] = traces
@@ -230,7 +323,28 @@ def run_matrix(
     table = markdown(cells, labels, tasks, scenarios, seeds)
     (out / "matrix.md").write_text(table)
     plot_matrix(cells, rows, labels, tasks, scenarios, out / "matrix.png")
-    return table + f"\nwrote {out / 'matrix.json'}, {out / 'matrix.md'}, {out / 'matrix.png'}"
+    written = [out / "matrix.json", out / "matrix.md", out / "matrix.png"]
+    panels = gain_trace_panels(rows, labels, tasks[0])
+    if panels:
+        from mjpid.plots import plot_gain_traces
+
+        plot_gain_traces(panels, out / "gain_traces.png", title=f"{tasks[0]}, {backend}")
+        written.append(out / "gain_traces.png")
+    return table + "\nwrote " + ", ".join(str(p) for p in written)
+
+
+def gain_trace_panels(rows: list[dict], labels: list[str], task: str) -> dict[str, dict]:
+    """Every traced event of `task` (seed 0's runs): panel title (scenario, event, time)
+    -> label -> trace, for `mjpid.plots.plot_gain_traces`."""
+    panels: dict[str, dict] = {}
+    for r in rows:
+        if r["task"] != task or "traces" not in r:
+            continue
+        for tr in r["traces"]:
+            kind = tr["kind"].replace("_", " ")
+            title = f"{r['scenario']}: {kind} at {tr['event_time_s']:g} s"
+            panels.setdefault(title, {})[r["label"]] = tr
+    return {t: {k: p[k] for k in labels if k in p} for t, p in panels.items()}
 
 
 def plan_matrix(
@@ -267,15 +381,17 @@ def plan_matrix(
 
 
 def _check_controllers(controllers: list[str]) -> None:
-    from mjpid.controllers import CONTROLLER_NAMES
-    from mjpid.errors import ConfigError
+    """Build each controller once (on the bundled vehicle) so that a bad spec is refused,
+    by `make_controller`'s own message, before anything is flown."""
+    from mjpid.controllers import make_controller
+    from mjpid.params import load_model
+    from mjpid.paths import DEFAULT_SCENE
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
+    params = load_model(DEFAULT_SCENE)[1]
     for c in controllers:
-        if c not in CONTROLLER_NAMES and not Path(c).exists():
-            raise ConfigError(
-                f"unknown controller '{c}'; choose from: {', '.join(CONTROLLER_NAMES)}, "
-                "or a checkpoint path"
-            )
+        spec, online = parse_controller(c)
+        make_controller(spec, params, DEFAULT_CONTROL_TIMESTEP, online=online)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
