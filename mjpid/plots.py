@@ -5,6 +5,7 @@ Figures are written as PNG with the Agg backend; titles carry units and legends.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -316,39 +317,42 @@ def plot_gain_traces(panels: dict, path: str | Path, title: str = "") -> None:
     shape=(N,)), "gain_multiplier" (K / K^s, shape=(N, 4, 3)) and "feedforward" (per axis
     roll, pitch, yaw, z, shape=(N, 4)); what `mjpid matrix` keeps around each event.
     """
+    from matplotlib.lines import Line2D
+
     styles = ("-", "--", ":")
     rows = len(_GAIN_TRACE_ROWS) + 1
     fig, axes = plt.subplots(
         rows, len(panels), figsize=(5.5 * len(panels), 2.4 * rows), sharex="col", squeeze=False
     )
+    labels = list(dict.fromkeys(k for traces in panels.values() for k in traces))
+    palette = COLORS if len(labels) <= len(COLORS) else plt.get_cmap("tab20").colors
+    color = {k: palette[i % len(palette)] for i, k in enumerate(labels)}
     for col, (event, traces) in enumerate(panels.items()):
-        for (label, tr), color in zip(traces.items(), COLORS, strict=False):
+        for label, tr in traces.items():
             t = np.asarray(tr["time_s"])
             mult = np.asarray(tr["gain_multiplier"]).reshape(len(t), 4, 3)
             ff = np.asarray(tr["feedforward"]).reshape(len(t), 4)
             for row, (_, axis) in enumerate(_GAIN_TRACE_ROWS):
-                for g, gain in enumerate(("Kp", "Ki", "Kd")):
+                for g in range(3):
                     axes[row, col].plot(
-                        t, mult[:, axis, g], color=color, ls=styles[g], lw=1.2,
-                        label=f"{label} {gain}",
-                    )  # fmt: skip
+                        t, mult[:, axis, g], color=color[label], ls=styles[g], lw=1.2
+                    )
             for k, axis in enumerate((3, 0, 1)):
-                axes[-1, col].plot(
-                    t, ff[:, axis], color=color, ls=styles[k], lw=1.2,
-                    label=f"{label} {('z', 'roll', 'pitch')[k]}",
-                )  # fmt: skip
+                axes[-1, col].plot(t, ff[:, axis], color=color[label], ls=styles[k], lw=1.2)
         axes[0, col].set_title(event)
         for row, (name, _) in enumerate(_GAIN_TRACE_ROWS):
             axes[row, col].set_ylabel(f"{name} K / K^s")
             axes[row, col].axhline(1.0, color="k", lw=0.6)
-        axes[-1, col].set_ylabel("feed-forward, m/s² (z), rad/s²")
+        axes[-1, col].set_ylabel("feed-forward: z m/s², roll/pitch rad/s²")
         axes[-1, col].set_xlabel("time from the event, s")
         for ax in axes[:, col]:
             ax.axvline(0.0, color="grey", lw=0.8, ls="--")
             ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(fontsize=6, ncol=2)
-    axes[-1, 0].legend(fontsize=6, ncol=2)
+    handles = [Line2D([], [], color=color[k], lw=2) for k in labels]
+    handles += [Line2D([], [], color="k", ls=s) for s in styles]
+    names = [*labels, "Kp (feed-forward: z)", "Ki (roll)", "Kd (pitch)"]
+    fig.tight_layout(rect=(0, 0.04 + 0.018 * math.ceil(len(names) / 4), 1, 0.97))
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7, frameon=False)
     if title:
         fig.suptitle(f"Gains and feed-forward around the events ({title})")
-    fig.tight_layout()
     _save(fig, path)

@@ -1,0 +1,201 @@
+"""train/robustness.py: its plan, the aggregation over training seeds by hand, what it
+leaves out, and a tiny study end to end."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mjpid.errors import ConfigError
+
+SCRIPT = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("robustness", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+rb = _load_script()
+
+
+def _plan(tmp_path, **changes) -> Path:
+    plan = json.loads(rb.DEFAULT_CONFIG.read_text())
+    plan.update(changes)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan))
+    return path
+
+
+def test_the_committed_plan_and_quick():
+    plan = rb.load_plan(rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None)
+    assert plan["seeds"] >= 3 and plan["algos"] == ["a3c", "a2c"]
+    assert {"paper", "tracking", "return"} <= set(plan["variants"])
+    assert plan["train"]["scenario"] == "randomized"
+    assert set(plan["backends"]) == {"mujoco", "eq1"}
+    # Files in the plan are made absolute against the repository root (if there).
+    root = SCRIPT.parents[1]
+    assert rb._rooted("gains:train/configs/a3c.json") == f"gains:{root}/train/configs/a3c.json"
+    assert rb._rooted("train/configs/a3c.json") == f"{root}/train/configs/a3c.json"
+    assert rb._rooted("gains:not/there.json") == "gains:not/there.json"
+    assert rb._rooted("pid") == "pid"
+    quick = rb.load_plan(rb.DEFAULT_CONFIG, quick=True, seeds=None, episodes=4)
+    assert quick["seeds"] == 1 and quick["train"]["episodes"] == 4
+    assert quick["train"]["scenario"] == "randomized"  # kept: only the listed knobs change
+    assert set(quick["oracles"]) <= set(quick["scenarios"]) == {"nominal", "payload_60_step"}
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"colour": 1}, "unknown key(s) colour"),
+        ({"baselines": ["pid_band"]}, "baselines must include 'pid'"),
+        ({"oracles": {"wind_dryden": "pid"}, "scenarios": ["nominal"]}, "oracle scenario"),
+        ({"seeds": 0}, "seeds must be a whole number >= 1"),
+        ({"variants": {}}, "variants must be a non-empty object"),
+    ],
+)
+def test_a_bad_plan_is_refused_in_one_line(tmp_path, changes, needle):
+    with pytest.raises(ConfigError, match=None) as info:
+        rb.load_plan(_plan(tmp_path, **changes), quick=False, seeds=None, episodes=None)
+    assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+def test_what_cannot_be_built_is_listed_and_left_out(tmp_path):
+    path = _plan(
+        tmp_path,
+        variants={"paper": {"objective": "paper"}, "bogus": {"objective": "bogus"}},
+        baselines=["pid", "no_such_controller"],
+        oracles={"nominal": "pid_band"},
+        scenarios=["nominal"],
+    )
+    plan = rb.load_plan(path, quick=False, seeds=None, episodes=None)
+    missing = rb.check_buildable(plan)
+    assert set(missing) == {"variant bogus", "no_such_controller"}
+    assert "objective must be one of" in missing["variant bogus"]
+    kept = rb.drop_missing(plan, missing)
+    assert list(kept["variants"]) == ["paper"] and kept["baselines"] == ["pid"]
+    assert kept["oracles"] == {"nominal": "pid_band"}
+    # The training config is the algorithm's file with the variant and the plan's run.
+    config = rb.train_config(kept, "paper", "a3c", 2)
+    assert (config.algo, config.workers, config.seed) == ("a3c", 2, 2)
+    assert config.agent.objective == "paper" and config.scenario == "randomized"
+    assert config.episode_seconds == plan["train"]["episode_seconds"]
+
+
+def _cell(label, scenario, cost, *, terminated=0, peak=None, recovery=None):
+    cell = {"label": label, "scenario": scenario, "cost_mean_m": cost, "runs": 1}
+    cell["terminated"] = terminated
+    if peak is not None:
+        cell |= {"event_peak_mean_m": peak, "event_recovery_mean_s": recovery}
+        cell["event_unrecovered"] = int(recovery is None)
+    return cell
+
+
+def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
+    plan = {
+        "baselines": ["pid"],
+        "variants": {"paper": {}},
+        "algos": ["a3c"],
+        "scenarios": ["nominal", "payload_60_step"],
+        "oracles": {},
+    }
+    runs = [
+        {"variant": "paper", "algo": "a3c", "seed": s, "path": f"/x/runs/a3c_paper_s{s}"}
+        for s in range(3)
+    ]
+    s = "payload_60_step"
+    cells = [
+        _cell("pid", "nominal", 0.010),
+        _cell("pid", s, 0.020, peak=0.20, recovery=2.0),
+        _cell("a3c_paper_s0", "nominal", 0.010),
+        _cell("a3c_paper_s1", "nominal", 0.012),
+        _cell("a3c_paper_s2", "nominal", 0.014),
+        _cell("a3c_paper_s0", s, 0.010, peak=0.10, recovery=1.0),
+        _cell("a3c_paper_s1", s, 0.020, peak=0.20, recovery=None),
+        _cell("a3c_paper_s2", s, 0.030, terminated=1),
+    ]
+    data = {"mujoco": {"main": {"cells": cells}, "oracles": {}}}
+    table, text = rb.robustness_tables(plan, runs, data)
+    a3c = table["mujoco"]["A3C paper"]
+    # mean and sample std of (0.010, 0.012, 0.014): 0.012 +- 0.002
+    assert a3c["nominal"]["cost_mean_m"] == pytest.approx(0.012)
+    assert a3c["nominal"]["cost_std_m"] == pytest.approx(0.002)
+    assert a3c[s]["terminated"] == 1 and a3c[s]["runs"] == 3
+    assert a3c[s]["event_peak_m"][0] == pytest.approx(0.15)  # the two that finished
+    assert a3c[s]["event_recovery_s"][0] == 1.0 and a3c[s]["event_unrecovered"] == 1
+    assert "A3C paper (online)" not in table["mujoco"]  # never flown: no column
+    assert "| A3C paper | 0.012 ± 0.002 (1.20×) | 0.020 ± 0.010 (1.00×) [1/3] | 1.00× |" in text
+    assert "| A3C paper | 0.150 / 1.00 (0.75× / 0.50×) (1 not back) |" in text
+    assert "| pid | 0.010 | 0.020 | – |" in text
+    # A seed that ended early has no event metrics; a scenario nobody flew has no cell.
+    assert "event_peak_m" not in rb.aggregate(cells, ["a3c_paper_s2"], s)
+    assert rb.aggregate(cells, ["a3c_paper_s0"], "wind_dryden") is None
+
+
+def _events_scenario(tmp_path) -> str:
+    path = tmp_path / "pickup.json"
+    path.write_text(
+        json.dumps(
+            {"name": "pickup", "effects": [{"type": "payload", "mass_fraction": 0.4, "at": 1.0}]}
+        )
+    )
+    return str(path)
+
+
+@pytest.mark.slow
+def test_a_tiny_study_end_to_end(tmp_path):
+    pickup = _events_scenario(tmp_path)
+    plan = _plan(
+        tmp_path,
+        task="hover",
+        seeds=1,
+        train={"scenario": "randomized", "episode_seconds": 2.0, "episodes": 2},
+        variants={"paper": {"objective": "paper"}, "tracking": {"objective": "tracking"}},
+        baselines=["pid", "pid_band", "pid_missing"],
+        oracles={pickup: "pid_band"},  # a stand-in schedule: flown on its scenario only
+        scenarios=["nominal", pickup],
+        backends={"mujoco": {"online": True}, "eq1": {"online": False}},
+        eval_seconds=3.0,
+    )
+    out = tmp_path / "study"
+    args = [sys.executable, str(SCRIPT), "--config", str(plan), "--out", str(out)]
+    refused = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "pid_missing" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1 and not out.exists()
+
+    proc = subprocess.run(
+        [*args, "--skip-missing", "--workers", "2"], capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert "pid_missing" in summary["missing"]
+    assert sorted(r["name"] for r in summary["runs"]) == [
+        "a2c_paper_s0", "a2c_tracking_s0", "a3c_paper_s0", "a3c_tracking_s0",
+    ]  # fmt: skip
+    for r in summary["runs"]:
+        assert r["episodes"] == 2 and r["env_steps"] == 2 * 200
+        assert (out / "runs" / r["name"] / "checkpoint.pt").exists()
+    mujoco, eq1 = (
+        json.loads((out / "matrix" / b / "matrix.json").read_text()) for b in ("mujoco", "eq1")
+    )
+    assert "a3c_paper_s0 (online)" in mujoco["labels"]
+    assert not any("online" in x for x in eq1["labels"])  # eq1 flies frozen only
+    oracle = json.loads((out / "matrix" / "mujoco" / "oracle_pickup" / "matrix.json").read_text())
+    assert oracle["labels"] == ["pid", "pid_band"] and oracle["scenarios"] == [pickup]
+    table = summary["matrix"]["mujoco"]
+    assert table["oracle"]["nominal"] is None and table["oracle"][pickup]["members"] == 1
+    assert set(table) >= {"pid", "pid_band", "A3C paper", "A2C tracking (online)", "oracle"}
+    assert [c["variant"] for c in summary["claims"]] == ["paper", "tracking"]
+    report = (out / "report.md").read_text()
+    for heading in ("## Robustness matrix", "## Gains around the events", "## Training cost"):
+        assert heading in report
+    assert "pid_missing" in report
+    assert (out / "gain_traces.png").stat().st_size > 20_000

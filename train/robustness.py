@@ -1,0 +1,615 @@
+"""Adaptation that pays? Train the learned variants on the randomized scenarios, fly them
+with the baselines over the held-out scenarios on MuJoCo and on Eq. 1, and report.
+
+    python train/robustness.py --out runs/robustness                  # the study (below)
+    python train/robustness.py --out runs/robustness --skip-missing   # without the
+        controllers or variants this checkout cannot build yet (listed in the report)
+    python train/robustness.py --quick --out /tmp/r                   # a smoke test, ~1 min
+
+Everything it trains and flies is data, `train/configs/robustness.json` (`--config`):
+
+- variants: named agent-field overrides of `train/configs/<algo>.json` (objective, gain
+  bounds, tuner inputs, feed-forward); each is trained with every algorithm (A3C with 2
+  workers, A2C with 1 agent) and seed, on `train.scenario` (randomized: the evaluation
+  values held out, docs/scenarios.md), `train.episodes` episodes of
+  `train.episode_seconds` s;
+- baselines: `make_controller` specs (static `pid`, `pid_dob`, best fixed gains files);
+- oracles: scenario -> schedule file, flown on that scenario only (beside `pid`);
+- the held-out scenarios, the backends (each says whether online learning flies there),
+  the evaluation episode length and seeds.
+
+Stages: (i) train every variant x algorithm x seed into OUT/runs/<algo>_<variant>_s<seed>;
+(ii) `run_matrices` (mjpid matrix) of baselines + every checkpoint frozen (and `online:`
+where the backend says so) over the scenarios, per backend into OUT/matrix/<backend>/,
+and each oracle into OUT/matrix/<backend>/oracle_<scenario>/; (iii) OUT/report.md and
+OUT/summary.json: the robustness matrix (mean +- std of the headline cost over training
+seeds x evaluation seeds, relative to static pid, crash counts), peak deviation and
+recovery after the events, the gain traces (OUT/gain_traces.png), the training cost and
+the paper's three claims checked (how each is measured is written beside it).
+
+Run time on the 2-core reference machine: see the README (robustness section); the
+report states this run's own stage times. `--quick` shrinks every knob (1 seed, 2
+episodes of 3 s, two scenarios, 35 s evaluations) for tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from mjpid.errors import ConfigError, MjpidError
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+DEFAULT_CONFIG = HERE / "configs" / "robustness.json"
+PLAN_KEYS = {
+    "about", "task", "algos", "seeds", "train", "variants", "baselines", "oracles",
+    "scenarios", "backends", "eval_seconds", "eval_seeds",
+}  # fmt: skip
+#: --quick: every knob small, for a test of the whole pipeline.
+QUICK = {
+    "seeds": 1,
+    "train": {"episodes": 2, "episode_seconds": 3.0},
+    "scenarios": ["nominal", "payload_60_step"],
+    "eval_seconds": 35.0,
+    "eval_seeds": 1,
+}
+REFERENCE = "pid"  # the relative cost is against the static PID
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True, help="output folder (new or empty)")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the study's JSON plan")
+    p.add_argument("--seeds", type=int, help="training seeds 0..N-1 (default: the plan's)")
+    p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
+    p.add_argument("--quick", action="store_true", help="a tiny run of every stage (tests)")
+    p.add_argument(
+        "--skip-missing",
+        action="store_true",
+        help="leave out controllers and variants this checkout cannot build (else: refuse)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="matrix processes (default: the machine's cores, %(default)s)",
+    )
+    return p.parse_args(argv)
+
+
+# ------------------------------------------------------------------------------------
+# The plan
+def load_plan(path: Path, *, quick: bool, seeds: int | None, episodes: int | None) -> dict:
+    """The study's plan from its JSON file, with --quick / --seeds / --episodes applied;
+    `ConfigError` (one line) for a malformed one."""
+    from mjpid.io import read_json_file
+
+    plan = read_json_file(path, "robustness plan")
+    if not isinstance(plan, dict):
+        raise ConfigError(f"{path}: the plan must be a JSON object")
+    unknown = sorted(set(plan) - PLAN_KEYS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {', '.join(unknown)}")
+    missing = sorted(PLAN_KEYS - {"about"} - set(plan))
+    if missing:
+        raise ConfigError(f"{path}: missing key(s) {', '.join(missing)}")
+    plan = copy.deepcopy(plan)
+    if quick:
+        for key, value in QUICK.items():
+            plan[key] = {**plan[key], **value} if isinstance(value, dict) else value
+        plan["oracles"] = {s: c for s, c in plan["oracles"].items() if s in plan["scenarios"]}
+    if seeds is not None:
+        plan["seeds"] = seeds
+    if episodes is not None:
+        plan["train"] = {**plan["train"], "episodes": episodes}
+    # Files named in the plan are relative to the repository root, wherever it runs from.
+    plan["baselines"] = [_rooted(c) for c in plan["baselines"]]
+    plan["oracles"] = {s: _rooted(c) for s, c in plan["oracles"].items()}
+    for key in ("seeds", "eval_seeds"):
+        if not isinstance(plan[key], int) or plan[key] < 1:
+            raise ConfigError(f"{key} must be a whole number >= 1, got {plan[key]!r}")
+    if not isinstance(plan["variants"], dict) or not plan["variants"]:
+        raise ConfigError("variants must be a non-empty object: name -> agent fields")
+    if not isinstance(plan["backends"], dict) or not plan["backends"]:
+        raise ConfigError("backends must be a non-empty object: backend -> {online: bool}")
+    if REFERENCE not in plan["baselines"]:
+        raise ConfigError(f"baselines must include '{REFERENCE}', the reference of the costs")
+    for s in plan["oracles"]:
+        if s not in plan["scenarios"]:
+            raise ConfigError(f"oracle scenario '{s}' is not among the scenarios")
+    return plan
+
+
+def _rooted(spec: str) -> str:
+    """`spec` with a relative file (plain, or after a `kind:` prefix) made absolute against
+    the repository root when it is there."""
+    prefix, _, path = spec.rpartition(":")
+    if path and not Path(path).is_absolute() and (ROOT / path).exists():
+        return f"{prefix}:{ROOT / path}" if prefix else str(ROOT / path)
+    return spec
+
+
+def train_config(plan: dict, variant: str, algo: str, seed: int):
+    """The TrainConfig of one run: train/configs/<algo>.json, the variant's agent fields,
+    the plan's training scenario, episodes and length, the seed."""
+    from mjpid.io import read_json_file
+    from mjpid.learning.config import TrainConfig
+
+    base = read_json_file(HERE / "configs" / f"{algo}.json", "config file")
+    agent = {**base.get("agent", {}), **plan["variants"][variant]}
+    data = {**base, **plan["train"], "task": plan["task"], "seed": seed, "agent": agent}
+    return TrainConfig.from_dict(data)
+
+
+def check_buildable(plan: dict) -> dict[str, str]:
+    """What this checkout cannot build: 'variant NAME' / controller spec -> why."""
+    from mjpid.controllers import make_controller
+    from mjpid.params import load_model
+    from mjpid.paths import DEFAULT_SCENE
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+
+    missing = {}
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            try:
+                train_config(plan, variant, algo, 0)
+            except ConfigError as exc:
+                missing[f"variant {variant}"] = str(exc)
+    params = load_model(DEFAULT_SCENE)[1]
+    for spec in [*plan["baselines"], *plan["oracles"].values()]:
+        try:
+            make_controller(spec, params, DEFAULT_CONTROL_TIMESTEP)
+        except MjpidError as exc:
+            missing[spec] = str(exc)
+    return missing
+
+
+def drop_missing(plan: dict, missing: dict[str, str]) -> dict:
+    plan = copy.deepcopy(plan)
+    plan["variants"] = {v: a for v, a in plan["variants"].items() if f"variant {v}" not in missing}
+    plan["baselines"] = [c for c in plan["baselines"] if c not in missing]
+    plan["oracles"] = {s: c for s, c in plan["oracles"].items() if c not in missing}
+    if not plan["variants"]:
+        raise ConfigError("no variant of the plan can be trained in this checkout")
+    return plan
+
+
+def run_name(algo: str, variant: str, seed: int) -> str:
+    return f"{algo}_{variant}_s{seed}"
+
+
+# ------------------------------------------------------------------------------------
+# Stages
+def train_all(plan: dict, out: Path) -> list[dict]:
+    """Stage (i): every variant x algorithm x seed; their run folders and training cost."""
+    from mjpid.learning.train import train
+    from mjpid.report import load_run
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+
+    runs = []
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            for seed in range(plan["seeds"]):
+                name = run_name(algo, variant, seed)
+                folder = out / "runs" / name
+                config = train_config(plan, variant, algo, seed)
+                started = time.perf_counter()
+                train(config, folder, progress=False, command=f"train/robustness.py ({name})")
+                wall = time.perf_counter() - started
+                last = load_run(folder).metrics[-1]
+                runs.append(
+                    {
+                        "name": name,
+                        "variant": variant,
+                        "algo": algo,
+                        "seed": seed,
+                        "workers": config.workers,
+                        "path": str(folder),
+                        "episodes": int(last["episode"]),
+                        "env_steps": round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP),
+                        "train_wall_s": float(last["charts/elapsed_s"]),
+                        "session_wall_s": wall,
+                    }
+                )  # fmt: skip
+                print(
+                    f"  {name}: {runs[-1]['episodes']} episodes, {runs[-1]['env_steps']} "
+                    f"steps, {wall:.0f} s",
+                    flush=True,
+                )
+    return runs
+
+
+def learned_specs(runs: list[dict], online: bool) -> list[str]:
+    specs = [r["path"] for r in runs]
+    return specs + ([f"online:{r['path']}" for r in runs] if online else [])
+
+
+def matrix_all(plan: dict, runs: list[dict], out: Path, workers: int) -> dict[str, dict]:
+    """Stage (ii): per backend the main matrix and one per oracle; backend -> loaded
+    matrix.json data ("main", and "oracles": scenario -> data)."""
+    from mjpid.commands.matrix_cmd import run_matrices
+
+    common = {
+        "tasks": [plan["task"]],
+        "seeds": plan["eval_seeds"],
+        "seconds": plan["eval_seconds"],
+        "workers": workers,
+    }
+    data: dict[str, dict] = {}
+    for backend, options in plan["backends"].items():
+        folder = out / "matrix" / backend
+        controllers = plan["baselines"] + learned_specs(runs, bool(options.get("online")))
+        print(f"  {backend}: {len(controllers)} controllers x {len(plan['scenarios'])} scenarios")
+        run_matrices(
+            controllers=controllers, scenarios=plan["scenarios"], out=folder,
+            backends=[backend], **common,
+        )  # fmt: skip
+        data[backend] = {"main": _read(folder / "matrix.json"), "oracles": {}}
+        for scenario, spec in plan["oracles"].items():
+            sub = folder / f"oracle_{_slug(scenario)}"
+            run_matrices(
+                controllers=[REFERENCE, spec], scenarios=[scenario], out=sub,
+                backends=[backend], **common,
+            )  # fmt: skip
+            data[backend]["oracles"][scenario] = _read(sub / "matrix.json")
+    return data
+
+
+def _slug(scenario: str) -> str:
+    """A folder name for a scenario: a preset's name, a JSON file's stem."""
+    return Path(scenario).stem if scenario.endswith(".json") else scenario
+
+
+def _read(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+# ------------------------------------------------------------------------------------
+# The report
+def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
+    """Report column -> the matrix labels it averages: each baseline alone, each learned
+    variant x algorithm (frozen, and online) over its training seeds."""
+    from mjpid.commands.matrix_cmd import _label
+
+    groups = {_label(c): [_label(c)] for c in plan["baselines"]}
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            members = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
+            frozen = [_label(r["path"]) for r in members]
+            groups[f"{algo.upper()} {variant}"] = frozen
+            groups[f"{algo.upper()} {variant} (online)"] = [f"{n} (online)" for n in frozen]
+    return groups
+
+
+def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | None:
+    """Mean +- std over the member labels' cells of one scenario (each cell: the mean over
+    its evaluation seeds): cost, crashes, event peak and recovery; None if none flew."""
+    from mjpid.report import mean_std
+
+    mine = [c for c in cells if c["scenario"] == scenario and c["label"] in members]
+    if not mine:
+        return None
+    cost = mean_std([c["cost_mean_m"] for c in mine])
+    out = {
+        "cost_mean_m": cost[0],
+        "cost_std_m": cost[1],
+        "terminated": sum(c["terminated"] for c in mine),
+        "runs": sum(c["runs"] for c in mine),
+        "members": len(mine),
+    }
+    flown = [c for c in mine if "event_peak_mean_m" in c]  # cells with a finished run
+    if flown:
+        out["event_peak_m"] = mean_std([c["event_peak_mean_m"] for c in flown])
+        rec = [c["event_recovery_mean_s"] for c in flown]
+        rec = [v for v in rec if v is not None]
+        out["event_recovery_s"] = mean_std(rec) if rec else (math.nan, math.nan)
+        out["event_unrecovered"] = sum(c["event_unrecovered"] for c in flown)
+    return out
+
+
+def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, str]:
+    """Per backend: group x scenario aggregates (oracles on their own scenario) and the
+    markdown of the cost matrix and of the event metrics."""
+    from mjpid.commands.matrix_cmd import _label
+    from mjpid.report import fmt
+
+    groups = groups_of(plan, runs)
+    oracle_labels = {s: _label(c) for s, c in plan["oracles"].items()}
+    result: dict[str, dict] = {}
+    lines = []
+    for backend, d in data.items():
+        cells = d["main"]["cells"]
+        table: dict[str, dict] = {}
+        for name, members in groups.items():
+            table[name] = {s: aggregate(cells, members, s) for s in plan["scenarios"]}
+        if oracle_labels:
+            table["oracle"] = {
+                s: aggregate(d["oracles"][s]["cells"], [oracle_labels[s]], s)
+                if s in d["oracles"]
+                else None
+                for s in plan["scenarios"]
+            }
+        table = {g: row for g, row in table.items() if any(row.values())}
+        result[backend] = table
+        lines += _cost_markdown(table, plan["scenarios"], backend, fmt)
+        lines += _event_markdown(table, plan["scenarios"], backend)
+    return result, "\n".join(lines)
+
+
+def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
+    ref = table[REFERENCE]
+    lines = [
+        f"**{backend}**: headline cost (m), mean ± std over training seeds (× static pid's; "
+        "[n crashed / runs]; a run that ended early is scored as its matrix row's worst "
+        "finished cost)",
+        "",
+        "| controller | " + " | ".join(scenarios) + " | mean × over held-out |",
+        "|---|" + "---|" * (len(scenarios) + 1),
+    ]
+    for name, row in table.items():
+        parts, ratios = [], []
+        for s in scenarios:
+            a = row[s]
+            if a is None:
+                parts.append("–")
+                continue
+            text = fmt(a["cost_mean_m"], a["cost_std_m"])
+            base = ref[s]["cost_mean_m"] if ref[s] else math.nan
+            if name != REFERENCE and base > 0:
+                text += f" ({a['cost_mean_m'] / base:.2f}×)"
+                if s != "nominal":
+                    ratios.append(a["cost_mean_m"] / base)
+            if a["terminated"]:
+                text += f" [{a['terminated']}/{a['runs']}]"
+            parts.append(text)
+        mean_ratio = f"{sum(ratios) / len(ratios):.2f}×" if ratios else "–"
+        lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean_ratio} |")
+    return [*lines, ""]
+
+
+def _event_markdown(table, scenarios, backend) -> list[str]:
+    events = [s for s in scenarios if table[REFERENCE][s] and "event_peak_m" in table[REFERENCE][s]]
+    if not events:
+        return []
+    lines = [
+        f"**{backend}**: after the events, peak 3-D deviation (m) / time back within 5 cm "
+        "(s), mean over training seeds (× static pid's)",
+        "",
+        "| controller | " + " | ".join(events) + " |",
+        "|---|" + "---|" * len(events),
+    ]
+    for name, row in table.items():
+        parts = []
+        for s in events:
+            a, ref = row[s], table[REFERENCE][s]
+            if a is None or "event_peak_m" not in a:
+                parts.append("–" if a is None else "all ended early")
+                continue
+            peak, rec = a["event_peak_m"][0], a["event_recovery_s"][0]
+            text = f"{peak:.3f} / " + ("–" if math.isnan(rec) else f"{rec:.2f}")
+            if name != REFERENCE:
+                text += f" ({_ratio(peak, ref['event_peak_m'][0])} / "
+                text += f"{_ratio(rec, ref['event_recovery_s'][0])})"
+            if a["event_unrecovered"]:
+                text += f" ({a['event_unrecovered']} not back)"
+            parts.append(text)
+        lines.append(f"| {name} | " + " | ".join(parts) + " |")
+    return [*lines, ""]
+
+
+def _ratio(value: float, base: float) -> str:
+    ok = math.isfinite(value) and math.isfinite(base) and base > 0
+    return f"{value / base:.2f}×" if ok else "–"
+
+
+def training_table(plan: dict, runs: list[dict]) -> str:
+    lines = [
+        "| variant | algorithm | runs | episodes (each) | env steps (each) | wall s (mean ± std) |",
+        "|---|---|---|---|---|---|",
+    ]
+    from mjpid.report import fmt, mean_std
+
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            rs = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
+            wall = mean_std([r["train_wall_s"] for r in rs])
+            lines.append(
+                f"| {variant} | {algo.upper()} ({rs[0]['workers']} worker(s)) | {len(rs)} | "
+                f"{rs[0]['episodes']} | {rs[0]['env_steps']:,} | {fmt(*wall, digits=1)} |"
+            )
+    return "\n".join(lines)
+
+
+def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple[list, str]:
+    """The paper's three claims, A3C against A2C per variant (frozen weights, MuJoCo):
+    faster convergence (wall time and updates to a loss level both reach), more
+    oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
+    (mean headline cost over the scenarios)."""
+    from mjpid.commands.matrix_cmd import _label
+    from mjpid.report import load_run, loss_level, mean_std, time_to_level
+
+    if not {"a3c", "a2c"} <= set(plan["algos"]):
+        return [], "(needs both A3C and A2C)"
+    backend = "mujoco" if "mujoco" in data else next(iter(data))
+    matrix_runs = data[backend]["main"]["runs"]
+    claims = []
+    for variant in plan["variants"]:
+        loaded = {
+            algo: [load_run(r["path"]) for r in runs if r["variant"] == variant and r["algo"] == algo]
+            for algo in ("a3c", "a2c")
+        }  # fmt: skip
+        level = loss_level(loaded["a3c"] + loaded["a2c"])
+        entry = {"variant": variant, "loss_level": level}
+        for algo, members in loaded.items():
+            reach = [time_to_level(r, level) for r in members]
+            labels = {_label(str(r.path)) for r in members}
+            nominal = [
+                m for m in matrix_runs if m["label"] in labels and m["scenario"] == "nominal"
+            ]
+            row = table[backend][f"{algo.upper()} {variant}"]
+            entry[algo] = {
+                "wall_s_to_level": mean_std([x["wall_s"] for x in reach]),
+                "updates_to_level": mean_std([x["updates"] for x in reach]),
+                "overshoot_pct": mean_std([m["max_overshoot_pct"] for m in nominal]),
+                "max_tilt_deg": mean_std([m["max_tilt_deg"] for m in nominal]),
+                "cost_m": mean_std([a["cost_mean_m"] for a in row.values() if a]),
+            }
+        a3c, a2c = entry["a3c"], entry["a2c"]
+        entry["faster"] = a3c["wall_s_to_level"][0] < a2c["wall_s_to_level"][0]
+        entry["more_oscillatory"] = a3c["overshoot_pct"][0] > a2c["overshoot_pct"][0]
+        entry["more_accurate"] = a3c["cost_m"][0] < a2c["cost_m"][0]
+        claims.append(entry)
+    lines = [
+        f"Measured per variant, A3C (2 workers) against A2C (1 agent), frozen weights on "
+        f"{backend}: **faster** = less wall time to the loss level both reach (1.2 × the "
+        "worst final episode loss of the variant's runs; updates to it beside); **more "
+        "oscillatory** = larger maximum waypoint overshoot on the nominal square (max tilt "
+        "beside); **more accurate** = lower headline cost, mean over the scenarios.",
+        "",
+        "| variant | wall s to level A3C / A2C | updates A3C / A2C | faster? | overshoot % "
+        "A3C / A2C | max tilt ° A3C / A2C | more oscillatory? | cost m A3C / A2C | "
+        "more accurate? |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def pair(e, key, digits):
+        return " / ".join(_num(e[a][key][0], digits) for a in ("a3c", "a2c"))
+
+    for e in claims:
+        lines.append(
+            f"| {e['variant']} | {pair(e, 'wall_s_to_level', 1)} | {pair(e, 'updates_to_level', 0)} "
+            f"| {_yes(e['faster'])} | {pair(e, 'overshoot_pct', 1)} | {pair(e, 'max_tilt_deg', 1)} "
+            f"| {_yes(e['more_oscillatory'])} | {pair(e, 'cost_m', 4)} | {_yes(e['more_accurate'])} |"
+        )  # fmt: skip
+    return claims, "\n".join(lines)
+
+
+def _num(value, digits: int) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | None:
+    """Gain multipliers and feed-forward around the events (MuJoCo): the baselines, and
+    each variant's first A3C seed (first algorithm's), frozen and online."""
+    from mjpid.commands.matrix_cmd import _label, gain_trace_panels
+    from mjpid.plots import plot_gain_traces
+
+    backend = "mujoco" if "mujoco" in data else next(iter(data))
+    main = data[backend]["main"]
+    labels = [_label(c) for c in plan["baselines"]]
+    for variant in plan["variants"]:
+        first = next(r for r in runs if r["variant"] == variant)
+        labels += [_label(first["path"]), f"{_label(first['path'])} (online)"]
+    labels = [x for x in labels if x in main["labels"]]
+    panels = gain_trace_panels(main["runs"], labels, plan["task"])
+    if not panels:
+        return None
+    path = out / "gain_traces.png"
+    plot_gain_traces(panels, path, title=f"{plan['task']}, {backend}, evaluation seed 0")
+    return path
+
+
+# ------------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    try:
+        return _main(args, "python train/robustness.py " + " ".join(argv))
+    except MjpidError as exc:
+        print(f"train/robustness.py: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(args, command: str) -> int:
+    from mjpid.io import check_output_dir, write_json
+
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    plan = load_plan(args.config, quick=args.quick, seeds=args.seeds, episodes=args.episodes)
+    missing = check_buildable(plan)
+    if missing and not args.skip_missing:
+        what = "; ".join(f"{k}: {v}" for k, v in missing.items())
+        raise ConfigError(f"cannot build {what} (--skip-missing leaves them out)")
+    plan = drop_missing(plan, missing)
+    out = check_output_dir(args.out, "--out")
+    if any(out.iterdir()):
+        raise ConfigError(f"{out} is not empty; remove it or give another --out")
+    times = {}
+    t0 = time.perf_counter()
+
+    n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
+    print(f"(i) training {n} runs", flush=True)
+    runs = train_all(plan, out)
+    times["train_s"] = time.perf_counter() - t0
+
+    print("(ii) the matrix", flush=True)
+    t1 = time.perf_counter()
+    data = matrix_all(plan, runs, out, args.workers)
+    times["matrix_s"] = time.perf_counter() - t1
+
+    print("(iii) the report", flush=True)
+    t2 = time.perf_counter()
+    table, matrix_md = robustness_tables(plan, runs, data)
+    claims, claims_md = paper_claims(plan, runs, data, table)
+    figure = gain_figure(plan, runs, data, out)
+    times["report_s"] = time.perf_counter() - t2
+    times["total_s"] = time.perf_counter() - t0
+    summary = {
+        "command": command.strip(),
+        "plan": plan,
+        "missing": missing,
+        "runs": runs,
+        "matrix": table,
+        "claims": claims,
+        "times_s": times,
+    }
+    write_json(out / "summary.json", summary)
+    text = render_report(plan, runs, missing, matrix_md, claims_md, figure, times, command)
+    (out / "report.md").write_text(text)
+    print(text)
+    print(f"wrote {out / 'report.md'}, {out / 'summary.json'}")
+    return 0
+
+
+def render_report(plan, runs, missing, matrix_md, claims_md, figure, times, command) -> str:
+    lines = [
+        "# Robustness: does the adaptation pay?",
+        "",
+        f"`{command.strip()}`: {times['total_s'] / 60:.1f} min (training "
+        f"{times['train_s'] / 60:.1f}, matrix {times['matrix_s'] / 60:.1f}, report "
+        f"{times['report_s']:.0f} s) on {os.cpu_count()} CPU(s).",
+        "",
+        f"Trained on `{plan['train']['scenario']}` ({plan['train']['episodes']} episodes of "
+        f"{plan['train']['episode_seconds']:g} s of the {plan['task']} per run, "
+        f"{plan['seeds']} seed(s)); evaluated on {', '.join(plan['scenarios'])} "
+        f"({plan['eval_seconds']:g} s, {plan['eval_seeds']} evaluation seed(s) from random "
+        "initial states), frozen weights and online learning (`online:`) as the backends say: "
+        + ", ".join(f"{b} {'frozen + online' if o.get('online') else 'frozen'}" for b, o in plan["backends"].items())
+        + ". Oracle schedules fly only the scenario they know.",
+        "",
+    ]  # fmt: skip
+    if missing:
+        lines += ["Left out (not buildable in this checkout):", ""]
+        lines += [f"- `{k}`: {v}" for k, v in missing.items()]
+        lines.append("")
+    lines += ["## Robustness matrix", "", matrix_md, ""]
+    if figure is not None:
+        lines += ["## Gains around the events", "", f"![gain traces]({figure.name})", ""]
+    lines += ["## Training cost", "", training_table(plan, runs), ""]
+    lines += ["## The paper's claims", "", claims_md, ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
