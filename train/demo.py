@@ -1,10 +1,13 @@
 """The main job (`make demo`): validate the physics, train A3C-PID and A2C-PID briefly on
-the square, evaluate them beside the static PID, draw the paper's figures and a video.
+the square, evaluate them beside the static PID, draw the paper's figures, show one
+adaptation result (a +60 % payload picked up mid-flight: static pid, pid_dob, the trained
+A3C-PID frozen and learning online) and a video.
 
     python train/demo.py [--out out/demo] [--episodes 40]
 
-About 7 minutes on the 2-core reference machine (measured 6.6 min; training 2 x 2 min,
-validation, evaluation and report 1 min, video 2.5 min). Ends by printing where everything is.
+Run time on the 2-core reference machine: see the README's quick start (measured, with
+the machine's load then); the video, a 2x time-lapse of one lap, and the training are
+most of it. Ends by printing where everything is.
 """
 
 from __future__ import annotations
@@ -15,13 +18,16 @@ import sys
 import time
 from pathlib import Path
 
+from mjpid.controllers import CONTROLLER_NAMES
 from mjpid.evaluation import evaluate, save_evaluation
-from mjpid.io import write_json
+from mjpid.io import format_table, write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.train import config_from_args, train
 from mjpid.report import build_report
 
 HERE = Path(__file__).resolve().parent
+#: The adaptation result: a +60 % payload picked up at 30 s of the square, 45 s flown.
+ADAPTATION_SCENARIO, ADAPTATION_SECONDS = "payload_60_step", 45.0
 
 
 def step(title: str) -> None:
@@ -37,7 +43,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--episodes", type=int, default=40, help="training episodes per algorithm")
     parser.add_argument(
-        "--video-seconds", type=float, default=50.0, help="length of the video (one lap)"
+        "--video-seconds", type=float, default=50.0, help="flight in the video, s (one lap)"
+    )
+    parser.add_argument(
+        "--video-speed", type=float, default=2.0, help="time-lapse factor of the video"
     )
     args = parser.parse_args()
     out = args.out
@@ -45,10 +54,10 @@ def main() -> None:
         raise SystemExit(f"{out} is not empty; remove it or pass --out somewhere else")
     t0 = time.perf_counter()
 
-    step("1/6 physics: MuJoCo against Eq. 2, Eq. 1 and the rigid body")
+    step("1/7 physics: MuJoCo against Eq. 2, Eq. 1 and the rigid body")
     mjpid("validate", "--json", str(out / "validate.json"), "--plot", str(out / "validate.png"))
 
-    step("2/6 the static PID on the square (MuJoCo and Eq. 1)")
+    step("2/7 the static PID on the square (MuJoCo and Eq. 1)")
     for backend in ("mujoco", "eq1"):
         result, episode = evaluate("square", "pid", backend)
         save_evaluation(out / "static_pid", f"square_{backend}", result, episode)
@@ -57,38 +66,87 @@ def main() -> None:
 
     runs = {}
     for algo in ("a3c", "a2c"):
-        step(f"3/6 training {algo.upper()}-PID: {args.episodes} episodes of the 100 s square")
+        step(f"3/7 training {algo.upper()}-PID: {args.episodes} episodes of the 100 s square")
         config = config_from_args(
             TrainConfig.load(HERE / "configs" / f"{algo}.json"), episodes=args.episodes
         )
         runs[algo] = out / algo
         train(config, runs[algo], command=f"train/demo.py ({algo})")
 
-    step("4/6 evaluating the checkpoints with frozen weights (MuJoCo, and Eq. 1)")
+    step("4/7 evaluating the checkpoints with frozen weights (MuJoCo, and Eq. 1)")
     for algo, run in runs.items():
         for backend in ("mujoco", "eq1"):
             result, episode = evaluate("square", str(run), backend)
             save_evaluation(run, f"square_{backend}", result, episode)
             print(f"  {algo.upper()}-PID on {backend}: RMSE xyz {result['rmse_m']['xyz']:.4f} m")
 
-    step("5/6 report: the paper's figures and the metrics table")
+    step("5/7 report: the paper's figures and the metrics table")
     report = build_report([out / "static_pid", *runs.values()], out / "report")
     print(f"  {report}")
 
-    step("6/6 video of the A3C-PID flying the square")
+    step(f"6/7 adaptation: {ADAPTATION_SCENARIO} (+60 % payload picked up at 30 s), MuJoCo")
+    adaptation(out / "adaptation", runs["a3c"])
+
+    step(f"7/7 video of the A3C-PID flying the square ({args.video_speed:g}x time-lapse)")
     video = out / "a3c_square.mp4"
     mjpid(
         "render", "--task", "square", "--controller", str(runs["a3c"]), "--seconds", str(args.video_seconds),
-        "--fps", "24", "--width", "640", "--height", "480", "--out", str(video),
+        "--speed", str(args.video_speed), "--fps", "24", "--width", "640", "--height", "480",
+        "--out", str(video),
     )  # fmt: skip
 
     print(f"\nDone in {(time.perf_counter() - t0) / 60:.1f} min. Outputs in {out}/:")
     print("  validate.json, validate.png   physics cross-validation")
     print("  report/report.md              metrics table and the paper's figures")
+    print("  adaptation/adaptation.md      the payload pick-up: peak deviation and recovery")
     print(
         "  a3c/, a2c/, static_pid/       run folders (config, metrics.jsonl, checkpoint.pt, eval/)"
     )
     print(f"  {video.name}               the video")
+
+
+def adaptation(folder: Path, a3c_run: Path) -> None:
+    """Fly the payload pick-up with the static PID, the disturbance observer and the
+    trained A3C-PID (frozen and online); print and save peak deviation and recovery."""
+    flown = [("static pid", "pid", False), ("pid_dob", "pid_dob", False)]
+    flown += [("A3C-PID, frozen", str(a3c_run), False), ("A3C-PID, online", str(a3c_run), True)]
+    rows, results = [], {}
+    for label, controller, online in flown:
+        if controller not in CONTROLLER_NAMES and not Path(controller).exists():
+            print(f"  {label}: not in this checkout (controllers: {', '.join(CONTROLLER_NAMES)})")
+            continue
+        result, episode = evaluate(
+            "square", controller, "mujoco", seconds=ADAPTATION_SECONDS, online=online,
+            scenario=ADAPTATION_SCENARIO,
+        )  # fmt: skip
+        name = label.replace(" ", "_").replace(",", "")
+        save_evaluation(folder, name, result, episode)
+        # No event entry: the flight ended before the pick-up.
+        event = result["events"][0] if result["events"] else {}
+        results[label] = {
+            "peak_deviation_m": event.get("peak_deviation_m"),
+            "recovery_s": event.get("recovery_s"),
+            "headline_cost_m": result["headline_cost_m"],
+            "termination": result["termination"],
+        }
+        peak, rec = event.get("peak_deviation_m"), event.get("recovery_s")
+        rows.append(
+            [
+                label,
+                "–" if peak is None else f"{peak:.3f}",
+                "not back" if rec is None else f"{rec:.2f}",
+                f"{result['headline_cost_m']:.4f} ({result['termination']})",
+            ]
+        )
+    table = format_table(
+        rows, ["controller", "peak deviation (m)", "back within 5 cm (s)", "headline cost (m)"]
+    )
+    print(table)
+    write_json(folder / "adaptation.json", {"scenario": ADAPTATION_SCENARIO, "results": results})
+    (folder / "adaptation.md").write_text(
+        f"{ADAPTATION_SCENARIO}, square, MuJoCo, {ADAPTATION_SECONDS:g} s, nominal start\n\n"
+        f"```\n{table}\n```\n"
+    )
 
 
 if __name__ == "__main__":
