@@ -76,6 +76,9 @@ class Trajectory:
     """Per-axis (Kp, Ki, Kd) used, shape=(T, 4, 3), axes roll, pitch, yaw, z."""
     reward: np.ndarray
     """Task reward received after each step, shape=(T,)."""
+    feedforward: np.ndarray | None = None
+    """Per-axis feed-forward acceleration added to the PID outputs (roll, pitch, yaw
+    rad/s^2, z m/s^2), shape=(T, 4); zeros for a controller without one."""
 
     def __len__(self) -> int:
         return len(self.time)
@@ -123,7 +126,9 @@ class EpisodeRecorder:
         "sat",
         "gains",
         "reward",
+        "feedforward",
     )
+    _NO_FEEDFORWARD = np.zeros(4)
 
     def __init__(self, start_position: np.ndarray):
         self.start_position = np.array(start_position, dtype=float)
@@ -146,6 +151,8 @@ class EpisodeRecorder:
         c["sat"].append(out.saturated)
         c["gains"].append(out.gains)
         c["reward"].append(reward)
+        ff = out.feedforward
+        c["feedforward"].append(self._NO_FEEDFORWARD if ff is None else ff)
 
     def __len__(self) -> int:
         return len(self.cols["time"])
@@ -164,6 +171,7 @@ class EpisodeRecorder:
             saturated=np.asarray(c["sat"], dtype=bool),
             gains=np.asarray(c["gains"]),
             reward=np.asarray(c["reward"], dtype=float),
+            feedforward=np.asarray(c["feedforward"], dtype=float).reshape(-1, 4),
         )
         return Episode(traj, termination or "time_limit", wall_s, self.start_position)
 

@@ -272,3 +272,75 @@ def test_the_prefilter_follows_a_smooth_reference_without_lag(pid):
     g, k = 1 - math.exp(-dt / loop.prefilter_time()), 199
     lag = v * dt * (1 - g) / g * (1 - (1 - g) ** k)
     assert out.errors[3, 0] == pytest.approx(-(1 - loop.setpoint_weight()) * lag, rel=1e-9)
+
+
+def _hand_errors(z_row):
+    errors = np.zeros((4, 3))
+    errors[3] = z_row
+    return errors
+
+
+@pytest.mark.parametrize("mode", ["pid", "pid_band"])
+def test_a_step_change_of_ki_leaves_the_command_continuous(mode, pid, band_pid):
+    # Held z error e_p = 0.1 m, integral 0.2 m s; z gains (Kp, Ki, Kd) = (4, 2, 3):
+    # command 4 * 0.1 + 2 * 0.2 = 0.8 m/s^2. Ki doubled: the integral is rescaled to 0.1,
+    # 4 * 0.1 + 4 * 0.1 = 0.8 again (without the rescaling it would jump to 1.2).
+    ctrl = pid if mode == "pid" else band_pid
+    obs = _obs()
+    refs, meas = np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0, 1.0])
+    gains = np.ones((4, 3))
+    gains[3] = (4.0, 2.0, 3.0)
+    before = ctrl.apply_gains(obs, gains, refs, meas, _hand_errors((0.1, 0.2, 0.0)))
+    assert before.commands[3] == pytest.approx(0.8, abs=1e-12)
+    doubled = gains.copy()
+    doubled[3, 1] = 4.0
+    errors = _hand_errors((0.1, 0.2, 0.0))
+    after = ctrl.apply_gains(obs, doubled, refs, meas, errors)
+    assert errors[3, 1] == pytest.approx(0.1, abs=1e-15)  # rescaled in place
+    assert after.commands[3] == pytest.approx(0.8, abs=1e-12)
+    # Constant gains afterwards: nothing is rescaled.
+    errors = _hand_errors((0.1, 0.2, 0.0))
+    held = ctrl.apply_gains(obs, doubled, refs, meas, errors)
+    assert errors[3, 1] == 0.2 and held.commands[3] == pytest.approx(1.2, abs=1e-12)
+
+
+# Measured with the controller code before feed-forward and bumpless gain changes
+# (commit d2c874b): sum of all positions (m) and all thrusts (N) over 40 s of the square.
+UNCHANGED_TRAJECTORIES = {
+    ("pid", "nominal"): (11806.55050504429, 25733.65982985987),
+    ("pid", "payload_60_step"): (11787.720503496475, 29639.27863259471),
+    ("pid_band", "nominal"): (11813.275451206136, 25715.894933941894),
+}
+
+
+@pytest.mark.parametrize(("controller", "scenario"), sorted(UNCHANGED_TRAJECTORIES))
+def test_static_pid_trajectories_are_unchanged(controller, scenario):
+    env = load("square", seed=0, scenario=scenario, time_limit=40.0)
+    ep = run_episode(env, make_controller(controller, env.physics.params, env.control_timestep()))
+    position, thrust = UNCHANGED_TRAJECTORIES[(controller, scenario)]
+    assert float(ep.trajectory.position.sum()) == pytest.approx(position, rel=1e-12)
+    assert float(ep.trajectory.thrusts.sum()) == pytest.approx(thrust, rel=1e-12)
+    np.testing.assert_array_equal(ep.trajectory.feedforward, 0.0)
+    assert ep.trajectory.feedforward.shape == (len(ep.trajectory), 4)
+
+
+def test_feedforward_is_added_and_back_calculation_sees_the_total(pid, reference):
+    # At the setpoint (all PID errors zero) a z feed-forward of 12 m/s^2 is the whole
+    # command; the 10 m/s^2 clamp lets 10 through, so back-calculation steps the z
+    # integral by dt (e_p + (10 - 12) / (Ki Tt)) = -0.02 / (Ki Tt). Had it seen the PID
+    # part alone (0), the step would have been +0.1 / (Ki Tt).
+    p = reference[1]
+    obs = _obs()
+    refs, meas, errors = pid.axis_errors(obs)
+    np.testing.assert_allclose(errors, 0.0)
+    ff = np.array([1.0, 0.0, 0.0, 12.0])
+    out = pid.apply_gains(obs, pid.static_gains, refs, meas, errors, feedforward=ff)
+    np.testing.assert_allclose(out.commands, ff, atol=1e-12)
+    assert out.feedforward is ff
+    assert out.inputs[0] == pytest.approx(p.mass * (p.gravity + 10.0))
+    assert out.inputs[1] == pytest.approx(p.inertia[0] / p.arm_length * 1.0)
+    assert not out.saturated
+    ki, tt = pid.static_gains[3, 1], pid._axis_tt[3]
+    assert pid._axis_integral[3] == pytest.approx(0.01 * (-2.0) / (ki * tt), rel=1e-9)
+    # roll: delivered in full, no back-calculation term
+    assert pid._axis_integral[0] == pytest.approx(0.0, abs=1e-12)

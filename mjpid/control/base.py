@@ -29,10 +29,14 @@ class ControlOutput:
     errors: np.ndarray
     """Per-axis PID errors (e_p, e_i, e_d), shape=(4, 3)."""
     commands: np.ndarray
-    """Per-axis PID outputs: angular accelerations rad/s^2 (roll, pitch, yaw) and
-    vertical acceleration m/s^2 (z), shape=(4,)."""
+    """Per-axis accelerations sent to `commands_to_inputs`: angular accelerations rad/s^2
+    (roll, pitch, yaw) and vertical acceleration m/s^2 (z), shape=(4,). The PID outputs
+    plus `feedforward`; the PID part alone is `commands - feedforward`."""
     gains: np.ndarray
     """Per-axis gains (Kp, Ki, Kd) used this step, shape=(4, 3)."""
+    feedforward: np.ndarray | None = None
+    """Per-axis feed-forward accelerations added to the PID outputs (roll, pitch, yaw
+    rad/s^2, z m/s^2), shape=(4,); None when the controller has none."""
 
 
 class Controller(Protocol):

@@ -31,7 +31,11 @@ full thrust so the roll and pitch torques fit the rotors) and the mixer (z), the
 (attitude).
 
 The four inner SISO loops (roll, pitch, yaw, z) are the ones the adaptive controller
-re-tunes; `act(observation, gains)` takes their gains per step.
+re-tunes; `act(observation, gains)` takes their gains per step. Gain changes are
+bumpless: when a loop's Ki changes, its integral is rescaled so that Ki e_i (the
+integral's share of the command) is continuous (a no-op while the gains are constant).
+`apply_gains(..., feedforward=f)` adds a per-axis feed-forward acceleration to the PID
+outputs (the disturbance observer's, `mjpid.control.dob`); anti-windup sees the total.
 """
 
 from __future__ import annotations
@@ -111,6 +115,10 @@ class CascadePID:
         self._axis_integral = np.zeros(4)
         self._saturated = False
         self._ref_lp: list[float] | None = None  # LP(r) of x, y, roll, pitch, z (2-DOF form)
+        self._last_ki: np.ndarray | None = None  # Ki of the previous step (bumpless changes)
+        self.last_applied: np.ndarray | None = None
+        """What the mixer delivered in the last step as per-axis accelerations (roll,
+        pitch, yaw rad/s^2, z m/s^2; nominal model), shape=(4,); set in the 2-DOF form."""
 
     # --------------------------------------------------------------------------------
     def axis_errors(
@@ -243,7 +251,22 @@ class CascadePID:
         thrusts: np.ndarray,
         obs: Mapping[str, np.ndarray],
     ) -> None:
-        """Step the inner integrators with back-calculation on what the mixer applied."""
+        """Step the inner integrators with back-calculation on what the mixer applied
+        (commands: the total, PID plus feed-forward)."""
+        applied = self.applied_accelerations(thrusts, obs)
+        self.last_applied = applied
+        ki = gains[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
+        stepped = self._axis_integral + self.dt * (errors[:, 0] + back)
+        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+
+    def applied_accelerations(
+        self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]
+    ) -> np.ndarray:
+        """Rotor thrusts (4,) N -> the per-axis accelerations they deliver on the nominal
+        model (roll, pitch, yaw rad/s^2 in the Euler-rate approximation, vertical m/s^2
+        in the world frame), shape=(4,): the inverse of `commands_to_inputs` after the mixer."""
         p = self.params
         achieved = self.mixer.inputs(thrusts)
         euler = obs["euler"]
@@ -251,11 +274,7 @@ class CascadePID:
         applied = np.empty(4)
         applied[:3] = achieved[1:] / self._scale
         applied[3] = achieved[0] * tilt_cos / p.mass - p.gravity
-        ki = gains[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
-        stepped = self._axis_integral + self.dt * (errors[:, 0] + back)
-        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+        return applied
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Per-axis accelerations (4,) -> (u1, u2, u3, u4) with gravity and tilt compensation."""
@@ -289,9 +308,26 @@ class CascadePID:
         references: np.ndarray,
         measurements: np.ndarray,
         errors: np.ndarray,
+        feedforward: np.ndarray | None = None,
     ) -> ControlOutput:
-        """The inner loops' outputs for these gains, through the mixer (second half of `act`)."""
+        """The inner loops' outputs for these gains, through the mixer (second half of `act`).
+
+        gains: per-axis (Kp, Ki, Kd), shape=(4, 3). A change of a loop's Ki from the
+        previous step rescales its integral so that Ki e_i is continuous (bumpless);
+        errors[:, 1] is updated in place to the rescaled integral. The rescaled integral
+        is still clamped to the loop's integral limit, so continuity holds unless that
+        limit binds; a loop whose Ki becomes 0 keeps its integral (nothing to preserve).
+        feedforward: per-axis accelerations (roll, pitch, yaw rad/s^2, z m/s^2),
+        shape=(4,), added to the PID outputs; back-calculation sees the total.
+        """
+        ki = gains[:, 1]
+        last = self._last_ki
+        if last is not None and (ki != last).any():
+            self._rescale_integral(last, ki, errors)
+        self._last_ki = ki.copy()
         commands = (gains * errors).sum(axis=1)
+        if feedforward is not None:
+            commands = commands + feedforward
         inputs = self.commands_to_inputs(commands, observation)
         mixed = self.mixer.mix(inputs[None])
         self._saturated = bool(mixed.saturated[0])
@@ -306,4 +342,14 @@ class CascadePID:
             errors=errors,
             commands=commands,
             gains=gains,
+            feedforward=feedforward,
         )
+
+    def _rescale_integral(self, last: np.ndarray, ki: np.ndarray, errors: np.ndarray) -> None:
+        """Bumpless Ki change: e_i <- e_i Ki_old / Ki_new on the loops whose Ki changed."""
+        changed = (ki != last) & (ki > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = np.where(changed, last / ki, 1.0)
+        rescaled = np.clip(errors[:, 1] * factor, -self._axis_limits, self._axis_limits)
+        errors[:, 1] = rescaled
+        self._axis_integral = rescaled.copy()
