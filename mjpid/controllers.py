@@ -12,8 +12,9 @@ from mjpid.params import QuadrotorParams
 
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
 #: committed static PID (2-DOF, back-calculation); "pid_band": the original one
-#: (integral separation band), kept so comparisons stay reproducible.
-CONTROLLER_NAMES = ("pid", "pid_band")
+#: (integral separation band), kept so comparisons stay reproducible; "pid_dob": "pid"
+#: plus a disturbance observer on the four inner axes (`mjpid.control.dob`).
+CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob")
 
 
 def make_controller(
@@ -31,6 +32,10 @@ def make_controller(
             )
         if spec == "pid_band":
             return CascadePID(params, CascadeDesign.load(BAND_PID_CONFIG), dt=dt, label="pid_band")
+        if spec == "pid_dob":
+            from mjpid.control.dob import DOBPID
+
+            return DOBPID(params, dt=dt)
         return CascadePID(params, dt=dt)
     if spec.startswith("sb3:"):
         if online:

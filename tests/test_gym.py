@@ -111,6 +111,7 @@ def test_gain_observation_is_the_normalised_errors_states_rates_and_previous_com
     assert x[0, 3] == pytest.approx(dm_obs["euler"][0] / cfg.state_scale[0], rel=1e-6)
     np.testing.assert_array_equal(x[:, 5], 0.0)  # no previous command yet
     rng = np.random.default_rng(0)
+    last_ki = None
     for _ in range(30):
         action = rng.uniform(-1, 1, 12).astype(np.float32)
         gains = core.static_gains * (1.0 + 0.5 * action.astype(float).reshape(4, 3))
@@ -118,8 +119,12 @@ def test_gain_observation_is_the_normalised_errors_states_rates_and_previous_com
         previous = x
         obs, *_ = env.step(action)
         x = obs.reshape(4, 6)
+        applied = gains.copy()
+        if last_ki is not None:  # bumpless: Ki e_i is continuous, so the old Ki acts on e_i
+            applied[:, 1] = last_ki
+        last_ki = gains[:, 1]
         u = (
-            gains
+            applied
             * (previous[:, :3] * np.array([cfg.state_scale, cfg.integral_scale, cfg.rate_scale]).T)
         ).sum(1)
         np.testing.assert_allclose(x[:, 5] * cfg.command_scale, u, rtol=1e-5, atol=1e-5)

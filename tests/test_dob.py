@@ -1,0 +1,85 @@
+"""The disturbance observer (`pid_dob`): estimates on a hand-integrated plant and on
+MuJoCo with a payload whose deficit is known, and what it buys on payload_60_step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjpid.control.dob import FEEDFORWARD_LIMITS, DisturbanceObserver
+from mjpid.controllers import CONTROLLER_NAMES, make_controller
+from mjpid.errors import ConfigError
+from mjpid.metrics import episode_metrics, run_episode
+from mjpid.tasks import load
+
+
+def test_estimate_converges_to_a_constant_disturbance_as_the_low_pass_says():
+    # Unit double integrators v' = a + d, a known and varying, d constant: the rate
+    # increment over a step is exactly (a + d) dt, so d_hat follows the first-order
+    # low-pass of a constant from 0: d (1 - (1 - alpha)^n) after n updates.
+    dt, tau = 0.01, 0.1
+    obs = DisturbanceObserver(dt, tau)
+    d = np.array([3.0, -2.0, 0.5, -5.886])
+    v = np.zeros(4)
+    applied = None
+    rng = np.random.default_rng(1)
+    alpha = 1 - np.exp(-dt / tau)
+    for k in range(60):
+        est = obs.update(v, applied)
+        np.testing.assert_allclose(est, d * (1 - (1 - alpha) ** max(k, 0)), rtol=1e-9, atol=1e-12)
+        applied = rng.uniform(-10, 10, 4)
+        v = v + (applied + d) * dt
+    assert np.all(np.abs(obs.estimate - d) < 0.01 * np.abs(d))
+
+
+def test_estimate_is_clamped_and_bad_settings_are_refused():
+    obs = DisturbanceObserver(0.01, 0.1)
+    v = np.zeros(4)
+    a = np.zeros(4)
+    obs.update(v, None)
+    for _ in range(200):
+        v = v + 1000.0 * 0.01  # a disturbance of 1000 per axis
+        est = obs.update(v, a)
+    np.testing.assert_allclose(est, FEEDFORWARD_LIMITS)
+    with pytest.raises(ConfigError, match="time constant"):
+        DisturbanceObserver(0.01, 0.0)
+    with pytest.raises(ConfigError, match="limits"):
+        DisturbanceObserver(0.01, 0.1, (1.0, 2.0))
+
+
+def test_on_mujoco_it_finds_the_payload_deficit():
+    # 60 % extra mass, carried from the start: once the vehicle hovers, the nominal model
+    # is short of g (1 - m_true / m_nom) = -0.6 g of vertical acceleration; the
+    # feed-forward supplies it and the torques need none.
+    assert "pid_dob" in CONTROLLER_NAMES
+    env = load("hover", seed=0, scenario="payload_60", time_limit=8.0)
+    ctrl = make_controller("pid_dob", env.physics.params, env.control_timestep())
+    ep = run_episode(env, ctrl)
+    g = env.physics.params.gravity
+    ff = ep.trajectory.feedforward
+    assert ff[-1, 3] == pytest.approx(0.6 * g, rel=0.01)
+    np.testing.assert_allclose(ff[-1, :3], 0.0, atol=0.05)
+    # The PID integral is left with (almost) nothing to carry.
+    assert abs(ctrl.cascade._axis_integral[3]) < 0.02
+    assert abs(ep.trajectory.position[-1, 2] - 1.0) < 1e-3
+
+
+def _event(controller: str, scenario: str) -> dict:
+    env = load("square", seed=0, scenario=scenario, time_limit=50.0)
+    ctrl = make_controller(controller, env.physics.params, env.control_timestep())
+    m = episode_metrics(
+        run_episode(env, ctrl),
+        env.task.reference,
+        env.physics.params.hover_thrust,
+        env.task.scenario.events,
+    )
+    assert not m["terminated"]
+    return m["events"][0]
+
+
+def test_pid_dob_cuts_the_payload_step_peak_deviation():
+    # Measured (one 50 s lap, seed 0): pid 0.148 m, recovered in 1.57 s; pid_dob
+    # 0.038 m, never outside the 5 cm band.
+    pid, dob = _event("pid", "payload_60_step"), _event("pid_dob", "payload_60_step")
+    assert dob["peak_deviation_m"] < 0.4 * pid["peak_deviation_m"]
+    assert dob["recovery_s"] == 0.0 < pid["recovery_s"]
