@@ -83,3 +83,16 @@ def test_pid_dob_cuts_the_payload_step_peak_deviation():
     pid, dob = _event("pid", "payload_60_step"), _event("pid_dob", "payload_60_step")
     assert dob["peak_deviation_m"] < 0.4 * pid["peak_deviation_m"]
     assert dob["recovery_s"] == 0.0 < pid["recovery_s"]
+
+
+def test_pid_dob_keeps_the_margin_under_motor_lag_and_latency():
+    # With tau = 0.1 s on the attitude axes this hit the attitude limit within 7 s; the
+    # 1 s attitude observers fly it, no worse than pid (measured 0.0041 vs 0.0036 m).
+    costs = {}
+    for controller in ("pid", "pid_dob"):
+        env = load("square", seed=0, scenario="motor_lag+sensor_noise", time_limit=50.0)
+        ctrl = make_controller(controller, env.physics.params, env.control_timestep())
+        m = episode_metrics(run_episode(env, ctrl), env.task.reference, 0.0)
+        assert not m["terminated"], controller
+        costs[controller] = m["headline_cost_m"]
+    assert costs["pid_dob"] < 1.25 * costs["pid"]

@@ -17,7 +17,7 @@ rotor, a shifted inertia, wind. The observer estimates
 
 per axis, rate the measured Euler rates (roll, pitch, yaw) and vertical velocity, a_prev
 the previous step's delivered acceleration, LP_tau a first-order low-pass of time
-constant tau (exact discretisation, gain alpha = 1 - exp(-dt / tau) per step). It is
+constant tau (exact discretisation, gain alpha = 1 - exp(-dt / tau) per step; tau per axis). It is
 written in velocity form,
 
     d_hat <- (1 - alpha) d_hat + (alpha / dt) (rate_k - rate_{k-1}) - alpha a_{k-1},
@@ -29,15 +29,18 @@ nominal plant, and its integral no longer has to carry the load. d_hat is clampe
 `FEEDFORWARD_LIMITS` so a fault the vehicle cannot fly through (or a sensor glitch)
 cannot command more than a bounded share of the rotors' authority.
 
-The time constant `TIME_CONSTANT` = 0.1 s was chosen by measurement
-(README, "Disturbance observer"): faster (0.05 s) gains little on payload_60_step and
-rotor_loss_60 and amplifies sensor_noise; slower (0.2-0.4 s) lets the payload step sag
-further.
+The time constants `TIME_CONSTANT` (roll, pitch, yaw 1.0 s; z 0.1 s) were chosen by
+measurement (one 50 s lap of the square, seed 0; README, "Disturbance observer"): with
+0.1 s on every axis payload_60_step and rotor_loss_60 fall from 0.148 / 0.086 m peak
+deviation (pid) to 0.038 / 0.023 m, but under motor_lag+sensor_noise (50 ms motor lag,
+one step of latency) the attitude loops lose their thin phase margin and the vehicle
+hits the attitude limit within seconds (0.05-0.5 s and a second-order Q filter all did
+too). Attitude axes at 1 s (z kept at 0.1 s: the altitude loop has margin) fly every
+scenario; the payload step keeps its 0.038 m and rotor_loss_60 gets 0.063 m.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -48,8 +51,8 @@ from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
 from mjpid.params import QuadrotorParams
 
-#: Observer low-pass time constant tau, s.
-TIME_CONSTANT = 0.1
+#: Observer low-pass time constants tau per axis (roll, pitch, yaw, z), s.
+TIME_CONSTANT = (1.0, 1.0, 1.0, 0.1)
 #: Clamp on |d_hat| (so on the feed-forward) per axis: roll, pitch 40 rad/s^2 (about a
 #: third of the roll authority l T_max / J of the reference vehicle), yaw 10 rad/s^2,
 #: z 8 m/s^2 (0.8 g: an unknown payload of up to 80 % of the mass, at hover).
@@ -62,22 +65,23 @@ class DisturbanceObserver:
     def __init__(
         self,
         dt: float,
-        time_constant: float = TIME_CONSTANT,
+        time_constant: float | tuple[float, ...] = TIME_CONSTANT,
         limits: tuple[float, ...] = FEEDFORWARD_LIMITS,
     ):
         """Args:
         dt: control period, s.
-        time_constant: low-pass tau, s (> 0).
+        time_constant: low-pass tau, s (> 0): one for every axis, or 4 (roll, pitch, yaw, z).
         limits: clamp on |d_hat| per axis (roll, pitch, yaw rad/s^2, z m/s^2), shape=(4,).
         """
-        if not time_constant > 0:
+        tc = np.broadcast_to(np.asarray(time_constant, dtype=float), (4,))
+        if not np.all(tc > 0):
             raise ConfigError(f"observer time constant must be > 0 s, got {time_constant}")
         self.limits = np.array(limits, dtype=float)
         if self.limits.shape != (4,) or np.any(self.limits < 0):
             raise ConfigError("observer limits must be 4 numbers >= 0 (roll, pitch, yaw, z)")
         self.dt = dt
         self.time_constant = time_constant
-        self.alpha = 1.0 - math.exp(-dt / time_constant)
+        self.alpha = 1.0 - np.exp(-dt / tc)
         self.reset()
 
     def reset(self) -> None:
@@ -110,7 +114,7 @@ class DOBPID:
         design: CascadeDesign | None = None,
         dt: float = 0.01,
         *,
-        time_constant: float = TIME_CONSTANT,
+        time_constant: float | tuple[float, ...] = TIME_CONSTANT,
         limits: tuple[float, ...] = FEEDFORWARD_LIMITS,
         axis_gains: np.ndarray | None = None,
         label: str = "pid_dob",
