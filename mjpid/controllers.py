@@ -20,7 +20,8 @@ CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob")
 def make_controller(
     spec: str, params: QuadrotorParams, dt: float, *, online: bool = False, seed: int | None = None
 ):
-    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path, or
+    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path,
+    "gains:FILE.json" (fixed or scheduled gain multipliers, `mjpid.control.schedule`), or
     "sb3:PATH" (a Stable-Baselines3 model saved by train/sb3_baselines.py).
 
     online: for learned controllers, keep learning during the episode (frozen otherwise).
@@ -37,6 +38,12 @@ def make_controller(
 
             return DOBPID(params, dt=dt)
         return CascadePID(params, dt=dt)
+    if spec.startswith("gains:"):
+        if online:
+            raise ConfigError(f"--online applies to learned controllers, not '{spec}'")
+        from mjpid.control.schedule import GainsFile, ScheduledPID
+
+        return ScheduledPID(params, GainsFile.load(spec[len("gains:") :]), dt=dt)
     if spec.startswith("sb3:"):
         if online:
             raise ConfigError("--online applies to mjpid checkpoints, not to sb3: policies")
@@ -49,5 +56,5 @@ def make_controller(
 
         return load_controller(path, params, dt, online=online, seed=seed)
     raise ConfigError(
-        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, or sb3:PATH"
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, gains:FILE.json or sb3:PATH"
     )

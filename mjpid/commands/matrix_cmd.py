@@ -271,10 +271,11 @@ def _check_controllers(controllers: list[str]) -> None:
     from mjpid.errors import ConfigError
 
     for c in controllers:
-        if c not in CONTROLLER_NAMES and not Path(c).exists():
+        path = c.removeprefix("gains:")  # a gains file (mjpid.control.schedule)
+        if c not in CONTROLLER_NAMES and not Path(path).exists():
             raise ConfigError(
                 f"unknown controller '{c}'; choose from: {', '.join(CONTROLLER_NAMES)}, "
-                "or a checkpoint path"
+                "gains:FILE.json or a checkpoint path"
             )
 
 
