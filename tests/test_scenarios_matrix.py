@@ -142,7 +142,12 @@ def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path
     out = tmp_path / "m"
     proc = _mjpid(
         "matrix",
-        *("--controllers", f"pid,{tiny_run},online:{tiny_run}", "--scenarios", str(scenario)),
+        *(
+            "--controllers",
+            f"pid,pid_dob,{tiny_run},online:{tiny_run}",
+            "--scenarios",
+            str(scenario),
+        ),
         *("--tasks", "hover", "--seeds", "1", "--seconds", "3", "--workers", "2"),
         *("--backend", "mujoco,eq1", "--out", str(out)),
     )
@@ -151,7 +156,7 @@ def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path
     for backend in ("mujoco", "eq1"):
         data = json.loads((out / backend / "matrix.json").read_text())
         assert data["backend"] == backend
-        assert data["labels"] == ["pid", "a2c_tiny", "a2c_tiny (online)"]
+        assert data["labels"] == ["pid", "pid_dob", "a2c_tiny", "a2c_tiny (online)"]
         runs = {r["label"]: r for r in data["runs"]}
         assert runs["a2c_tiny (online)"]["learning"] == "online"
         assert runs["a2c_tiny"]["learning"] == "frozen"
@@ -164,6 +169,15 @@ def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path
                 assert np.shape(tr["feedforward"]) == (n, 4)
         # The static PID flies K^s itself; the learned ones stay within K^s (1 +- 0.5).
         assert np.all(np.asarray(runs["pid"]["traces"][0]["gain_multiplier"]) == 1.0)
+        # pid_dob's z feed-forward settles at the +30 % payload's deficit, 0.3 g (m/s^2 on
+        # the nominal mass), and its pitch feed-forward takes up the front rotor's loss.
+        pickup, fault = runs["pid_dob"]["traces"]
+        t, ff = np.asarray(pickup["time_s"]), np.asarray(pickup["feedforward"])
+        assert np.all(np.abs(ff[t < 0]) < 0.05)
+        assert np.mean(ff[(t >= 0.5) & (t < 1.0), 3]) == pytest.approx(0.3 * 9.81, rel=0.03)
+        t, ff = np.asarray(fault["time_s"]), np.asarray(fault["feedforward"])
+        assert np.all(np.abs(ff[(t > -0.5) & (t < 0), 1]) < 0.1)
+        assert np.mean(np.abs(ff[t >= 0.5, 1])) > 1.0
         for label in ("a2c_tiny", "a2c_tiny (online)"):
             m = np.asarray(runs[label]["traces"][0]["gain_multiplier"])
             assert np.all((m >= 0.5) & (m <= 1.5)) and np.any(np.abs(m - 1.0) > 1e-6)

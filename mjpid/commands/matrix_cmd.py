@@ -222,7 +222,8 @@ def _run_job(job: dict) -> dict:
         static = _static_gains(built["ctrl"], built["params"])
         with np.errstate(divide="ignore", invalid="ignore"):
             mult = np.where(static != 0, traj.gains / static, 1.0)  # K / K^s
-        ff = traj.feedforward  # per axis; zeros for controllers without one
+        ff = traj.feedforward  # per axis (zeros for controllers without one)
+        ff = np.zeros((len(traj), 4)) if ff is None else ff
         traces = []
         for e in result["events"]:
             t0 = e["time_s"]
