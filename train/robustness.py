@@ -4,7 +4,7 @@ with the baselines over the held-out scenarios on MuJoCo and on Eq. 1, and repor
     python train/robustness.py --out runs/robustness                  # the study (below)
     python train/robustness.py --out runs/robustness --skip-missing   # without the
         controllers or variants this checkout cannot build yet (listed in the report)
-    python train/robustness.py --quick --out /tmp/r                   # a smoke test, ~1 min
+    python train/robustness.py --quick --out /tmp/r                   # a smoke test, ~3 min
 
 Everything it trains and flies is data, `train/configs/robustness.json` (`--config`):
 
@@ -241,6 +241,7 @@ def matrix_all(plan: dict, runs: list[dict], out: Path, workers: int) -> dict[st
         "seeds": plan["eval_seeds"],
         "seconds": plan["eval_seconds"],
         "workers": workers,
+        "progress": True,
     }
     data: dict[str, dict] = {}
     for backend, options in plan["backends"].items():
@@ -545,7 +546,7 @@ def _main(args, command: str) -> int:
     out = check_output_dir(args.out, "--out")
     if any(out.iterdir()):
         raise ConfigError(f"{out} is not empty; remove it or give another --out")
-    times = {}
+    times = {"load_start": os.getloadavg()[0]}
     t0 = time.perf_counter()
 
     n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
@@ -588,7 +589,9 @@ def render_report(plan, runs, missing, matrix_md, claims_md, figure, times, comm
         "",
         f"`{command.strip()}`: {times['total_s'] / 60:.1f} min (training "
         f"{times['train_s'] / 60:.1f}, matrix {times['matrix_s'] / 60:.1f}, report "
-        f"{times['report_s']:.0f} s) on {os.cpu_count()} CPU(s).",
+        f"{times['report_s']:.0f} s) on {os.cpu_count()} CPU(s), load average "
+        f"{times['load_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+        "(other jobs on the machine stretch these times).",
         "",
         f"Trained on `{plan['train']['scenario']}` ({plan['train']['episodes']} episodes of "
         f"{plan['train']['episode_seconds']:g} s of the {plan['task']} per run, "
