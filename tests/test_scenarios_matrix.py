@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from mjpid.commands.matrix_cmd import _label, markdown, parse_controller, summarize
+from mjpid.commands.matrix_cmd import controller_label, markdown, parse_controller, summarize
 
 
 def _row(label, cost, *, terminated=False, seed=0, events=()):
@@ -97,11 +97,11 @@ def test_a_small_matrix_end_to_end(tmp_path):
 def test_controller_specs_and_their_labels():
     assert parse_controller("online:runs/a3c_s0") == ("runs/a3c_s0", True)
     assert parse_controller("runs/a3c_s0") == ("runs/a3c_s0", False)
-    assert _label("online:runs/a3c_s0") == "a3c_s0 (online)"
-    assert _label("runs/a3c_s0/") == "a3c_s0"
-    assert _label("gains:mjpid/configs/gains/best_fixed_pm50.json") == "best_fixed_pm50"
-    assert _label("sb3:runs/sb3/ppo_gains.zip") == "ppo_gains.zip"
-    assert _label("pid") == "pid"
+    assert controller_label("online:runs/a3c_s0") == "a3c_s0 (online)"
+    assert controller_label("runs/a3c_s0/") == "a3c_s0"
+    assert controller_label("gains:mjpid/configs/gains/best_fixed_pm50.json") == "best_fixed_pm50"
+    assert controller_label("sb3:runs/sb3/ppo_gains.zip") == "ppo_gains.zip"
+    assert controller_label("pid") == "pid"
 
 
 @pytest.fixture(scope="module")

@@ -277,13 +277,13 @@ def _read(path: Path) -> dict:
 def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
     """Report column -> the matrix labels it averages: each baseline alone, each learned
     variant x algorithm (frozen, and online) over its training seeds."""
-    from mjpid.commands.matrix_cmd import _label
+    from mjpid.commands.matrix_cmd import controller_label
 
-    groups = {_label(c): [_label(c)] for c in plan["baselines"]}
+    groups = {controller_label(c): [controller_label(c)] for c in plan["baselines"]}
     for variant in plan["variants"]:
         for algo in plan["algos"]:
             members = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
-            frozen = [_label(r["path"]) for r in members]
+            frozen = [controller_label(r["path"]) for r in members]
             groups[f"{algo.upper()} {variant}"] = frozen
             groups[f"{algo.upper()} {variant} (online)"] = [f"{n} (online)" for n in frozen]
     return groups
@@ -318,11 +318,11 @@ def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | No
 def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, str]:
     """Per backend: group x scenario aggregates (oracles on their own scenario) and the
     markdown of the cost matrix and of the event metrics."""
-    from mjpid.commands.matrix_cmd import _label
+    from mjpid.commands.matrix_cmd import controller_label
     from mjpid.report import fmt
 
     groups = groups_of(plan, runs)
-    oracle_labels = {s: _label(c) for s, c in plan["oracles"].items()}
+    oracle_labels = {s: controller_label(c) for s, c in plan["oracles"].items()}
     result: dict[str, dict] = {}
     lines = []
     for backend, d in data.items():
@@ -433,7 +433,7 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
     faster convergence (wall time and updates to a loss level both reach), more
     oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
     (mean headline cost over the scenarios)."""
-    from mjpid.commands.matrix_cmd import _label
+    from mjpid.commands.matrix_cmd import controller_label
     from mjpid.report import load_run, loss_level, mean_std, time_to_level
 
     if not {"a3c", "a2c"} <= set(plan["algos"]):
@@ -450,7 +450,7 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
         entry = {"variant": variant, "loss_level": level}
         for algo, members in loaded.items():
             reach = [time_to_level(r, level) for r in members]
-            labels = {_label(str(r.path)) for r in members}
+            labels = {controller_label(str(r.path)) for r in members}
             nominal = [
                 m for m in matrix_runs if m["label"] in labels and m["scenario"] == "nominal"
             ]
@@ -503,15 +503,15 @@ def _yes(flag: bool) -> str:
 def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | None:
     """Gain multipliers and feed-forward around the events (MuJoCo): the baselines, and
     each variant's first A3C seed (first algorithm's), frozen and online."""
-    from mjpid.commands.matrix_cmd import _label, gain_trace_panels
+    from mjpid.commands.matrix_cmd import controller_label, gain_trace_panels
     from mjpid.plots import plot_gain_traces
 
     backend = "mujoco" if "mujoco" in data else next(iter(data))
     main = data[backend]["main"]
-    labels = [_label(c) for c in plan["baselines"]]
+    labels = [controller_label(c) for c in plan["baselines"]]
     for variant in plan["variants"]:
         first = next(r for r in runs if r["variant"] == variant)
-        labels += [_label(first["path"]), f"{_label(first['path'])} (online)"]
+        labels += [controller_label(first["path"]), f"{controller_label(first['path'])} (online)"]
     labels = [x for x in labels if x in main["labels"]]
     panels = gain_trace_panels(main["runs"], labels, plan["task"])
     if not panels:

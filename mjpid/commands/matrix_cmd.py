@@ -144,12 +144,12 @@ def parse_controller(controller: str) -> tuple[str, bool]:
     return controller, False
 
 
-def _label(controller: str) -> str:
+def controller_label(controller: str) -> str:
     """A short name for tables: names stay, files give their name (without a .json
     suffix), `online:RUN` gives "RUN (online)"."""
     spec, online = parse_controller(controller)
     if online:
-        return f"{_label(spec)} (online)"
+        return f"{controller_label(spec)} (online)"
     from mjpid.controllers import CONTROLLER_NAMES
 
     if spec in CONTROLLER_NAMES:
@@ -212,7 +212,7 @@ def _run_job(job: dict) -> dict:
         "wall_s",
     )
     row = {k: job[k] for k in ("controller", "task", "scenario", "seed")}
-    row["label"] = _label(job["controller"])
+    row["label"] = controller_label(job["controller"])
     row["learning"] = "online" if online else "frozen"
     row.update({k: result[k] for k in keep})
     row["max_overshoot_pct"] = result["step_response"]["max_overshoot_pct"]
@@ -265,7 +265,7 @@ def run_matrix(
     from mjpid.tasks.scenarios import get_scenario
 
     controllers, scenarios, tasks = plan_matrix(controllers, scenarios, tasks, backend, seconds)
-    labels = [_label(c) for c in controllers]
+    labels = [controller_label(c) for c in controllers]
 
     jobs = [
         {
@@ -373,7 +373,7 @@ def plan_matrix(
     if seconds is not None and not seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {seconds:g}")
     _check_controllers(controllers)
-    labels = [_label(c) for c in controllers]
+    labels = [controller_label(c) for c in controllers]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"controllers need distinct names, got {', '.join(labels)}")
     return controllers, scenarios, tasks
