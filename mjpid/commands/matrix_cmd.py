@@ -172,6 +172,13 @@ def _static_gains(ctrl, params):
     return np.asarray(gains, dtype=float)
 
 
+def _one_thread() -> None:
+    """Worker start-up: one torch/OpenMP thread per process (the pool already fills the
+    cores; two intra-op threads per worker made an online-learning episode take 2.6x the
+    CPU time and 3.5x the wall time on 2 cores). Read by torch when a job imports it."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
 def _run_job(job: dict) -> dict:
     """One episode (in a worker process): its compact metrics, and traces for events."""
     import numpy as np
@@ -286,7 +293,7 @@ def run_matrix(
     rows = []
     # spawn: MuJoCo and torch state must not be forked mid-flight.
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(processes=min(workers, len(jobs))) as pool:
+    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_one_thread) as pool:
         for i, row in enumerate(pool.imap_unordered(_run_job, jobs), 1):
             rows.append(row)
             if progress:
