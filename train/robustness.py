@@ -412,7 +412,7 @@ def _ratio(value: float, base: float) -> str:
 
 def training_table(plan: dict, runs: list[dict]) -> str:
     lines = [
-        "| variant | algorithm | runs | episodes (each) | env steps (each) | wall s (mean ± std) |",
+        "| variant | algorithm | runs | episodes (each) | env steps (mean) | wall s (mean ± std) |",
         "|---|---|---|---|---|---|",
     ]
     from mjpid.report import fmt, mean_std
@@ -421,9 +421,10 @@ def training_table(plan: dict, runs: list[dict]) -> str:
         for algo in plan["algos"]:
             rs = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
             wall = mean_std([r["train_wall_s"] for r in rs])
+            steps = round(mean_std([r["env_steps"] for r in rs])[0])  # crashes end episodes early
             lines.append(
                 f"| {variant} | {algo.upper()} ({rs[0]['workers']} worker(s)) | {len(rs)} | "
-                f"{rs[0]['episodes']} | {rs[0]['env_steps']:,} | {fmt(*wall, digits=1)} |"
+                f"{rs[0]['episodes']} | {steps:,} | {fmt(*wall, digits=1)} |"
             )
     return "\n".join(lines)
 
