@@ -5,9 +5,9 @@ A3C-PID frozen and learning online) and a video.
 
     python train/demo.py [--out out/demo] [--episodes 40]
 
-Run time on the 2-core reference machine: see the README's quick start (measured, with
-the machine's load then); the video, a 2x time-lapse of one lap, and the training are
-most of it. Ends by printing where everything is.
+About 5.5 minutes on the 2-core reference machine (measured 5.5 min, load average
+about 1; the training of both algorithms and the video, a 2x time-lapse of one lap, are
+most of it). Ends by printing where everything is.
 """
 
 from __future__ import annotations
