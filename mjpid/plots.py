@@ -297,6 +297,6 @@ def plot_gains_over_training(series: dict, static_gains, path: str | Path, title
     axes[0].set_ylabel("K / K^s (static gain)" if static_gains is not None else "gain")
     axes[0].legend(fontsize=7)
     if title:
-        fig.suptitle(title + "  (mean over seeds; the range is K^s (1 ± gain_range))")
+        fig.suptitle(title + "  (mean over seeds; the range is K^s × gain_bounds)")
     fig.tight_layout()
     _save(fig, path)

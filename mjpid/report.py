@@ -353,7 +353,7 @@ def render_markdown(runs, static, groups, figures, command: str = "") -> str:
         f"- task `{t.get('task')}` on `{t.get('backend')}`, {len(first.metrics)} episodes per run "
         f"(episode length {t.get('episode_seconds') or 'the task default'}), random initial states: "
         f"{t.get('random_init')}; seeds {seeds}",
-        f"- rollout length L = {a.get('rollout_length')}, hidden {a.get('hidden')}, gain range ±{a.get('gain_range')}·K^s, "
+        f"- rollout length L = {a.get('rollout_length')}, hidden {a.get('hidden')}, gain bounds {a.get('gain_bounds', a.get('gain_range'))}·K^s, "
         f"gamma {a.get('gamma')}, kappa {a.get('kappa')}, lambda {a.get('lambdas')}, zeta {a.get('zeta')}, "
         f"learning rates tuner {a.get('lr_tuner')} / sysid {a.get('lr_sysid')}",
         "- evaluation: one 100 s episode of the square from the nominal start, weights frozen",

@@ -131,7 +131,7 @@ def test_eq25_self_tuning_gradient_is_errors_times_gain_gradients():
     axis = 1
 
     def u_of_nets():
-        k = obj.dynamic_gains(nets, batch.tuner_input, STATIC, 0.5)
+        k = obj.dynamic_gains(nets, batch.tuner_input, STATIC, (0.5, 1.5))
         return obj.pid_output(k, batch.errors)[axis, 0], k[axis, 0]
 
     u, k = u_of_nets()

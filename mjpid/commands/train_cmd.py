@@ -31,6 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
     )
+    parser.add_argument(
+        "--gain-bounds",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each tuned gain stays within K^s x (LO, HI), 0 < LO < 1 < HI "
+        "(default: 0.5 1.5; the wide variant is 0.25 3)",
+    )
     parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
@@ -79,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         objective=args.objective,
         rollout_length=args.rollout_length,
+        gain_bounds=None if args.gain_bounds is None else tuple(args.gain_bounds),
     )
     check_output_dir(args.out)
     warning = worker_warning(config)

@@ -3,7 +3,9 @@
 - `GainTuningEnv` ("mjpid/GainTuning-v0"): the static PID cascade stays in the loop and
   the agent sets its four inner loops' gains every control step, as the self-tuning net
   of the adaptive PID does: action a, shape=(12,) in [-1, 1], (Kp, Ki, Kd) of roll,
-  pitch, yaw, z in that order; K = K^s (1 + gain_range a). Observation, shape=(24,):
+  pitch, yaw, z in that order; K = K^s m(a), m the multiplier of the config's
+  gain_bounds (`mjpid.learning.bounds`: m(-1) = low, m(0) = 1, m(1) = high; with the
+  default (0.5, 1.5) it is 1 + 0.5 a). Observation, shape=(24,):
   per axis (roll, pitch, yaw, z) the six numbers (e_p, e_i, e_d, s, s_dot, previous u),
   each divided by the learning code's scale (`AgentConfig`: state_scale for e_p and s,
   integral_scale for e_i, rate_scale for e_d and s_dot, command_scale for u).
@@ -38,6 +40,7 @@ from gymnasium import spaces
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import ConfigError
+from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
 from mjpid.metrics import EpisodeRecorder, episode_metrics
 from mjpid.params import QuadrotorParams
@@ -66,13 +69,12 @@ class GainTuningCore:
         config: AgentConfig | None = None,
     ):
         """params: the vehicle; dt: control period, s; design: K^s and limits (default
-        the committed static design); config: gain_range and the normalisation scales
+        the committed static design); config: gain_bounds and the normalisation scales
         (default `AgentConfig()`, those of the self-tuning net)."""
         config = AgentConfig() if config is None else config
         self.cascade = CascadePID(params, design, dt)
-        self.gain_range = config.gain_range
+        self.gain_bounds = config.gain_bounds
         self.static_gains = self.cascade.static_gains
-        self._span = config.gain_range * self.static_gains  # K^d = K^s gain_range a
         self._scale = np.stack(
             [
                 np.array(config.state_scale),
@@ -108,7 +110,7 @@ class GainTuningCore:
 
     def gains(self, action: np.ndarray) -> np.ndarray:
         """(Kp, Ki, Kd) per axis, shape=(4, 3), for an action of shape (12,) in [-1, 1]."""
-        return self.static_gains + self._span * np.reshape(action, (4, 3))
+        return self.static_gains * gain_multiplier(np.reshape(action, (4, 3)), self.gain_bounds)
 
     def act(self, obs: Mapping[str, np.ndarray], action: np.ndarray) -> ControlOutput:
         if self._pending is None:

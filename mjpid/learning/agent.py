@@ -17,6 +17,7 @@ import torch
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import TrainingError
+from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply_numpy, numpy_layers
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
@@ -121,7 +122,6 @@ class AdaptivePID:
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
-        self._gain_span = config.gain_range * self._static_np  # K^d = span * tanh(f_st)
         self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
 
     # --------------------------------------------------------------------------------
@@ -151,7 +151,7 @@ class AdaptivePID:
         outputs: list[ControlOutput | None] = [None] * len(observations)
         for j, i in enumerate(idx):
             x_i, refs, meas, errors, rate = prepared[j]
-            gains = self._static_np + self._gain_span * adjust[:, j, :]
+            gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
             out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
             outputs[i] = out
             slot = self.slots[i]
@@ -192,8 +192,8 @@ class AdaptivePID:
         if not self.record or slot.n == 0:
             return
         x, refs, meas, errors, rate = self._prepare(i, observation)
-        gains = self._static_np * (
-            1.0 + self.config.gain_range * self._tuner(x[:, None, :])[:, 0, :]
+        gains = self._static_np * gain_multiplier(
+            self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
         )
         u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
         slot.append(

@@ -19,6 +19,7 @@ from typing import Any
 
 from mjpid.errors import ConfigError
 from mjpid.io import read_json_file
+from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
 OBJECTIVES = ("paper", "tracking")
 ALGOS = ("a3c", "a2c")
@@ -105,8 +106,11 @@ class AgentConfig:
     descends the predicted next-step tracking error through the (frozen) sysid model."""
     hidden: tuple[int, ...] = (16, 16)
     """Sizes of the sigmoid hidden layers of every net."""
-    gain_range: float = 0.5
-    """Dynamic gains K^d = gain_range * K^s * tanh(.): at most +-50% of each static gain."""
+    gain_bounds: tuple[float, float] = (0.5, 1.5)
+    """(low, high): each inner-loop gain is K^s times a multiplier m in (low, high),
+    m = 1 at a zero tuner output (`mjpid.learning.bounds`). The default is the paper
+    reading K^s (1 + 0.5 tanh(.)); the wide variant is (0.25, 3). A config or checkpoint
+    from before this field, with `gain_range: r`, means (1 - r, 1 + r)."""
     rollout_length: int = 50
     """L: control steps per rollout between updates (Algorithm 1's trajectory length;
     the paper gives none). 0.5 s at 100 Hz; 20 costs 25% more time per step."""
@@ -147,10 +151,7 @@ class AgentConfig:
             raise ConfigError(f"rollout_length must be >= 1, got {self.rollout_length}")
         if not 0.0 <= self.gamma < 1.0:
             raise ConfigError(f"gamma must be in [0, 1), got {self.gamma}")
-        if not 0.0 <= self.gain_range < 1.0:
-            raise ConfigError(
-                f"gain_range must be in [0, 1) (gains stay positive), got {self.gain_range}"
-            )
+        check_bounds(self.gain_bounds)
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ConfigError(f"hidden sizes must be positive, got {self.hidden}")
         lo, hi = self.sigma_bounds
@@ -245,7 +246,7 @@ class TrainConfig:
             raise ConfigError(f"agent must be a JSON object of fields, got {_json_kind(agent)}")
         agent = dict(agent)
         known = {f.name for f in dataclasses.fields(cls)}
-        known_agent = {f.name for f in dataclasses.fields(AgentConfig)}
+        known_agent = {f.name for f in dataclasses.fields(AgentConfig)} | set(LEGACY_AGENT_FIELDS)
         unknown = sorted(set(data) - known) + [
             f"agent.{k}" for k in sorted(set(agent) - known_agent)
         ]
@@ -261,12 +262,23 @@ class TrainConfig:
         return cls.from_dict(read_json_file(path, "config file"))
 
 
+#: Agent fields of older configs and checkpoints, read as their replacements:
+#: gain_range r -> gain_bounds (1 - r, 1 + r).
+LEGACY_AGENT_FIELDS = ("gain_range",)
+
+
 def _agent_from_dict(fields: dict[str, Any]) -> AgentConfig:
-    """An AgentConfig from JSON-like fields (lists become tuples)."""
-    unknown = sorted(set(fields) - {f.name for f in dataclasses.fields(AgentConfig)})
+    """An AgentConfig from JSON-like fields (lists become tuples; legacy fields become
+    their replacements, see `LEGACY_AGENT_FIELDS`)."""
+    known = {f.name for f in dataclasses.fields(AgentConfig)} | set(LEGACY_AGENT_FIELDS)
+    unknown = sorted(set(fields) - known)
     if unknown:
         raise ConfigError(f"unknown config field(s): {', '.join('agent.' + k for k in unknown)}")
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    if "gain_range" in fields:
+        if "gain_bounds" in fields:
+            raise ConfigError("agent.gain_range (legacy) and agent.gain_bounds: give one of them")
+        fields["gain_bounds"] = legacy_gain_range(fields.pop("gain_range"))
     return AgentConfig(**fields)
 
 

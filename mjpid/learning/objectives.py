@@ -21,6 +21,7 @@ import math
 
 import torch
 
+from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply
 
@@ -87,14 +88,14 @@ class Batch:
 
 
 def dynamic_gains(
-    nets: AgentNets, tuner_input: torch.Tensor, static: torch.Tensor, gain_range: float
+    nets: AgentNets, tuner_input: torch.Tensor, static: torch.Tensor, bounds: tuple[float, float]
 ):
-    """Total gains K = K^s + K^d, K^d = gain_range * K^s * tanh(f_st), shape=(A, B, 3).
+    """Total gains K = K^s m(tanh(f_st)), shape=(A, B, 3) (`mjpid.learning.bounds`).
 
     static: K^s, shape=(A, 3).
     """
     k_static = static[:, None, :]
-    return k_static * (1.0 + gain_range * nets.tuner(tuner_input))
+    return k_static * gain_multiplier(nets.tuner(tuner_input), bounds)
 
 
 def pid_output(gains: torch.Tensor, errors: torch.Tensor) -> torch.Tensor:
@@ -189,7 +190,7 @@ def compute_losses(
     nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, static_gains: torch.Tensor
 ) -> LossTerms:
     """All losses of one update for the chosen objective (see `AgentConfig.objective`)."""
-    gains = dynamic_gains(nets, batch.tuner_input, static_gains, config.gain_range)
+    gains = dynamic_gains(nets, batch.tuner_input, static_gains, config.gain_bounds)
     u_graph = pid_output(gains, batch.errors)
     # The value is the applied u(t) (weights may have moved since it was applied); the
     # gradient is the recomputed one.
