@@ -1,4 +1,4 @@
-"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking
+"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
 --seed S --out DIR [--config FILE] [--resume]`."""
 
 from __future__ import annotations
@@ -29,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
     add_scenario_argument(parser, default=None)
     parser.add_argument(
-        "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
+        "--objective",
+        choices=("paper", "tracking", "return"),
+        help="learning objective (default: tracking)",
     )
     parser.add_argument(
         "--gain-bounds",

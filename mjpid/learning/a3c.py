@@ -125,7 +125,7 @@ def worker_main(
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
         env = make_env(config, seed=config.seed + index + 1000 * first_episode)
-        local = AgentNets(config.agent.hidden)
+        local = AgentNets.for_config(config.agent)
         pull_weights(local, global_nets)
         optimizer = make_shared_optimizer(global_nets, config).adopt(optimizer_state)
         agent = AdaptivePID(

@@ -19,36 +19,53 @@ from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import TrainingError
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
-from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply_numpy, numpy_layers
+from mjpid.learning.nets import (
+    DTYPE,
+    VALUE_INPUTS,
+    AgentNets,
+    mlp_apply_numpy,
+    numpy_layers,
+    tuner_input_size,
+)
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
 from mjpid.params import QuadrotorParams
+from mjpid.state import wrap_angle
 
-#: Per-step record fields and their shapes per axis.
-_FIELDS = {
-    "tuner_input": (7,),
-    "errors": (3,),
-    "u": (),
-    "s": (),
-    "s_prev": (),
-    "rate": (),
-    "reference": (),
-}
+
+def _fields(tuner_inputs: int) -> dict[str, tuple[int, ...]]:
+    """Per-step record fields and their shapes per axis."""
+    return {
+        "tuner_input": (tuner_inputs,),
+        "errors": (3,),
+        "u": (),
+        "u_prev": (),
+        "s": (),
+        "s_prev": (),
+        "rate": (),
+        "reference": (),
+        "action": (3,),
+        "value_input": (VALUE_INPUTS,),
+    }
+
+
 #: Fields of step t+1 that complete transition t.
-_NEXT = ("s", "rate", "errors", "reference", "u")
+_NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 
 
 class _Slot:
     """One environment's delayed inputs for the tuner, and its pending step records.
 
     hist (4, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
+    ref_prev (4,): the axis references of the step before (the value net's reference rate).
     Records live in preallocated arrays (steps first), grown if a trainer lags.
     """
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int, fields: dict[str, tuple[int, ...]]):
         self.hist: np.ndarray | None = None
+        self.ref_prev: np.ndarray | None = None
         self.n = 0
         self.terminal = False
-        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in _FIELDS.items()}
+        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in fields.items()}
 
     def append(self, **values) -> None:
         if self.n == len(self.buf["u"]):
@@ -122,13 +139,32 @@ class AdaptivePID:
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
-        self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
+        self._fields = _fields(tuner_input_size(config.tuner_inputs))
+        # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
+        # evaluation (record=False) flies the mean.
+        self._sample = self.record and config.objective == "return"
+        if config.objective == "return" and nets.log_std is None:
+            raise TrainingError("the return objective needs nets with a policy log-std")
+        self._log_std = None if nets.log_std is None else nets.log_std.detach().numpy()
+        self._rng = np.random.default_rng(0 if seed is None else seed)
+        self._value_scale = np.stack(
+            [
+                np.array(config.state_scale),
+                np.array(config.integral_scale),
+                np.array(config.rate_scale),
+                np.array(config.rate_scale),
+                np.array(config.rate_scale),
+                np.array(config.command_scale),
+            ],
+            axis=1,
+        )  # (4, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
+        self.slots = [_Slot(config.rollout_length + 2, self._fields) for _ in range(n_envs)]
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
         for cascade in self.cascades:
             cascade.reset()
-        self.slots = [_Slot(self.config.rollout_length + 2) for _ in self.cascades]
+        self.slots = [_Slot(self.config.rollout_length + 2, self._fields) for _ in self.cascades]
 
     def act(self, observation: Mapping[str, np.ndarray]) -> ControlOutput:
         """One control step for a single environment (the `Controller` interface)."""
@@ -147,41 +183,59 @@ class AdaptivePID:
             x = prepared[0][0][:, None, :]
         else:
             x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
-        adjust = self._tuner(x)  # (4, E, 3)
+        f = mlp_apply_numpy(self._tuner_layers, x)  # (4, E, 3) pre-tanh
+        if self._sample:
+            f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
+        adjust = np.tanh(f)
         outputs: list[ControlOutput | None] = [None] * len(observations)
         for j, i in enumerate(idx):
-            x_i, refs, meas, errors, rate = prepared[j]
+            x_i, refs, meas, errors, rate, value_input = prepared[j]
             gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
+            slot = self.slots[i]
+            u_prev = slot.hist[:, 0].copy()
             out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
             outputs[i] = out
-            slot = self.slots[i]
             if self.record:
                 slot.append(
                     tuner_input=x_i,
                     errors=errors,
                     u=out.commands,
+                    u_prev=u_prev,
                     s=meas,
                     s_prev=slot.hist[:, 2],
                     rate=rate,
                     reference=refs,
+                    action=f[:, j, :],
+                    value_input=value_input,
                 )
             _shift_history(slot.hist, out.commands, meas, errors)
+            slot.ref_prev = refs
         return outputs
 
     def _tuner(self, x: np.ndarray) -> np.ndarray:
-        """f_st on normalised inputs (4, E, 7) -> tanh outputs (4, E, 3), no autograd."""
+        """f_st's mean on normalised inputs (4, E, n) -> tanh outputs (4, E, 3), no autograd."""
         return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
 
     def _prepare(self, i: int, obs):
-        """Errors from the cascade's outer loop and the tuner's (delayed) input for env i."""
+        """Errors from the cascade's outer loop, the tuner's (delayed) input and the value
+        net's input (at t, before the gains act) for env i."""
         slot = self.slots[i]
         refs, meas, errors = self.cascades[i].axis_errors(obs)
         if slot.hist is None:  # first step: no past commands or errors, past states = now
             slot.hist = np.zeros((4, 7))
             slot.hist[:, 2] = slot.hist[:, 3] = meas
+            slot.ref_prev = refs
         rates = obs["euler_rates"]
         rate = np.array([rates[0], rates[1], rates[2], obs["velocity"][2]])
-        return slot.hist / self._input_scale, refs, meas, errors, rate
+        value_input = np.empty((4, VALUE_INPUTS))
+        value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
+        value_input[:, 3] = rate
+        ref_step = refs - slot.ref_prev
+        ref_step[2] = wrap_angle(ref_step[2])
+        value_input[:, 4] = ref_step / self.dt
+        value_input[:, 5] = slot.hist[:, 0]
+        value_input /= self._value_scale
+        return slot.hist / self._input_scale, refs, meas, errors, rate, value_input
 
     def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:
         """Record the episode's last observation (not acted on) so its transition counts.
@@ -191,7 +245,7 @@ class AdaptivePID:
         slot = self.slots[i]
         if not self.record or slot.n == 0:
             return
-        x, refs, meas, errors, rate = self._prepare(i, observation)
+        x, refs, meas, errors, rate, value_input = self._prepare(i, observation)
         gains = self._static_np * gain_multiplier(
             self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
         )
@@ -200,10 +254,13 @@ class AdaptivePID:
             tuner_input=x,
             errors=errors,
             u=u,
+            u_prev=slot.hist[:, 0],
             s=meas,
             s_prev=slot.hist[:, 2],
             rate=rate,
             reference=refs,
+            action=np.zeros((4, 3)),  # not applied: only its state (the bootstrap) is used
+            value_input=value_input,
         )
         slot.terminal = terminal
 
@@ -220,7 +277,7 @@ class AdaptivePID:
     def take_batch(self, flush: bool = False) -> Batch | None:
         """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
         length = self.config.rollout_length
-        now = {k: [] for k in _FIELDS}
+        now = {k: [] for k in self._fields}
         nxt = {k: [] for k in _NEXT}
         boot = []
         for slot in self.slots:
@@ -228,7 +285,7 @@ class AdaptivePID:
             take = available if flush else (length if available >= length else 0)
             if take > 0:
                 # Copies: the buffer is reused (drop_front) before the batch is assembled.
-                for k in _FIELDS:
+                for k in self._fields:
                     now[k].append(slot.buf[k][:take].copy())
                 for k in _NEXT:
                     nxt[k].append(slot.buf[k][1 : take + 1].copy())
@@ -261,6 +318,11 @@ class AdaptivePID:
             u_next=axes_first(nxt["u"]),
             bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
             noise=torch.randn((4, n), generator=self.generator, dtype=DTYPE),
+            action=axes_first(now["action"]),
+            value_input=axes_first(now["value_input"]),
+            value_input_next=axes_first(nxt["value_input"]),
+            u_prev=axes_first(now["u_prev"]),
+            segments=tuple(len(b) for b in boot),
         )
 
     def losses(self, batch: Batch) -> LossTerms:

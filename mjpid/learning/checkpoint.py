@@ -143,7 +143,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 def nets_from_checkpoint(payload: dict[str, Any], path: str | Path = "checkpoint") -> AgentNets:
     """Rebuild the nets of a loaded checkpoint; shapes that do not match are refused."""
     config: TrainConfig = payload["config"]
-    nets = AgentNets(config.agent.hidden)
+    nets = AgentNets.for_config(config.agent)
     try:
         nets.load_state_dict(payload["nets"])
     except (RuntimeError, KeyError, TypeError) as exc:

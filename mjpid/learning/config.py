@@ -21,7 +21,9 @@ from mjpid.errors import ConfigError
 from mjpid.io import read_json_file
 from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
-OBJECTIVES = ("paper", "tracking")
+OBJECTIVES = ("paper", "tracking", "return")
+TUNER_INPUT_SETS = ("paper", "plant")
+FEEDFORWARDS = ("none", "identifier")
 ALGOS = ("a3c", "a2c")
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
@@ -103,7 +105,11 @@ class AgentConfig:
     """"paper": the literal Eqs. 13-16 (R and L_a are identification losses plus effort;
     the tuner follows their gradient through u, Eq. 23). "tracking": the sysid nets learn
     the same way to predict the next state, the reward measures tracking, and the tuner
-    descends the predicted next-step tracking error through the (frozen) sysid model."""
+    descends the predicted next-step tracking error through the (frozen) sysid model.
+    "return": the actor-critic reading; the sysid nets learn as for tracking, the tuner is
+    a Gaussian policy over its pre-tanh output f (rollouts sample f, frozen evaluation
+    flies the mean) trained with GAE advantages of the tracking reward minus
+    kappa_du (delta u / command_scale)^2 against a value net on the tracking state."""
     hidden: tuple[int, ...] = (16, 16)
     """Sizes of the sigmoid hidden layers of every net."""
     gain_bounds: tuple[float, float] = (0.5, 1.5)
@@ -130,6 +136,35 @@ class AgentConfig:
     """tracking objective only: weight of -v(u) (the frozen critic) in the tuner's loss."""
     sigma_bounds: tuple[float, float] = (0.05, 5.0)
     """sigma of the sysid Gaussian, in units of the prediction scale dt^2 * command_scale."""
+    init_log_std: float = -1.6
+    """return objective: initial log standard deviation of the policy over f, every axis
+    and gain (exp(-1.6) = 0.2: the sampled multiplier moves by about +-10% around its mean
+    with the default bounds); learned from then on."""
+    gae_lambda: float = 0.95
+    """return objective: lambda of the GAE(lambda) advantages (1: L-step returns)."""
+    entropy_weight: float = 0.001
+    """return objective: beta_H, weight of the policy's entropy bonus."""
+    value_coef: float = 0.5
+    """return objective: c_v, weight of the value loss c_v (V - G)^2."""
+    kappa_du: float = 0.1
+    """return objective: kappa4 of the reward's command-change (effort/chatter) penalty
+    kappa4 ((u(t) - u(t-1)) / command_scale)^2; it also prices the chatter of sampled gains."""
+    tuner_inputs: str = "paper"
+    """"paper": the tuner's 7 inputs of Eqs. 6-8. "plant": two more per axis that change
+    when the plant does: the identifier's one-step prediction residual s(t) - mu(t-1),
+    low-passed (residual_tau), in units of the prediction scale D = dt^2 command_scale,
+    and the feed-forward of `feedforward` over command_scale (0 when "none")."""
+    residual_tau: float = 0.1
+    """Time constant of the residual low-pass of tuner_inputs = "plant", s."""
+    feedforward: str = "none"
+    """"identifier": add the feed-forward -d_hat to the inner loops' commands, d_hat the
+    low-passed (feedforward_tau) one-step prediction residual of the identification net
+    divided by dt^2, i.e. the measured minus the predicted acceleration (rad/s^2, m/s^2),
+    clipped to +-feedforward_limit command_scale. "none": no feed-forward."""
+    feedforward_tau: float = 0.2
+    """Time constant of the disturbance estimate d_hat, s."""
+    feedforward_limit: float = 1.0
+    """Largest feed-forward, in units of command_scale."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
@@ -147,6 +182,19 @@ class AgentConfig:
             raise ConfigError(
                 f"objective must be one of {', '.join(OBJECTIVES)}, got '{self.objective}'"
             )
+        if self.tuner_inputs not in TUNER_INPUT_SETS:
+            raise ConfigError(
+                f"tuner_inputs must be one of {', '.join(TUNER_INPUT_SETS)}, got '{self.tuner_inputs}'"
+            )
+        if self.feedforward not in FEEDFORWARDS:
+            raise ConfigError(
+                f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got '{self.feedforward}'"
+            )
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        for name in ("residual_tau", "feedforward_tau", "feedforward_limit"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.rollout_length < 1:
             raise ConfigError(f"rollout_length must be >= 1, got {self.rollout_length}")
         if not 0.0 <= self.gamma < 1.0:
@@ -164,7 +212,15 @@ class AgentConfig:
         for name in ("lr_tuner", "lr_sysid", "grad_clip"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("zeta", "value_weight", "kappa", "lambdas"):
+        for name in (
+            "zeta",
+            "value_weight",
+            "kappa",
+            "lambdas",
+            "entropy_weight",
+            "value_coef",
+            "kappa_du",
+        ):
             values = getattr(self, name)
             if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):
                 raise ConfigError(f"{name} must not be negative, got {values}")

@@ -12,6 +12,10 @@ transitions). float64 throughout, like the rest of mjpid.
 - `SysIdActor` (Eqs. 9-10): (u(t), s(t), s(t-1)) -> two heads for the mean and the
   spread of a Gaussian over s(t+1).
 - `Critic` (Eq. 11): the same inputs -> v.
+- The `return` objective adds a learned log-std of a Gaussian over the tuner's pre-tanh
+  output, per axis and gain (`log_std`, shape (A, 1, 3)), and a value net per axis on
+  the tracking state (`value`, 6 inputs, see `VALUE_INPUTS`).
+- With `tuner_inputs = "plant"` the tuner takes 9 inputs (`tuner_input_size`).
 """
 
 from __future__ import annotations
@@ -27,6 +31,18 @@ DTYPE = torch.float64
 N_AXES = 4
 TUNER_INPUTS = 7
 SYSID_INPUTS = 3
+#: The return objective's value-net inputs per axis, each normalised by its config scale:
+#: e_p(t) and e_i(t), e_d(t) (state, integral, rate scales), the rate of s(t) and the
+#: reference's rate (r(t) - r(t-1)) / dt (rate scale), u(t-1) (command scale).
+VALUE_INPUTS = 6
+#: Extra tuner inputs of tuner_inputs = "plant": the low-passed identifier residual and
+#: the feed-forward (see `mjpid.learning.agent`).
+PLANT_INPUTS = 2
+
+
+def tuner_input_size(tuner_inputs: str) -> int:
+    """Inputs of the self-tuning net for AgentConfig.tuner_inputs ("paper" or "plant")."""
+    return TUNER_INPUTS + (PLANT_INPUTS if tuner_inputs == "plant" else 0)
 
 
 class AxisLinear(nn.Module):
@@ -97,14 +113,15 @@ def mlp_apply_numpy(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray) 
 
 
 class SelfTuningNet(nn.Module):
-    """f_st: normalised (u(t-1), u(t-2), s(t-1), s(t-2), e(t-1)) -> tanh(.) per gain."""
+    """f_st: normalised (u(t-1), u(t-2), s(t-1), s(t-2), e(t-1)[, plant inputs]) -> tanh(.)
+    per gain."""
 
-    def __init__(self, hidden: tuple[int, ...]):
+    def __init__(self, hidden: tuple[int, ...], n_in: int = TUNER_INPUTS):
         super().__init__()
-        self.mlp = AxisMLP(TUNER_INPUTS, hidden, 3, zero_last=True)
+        self.mlp = AxisMLP(n_in, hidden, 3, zero_last=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x shape=(A, B, 7) -> (A, B, 3) in (-1, 1): the (Kp, Ki, Kd) adjustments."""
+        """x shape=(A, B, n_in) -> (A, B, 3) in (-1, 1): the (Kp, Ki, Kd) adjustments."""
         return torch.tanh(self.mlp(x))
 
 
@@ -132,16 +149,46 @@ class Critic(nn.Module):
 
 
 class AgentNets(nn.Module):
-    """The four axes' self-tuning, identification and critic nets."""
+    """The four axes' self-tuning, identification and critic nets (and, for the return
+    objective, the policy's log-std and the value net)."""
 
-    def __init__(self, hidden: tuple[int, ...]):
+    def __init__(
+        self,
+        hidden: tuple[int, ...],
+        *,
+        tuner_inputs: int = TUNER_INPUTS,
+        policy_log_std: float | None = None,
+    ):
+        """hidden: hidden-layer sizes; tuner_inputs: the tuner's input count;
+        policy_log_std: if given, add the return objective's log-std (this initial value
+        for every axis and gain) and value net."""
         super().__init__()
-        self.tuner = SelfTuningNet(hidden)
+        self.tuner = SelfTuningNet(hidden, tuner_inputs)
         self.actor = SysIdActor(hidden)
         self.critic = Critic(hidden)
+        # Registered after the paper's nets, so their parameter order (and an older
+        # checkpoint's optimiser state) is unchanged.
+        self.log_std: nn.Parameter | None = None
+        self.value: AxisMLP | None = None
+        if policy_log_std is not None:
+            self.log_std = nn.Parameter(torch.full((N_AXES, 1, 3), policy_log_std, dtype=DTYPE))
+            self.value = AxisMLP(VALUE_INPUTS, hidden, 1)
+
+    @classmethod
+    def for_config(cls, config) -> AgentNets:
+        """The nets an `AgentConfig` asks for (sizes, objective, tuner inputs)."""
+        return cls(
+            config.hidden,
+            tuner_inputs=tuner_input_size(config.tuner_inputs),
+            policy_log_std=config.init_log_std if config.objective == "return" else None,
+        )
 
     def tuner_parameters(self) -> list[nn.Parameter]:
-        return list(self.tuner.parameters())
+        """The tuner's, and the return objective's log-std and value net (lr_tuner)."""
+        out = list(self.tuner.parameters())
+        if self.log_std is not None:
+            out += [self.log_std, *self.value.parameters()]
+        return out
 
     def sysid_parameters(self) -> list[nn.Parameter]:
         return list(self.actor.parameters()) + list(self.critic.parameters())

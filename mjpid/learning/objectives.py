@@ -85,6 +85,18 @@ class Batch:
     """1 where v(t+1) is bootstrapped, 0 after a terminal transition, shape=(1, B)."""
     noise: torch.Tensor
     """Standard-normal draws for the sample s_m = mu + sigma * noise, shape=(A, B)."""
+    action: torch.Tensor | None = None
+    """return objective: the tuner's pre-tanh output f(t) that was applied (sampled),
+    shape=(A, B, 3)."""
+    value_input: torch.Tensor | None = None
+    """return objective: the value net's normalised input at t, shape=(A, B, 6)."""
+    value_input_next: torch.Tensor | None = None
+    """... and at t+1, shape=(A, B, 6)."""
+    u_prev: torch.Tensor | None = None
+    """Applied u(t-1) (0 at an episode's first step), shape=(A, B)."""
+    segments: tuple[int, ...] = ()
+    """Lengths of the environments' consecutive segments, in order (they sum to B); each
+    segment is one environment's steps in time order, bootstrapped after its end."""
 
 
 def dynamic_gains(
@@ -142,6 +154,52 @@ def tracking_reward(errors_next, u, scales: Scales, kappa) -> torch.Tensor:
     return -k1 * e_p**2 - k2 * e_d**2 - k3 * (u / scales.command) ** 2
 
 
+def return_reward(errors_next, u, u_prev, scales: Scales, kappa, kappa_du: float):
+    """The return objective's reward: `tracking_reward` - kappa_du ((u(t) - u(t-1)) / c)^2,
+    c = command_scale; the change term prices overshoot-driving chatter and effort."""
+    du = (u - u_prev) / scales.command
+    return tracking_reward(errors_next, u, scales, kappa) - kappa_du * du**2
+
+
+def gae_advantages(reward, v, v_next, bootstrap, segments, gamma: float, lam: float):
+    """GAE(lambda) advantages and returns over consecutive segments, shape=(A, B) each.
+
+    Within a segment (one environment's L steps in order): delta_t = R_t + gamma b_t
+    v(t+1) - v(t), A_t = delta_t + gamma lambda b_t A_{t+1}, with A after the segment's
+    last step = 0 (its v(t+1), the state after the segment, is the bootstrap) and b_t = 0
+    after a terminal step (no bootstrap, nothing carried back). G_t = A_t + v(t).
+    Computed without gradient (targets).
+    """
+    with torch.no_grad():
+        delta = reward + gamma * bootstrap * v_next - v
+        carry = gamma * lam * bootstrap
+        adv = torch.empty_like(delta)
+        end = 0
+        for length in segments:
+            start, end = end, end + length
+            running = torch.zeros_like(delta[:, 0])
+            for t in range(end - 1, start - 1, -1):
+                running = delta[:, t] + carry[:, t] * running
+                adv[:, t] = running
+        if end != delta.shape[1]:
+            raise ValueError(f"segments cover {end} transitions of {delta.shape[1]}")
+        return adv, adv + v
+
+
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def gaussian_log_prob(f, mean, log_std) -> torch.Tensor:
+    """log N(f; mean, exp(log_std)^2) summed over the last axis (the three gains)."""
+    z = (f - mean) * torch.exp(-log_std)
+    return (-0.5 * z**2 - log_std - LOG_SQRT_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std) -> torch.Tensor:
+    """Differential entropy of the diagonal Gaussian, summed over the last axis."""
+    return (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
+
+
 def td_error(reward, v, v_next, bootstrap, gamma: float) -> torch.Tensor:
     """delta = R + gamma v(t+1) - v(t) (Eq. 12); v(t+1) is a target (no gradient)."""
     return reward + gamma * bootstrap * v_next.detach() - v
@@ -184,12 +242,18 @@ class LossTerms:
     """The tuner's own term (tracking objective); zeros for the paper objective."""
     gains: torch.Tensor
     """Mean total gains (Kp, Ki, Kd) per axis, shape=(A, 3)."""
+    value: torch.Tensor | None = None
+    """return objective: the value loss per axis (part of `tuner`)."""
+    entropy: torch.Tensor | None = None
+    """return objective: the policy's entropy per axis (nats, three gains)."""
 
 
 def compute_losses(
     nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, static_gains: torch.Tensor
 ) -> LossTerms:
     """All losses of one update for the chosen objective (see `AgentConfig.objective`)."""
+    if config.objective == "return":
+        return compute_return_losses(nets, batch, config, scales, static_gains)
     gains = dynamic_gains(nets, batch.tuner_input, static_gains, config.gain_bounds)
     u_graph = pid_output(gains, batch.errors)
     # The value is the applied u(t) (weights may have moved since it was applied); the
@@ -256,3 +320,62 @@ def tuner_tracking_loss(nets: AgentNets, u, batch: Batch, scales: Scales, config
         v = mlp_apply(nets.critic.mlp.layers(detach=True), features)[..., 0]
         loss = loss - config.value_weight * v
     return loss
+
+
+def sysid_losses(nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, reward):
+    """L_a and L_c (Eqs. 14-15) of the identification actor and critic on the applied u as
+    data, with `reward` in the TD error: what `tracking` does, shape=(A, B) each."""
+    features = sysid_features(batch.u, batch.s, batch.s_prev, scales)
+    head_mu, head_sigma = nets.actor(features)
+    mu, sigma = sysid_gaussian(
+        head_mu, head_sigma, batch.s, batch.s_prev, scales, config.sigma_bounds
+    )
+    s_model = mu + sigma * batch.noise
+    v = nets.critic(features)
+    with torch.no_grad():
+        v_next = nets.critic(sysid_features(batch.u_next, batch.s_next, batch.s, scales))
+    delta = td_error(reward, v, v_next, batch.bootstrap, config.gamma)
+    l_actor = actor_loss(s_model, batch.s_next, sigma, delta, scales, config.lambdas, config.zeta)
+    return l_actor, critic_loss(delta, config.lambdas)
+
+
+def compute_return_losses(
+    nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, static_gains: torch.Tensor
+) -> LossTerms:
+    """The return objective: policy loss -log pi(f|x) A - beta_H H and value loss
+    c_v (V - G)^2 with GAE(lambda) advantages A and returns G over the batch's segments;
+    the identification nets learn as for `tracking` (on the same reward)."""
+    if nets.log_std is None or batch.action is None:
+        raise ValueError("the return objective needs the policy nets and recorded actions")
+    reward = return_reward(
+        batch.errors_next, batch.u, batch.u_prev, scales, config.kappa, config.kappa_du
+    ).detach()
+    l_actor, l_critic = sysid_losses(nets, batch, config, scales, reward)
+
+    mean = nets.tuner.mlp(batch.tuner_input)
+    log_prob = gaussian_log_prob(batch.action, mean, nets.log_std)
+    entropy = gaussian_entropy(nets.log_std).expand_as(log_prob)
+    v = nets.value(batch.value_input)[..., 0]
+    with torch.no_grad():
+        v_next = nets.value(batch.value_input_next)[..., 0]
+    adv, returns = gae_advantages(
+        reward, v.detach(), v_next, batch.bootstrap, batch.segments, config.gamma, config.gae_lambda
+    )
+    l_policy = -log_prob * adv - config.entropy_weight * entropy
+    l_value = config.value_coef * (v - returns) ** 2
+    l_tuner = l_policy + l_value
+    sysid_total = (l_actor + l_critic).mean(dim=1).sum()
+    tuner_total = l_tuner.mean(dim=1).sum()
+    gains = static_gains[:, None, :] * gain_multiplier(torch.tanh(batch.action), config.gain_bounds)
+    return LossTerms(
+        total=sysid_total + tuner_total,
+        sysid_total=sysid_total,
+        tuner_total=tuner_total,
+        reward=reward.mean(dim=1),
+        actor=l_actor.detach().mean(dim=1),
+        critic=l_critic.detach().mean(dim=1),
+        tuner=l_tuner.detach().mean(dim=1),
+        gains=gains.detach().mean(dim=1),
+        value=l_value.detach().mean(dim=1),
+        entropy=entropy.detach().mean(dim=1),
+    )

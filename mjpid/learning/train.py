@@ -162,7 +162,7 @@ def _prepare_locked(
         nets = nets_from_checkpoint(payload, run.checkpoint_path)
     else:
         design = CascadeDesign.load()
-        nets = AgentNets(config.agent.hidden)
+        nets = AgentNets.for_config(config.agent)
     optimizer = (
         make_shared_optimizer(nets, config)
         if config.algo == "a3c"
