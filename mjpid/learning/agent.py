@@ -19,6 +19,7 @@ from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import TrainingError
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
+from mjpid.learning.disturbance import ResidualFilter, identifier_mean
 from mjpid.learning.nets import (
     DTYPE,
     VALUE_INPUTS,
@@ -60,9 +61,12 @@ class _Slot:
     Records live in preallocated arrays (steps first), grown if a trainer lags.
     """
 
-    def __init__(self, capacity: int, fields: dict[str, tuple[int, ...]]):
+    def __init__(
+        self, capacity: int, fields: dict[str, tuple[int, ...]], residual: ResidualFilter | None
+    ):
         self.hist: np.ndarray | None = None
         self.ref_prev: np.ndarray | None = None
+        self.residual = residual  # the identifier's residual (plant inputs, feed-forward)
         self.n = 0
         self.terminal = False
         self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in fields.items()}
@@ -158,13 +162,32 @@ class AdaptivePID:
             ],
             axis=1,
         )  # (4, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
-        self.slots = [_Slot(config.rollout_length + 2, self._fields) for _ in range(n_envs)]
+        # The identifier's residual is tracked when the tuner sees it or it drives the
+        # feed-forward (`mjpid.learning.disturbance`).
+        self._plant = config.tuner_inputs == "plant"
+        self._feedforward = config.feedforward == "identifier"
+        self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
+        self._sysid_scales = {
+            "command": np.array(config.command_scale),
+            "state": np.array(config.state_scale),
+            "rate": np.array(config.rate_scale),
+        }
+        self.slots = [self._new_slot() for _ in range(n_envs)]
+
+    def _new_slot(self) -> _Slot:
+        residual = None
+        if self._plant or self._feedforward:
+            c = self.config
+            residual = ResidualFilter(
+                c.command_scale, self.dt, c.residual_tau, c.feedforward_tau, c.feedforward_limit
+            )
+        return _Slot(self.config.rollout_length + 2, self._fields, residual)
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
         for cascade in self.cascades:
             cascade.reset()
-        self.slots = [_Slot(self.config.rollout_length + 2, self._fields) for _ in self.cascades]
+        self.slots = [self._new_slot() for _ in self.cascades]
 
     def act(self, observation: Mapping[str, np.ndarray]) -> ControlOutput:
         """One control step for a single environment (the `Controller` interface)."""
@@ -193,8 +216,22 @@ class AdaptivePID:
             gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
             slot = self.slots[i]
             u_prev = slot.hist[:, 0].copy()
-            out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
+            ff = slot.residual.feedforward() if self._feedforward else None
+            out = self.cascades[i].apply_gains(
+                observations[i], gains, refs, meas, errors, feedforward=ff
+            )
             outputs[i] = out
+            if slot.residual is not None:  # predict s(t+1) from the applied u(t)
+                slot.residual.predict(
+                    identifier_mean(
+                        self._sysid_layers,
+                        out.commands,
+                        meas,
+                        slot.hist[:, 2],
+                        self._sysid_scales,
+                        self.dt,
+                    )
+                )
             if self.record:
                 slot.append(
                     tuner_input=x_i,
@@ -235,7 +272,14 @@ class AdaptivePID:
         value_input[:, 4] = ref_step / self.dt
         value_input[:, 5] = slot.hist[:, 0]
         value_input /= self._value_scale
-        return slot.hist / self._input_scale, refs, meas, errors, rate, value_input
+        x = slot.hist / self._input_scale
+        if slot.residual is not None:
+            slot.residual.observe(meas)
+        if self._plant:
+            ff = slot.residual.feedforward() if self._feedforward else np.zeros(4)
+            plant = np.stack([slot.residual.residual, ff / self._sysid_scales["command"]], 1)
+            x = np.concatenate([x, plant], axis=1)
+        return x, refs, meas, errors, rate, value_input
 
     def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:
         """Record the episode's last observation (not acted on) so its transition counts.
@@ -250,6 +294,8 @@ class AdaptivePID:
             self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
         )
         u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
+        if self._feedforward:
+            u = u + slot.residual.feedforward()
         slot.append(
             tuner_input=x,
             errors=errors,

@@ -1,0 +1,80 @@
+"""What the identification net's one-step prediction error says about the plant: the
+"plant" tuner inputs and the identifier-driven disturbance feed-forward (issue 12).
+
+The identifier predicts mu(t) = 2 s(t) - s(t-1) + D head for s(t+1), D = dt^2 c (c the
+command scale), so c head is the acceleration it predicts. At t+1 the residual
+s(t+1) - mu(t), divided by dt^2, is the measured minus the predicted acceleration: an
+acceleration deficit per axis (rad/s^2 for roll, pitch, yaw; m/s^2 for z). A payload
+the identifier has not seen makes the vehicle climb less than predicted (a negative z
+deficit); a weak rotor leaves a torque deficit on roll and pitch.
+
+`ResidualFilter` low-passes it (first order, exact for a residual held over a step):
+  residual  = LP_residual_tau(residual / D)            (the tuner input, units of D)
+  d_hat     = LP_feedforward_tau(residual / dt^2)       (rad/s^2, m/s^2)
+and the feed-forward is -d_hat, clipped to +-feedforward_limit c.
+
+Under online learning the identifier is trained on what the plant did, disturbance
+included, so it learns the deficit into its own prediction: the residual, d_hat and the
+feed-forward fade (over the identifier's learning time) and the PID's integral takes
+the disturbance back. Frozen, the identifier keeps the plant it was trained on as its
+reference, and the feed-forward stays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mjpid.learning.nets import mlp_apply_numpy
+from mjpid.state import wrap_angle
+
+
+def identifier_mean(layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float):
+    """mu(t) of the identification net (numpy, no autograd), shape=(4,).
+
+    layers: `numpy_layers` of the actor; u, s, s_prev: u(t), s(t), s(t-1), raw units,
+    shape=(4,); scales: "command", "state", "rate" (4,) arrays of the config. The same
+    features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`.
+    """
+    command = scales["command"]
+    x = np.stack([u / command, s / scales["state"], (s - s_prev) / (dt * scales["rate"])], -1)
+    head = mlp_apply_numpy(layers, x[:, None, :])[:, 0, 0]
+    return 2.0 * s - s_prev + dt * dt * command * head
+
+
+class ResidualFilter:
+    """One environment's low-passed identifier residual and disturbance estimate."""
+
+    def __init__(
+        self, command_scale, dt: float, residual_tau: float, feedforward_tau: float, limit: float
+    ):
+        """command_scale: c per axis (4,); dt: control period, s; residual_tau,
+        feedforward_tau: time constants, s; limit: largest feed-forward in units of c."""
+        self.command = np.asarray(command_scale, dtype=float)
+        self.prediction = dt * dt * self.command
+        self.dt = dt
+        self.alpha_residual = 1.0 - math.exp(-dt / residual_tau)
+        self.alpha_feedforward = 1.0 - math.exp(-dt / feedforward_tau)
+        self.limit = limit * self.command
+        self.mu: np.ndarray | None = None
+        self.residual = np.zeros(4)
+        self.d_hat = np.zeros(4)
+
+    def observe(self, s: np.ndarray) -> None:
+        """Take the measured s(t): compare it with the prediction made at t-1 (nothing at
+        an episode's first step) and step both low-passes."""
+        if self.mu is None:
+            return
+        error = s - self.mu
+        error[2] = wrap_angle(error[2])  # yaw
+        self.residual += self.alpha_residual * (error / self.prediction - self.residual)
+        self.d_hat += self.alpha_feedforward * (error / (self.dt * self.dt) - self.d_hat)
+
+    def predict(self, mu: np.ndarray) -> None:
+        """The identifier's prediction of s(t+1), made once u(t) is known."""
+        self.mu = np.array(mu, dtype=float)
+
+    def feedforward(self) -> np.ndarray:
+        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(4,)."""
+        return np.clip(-self.d_hat, -self.limit, self.limit)
