@@ -102,7 +102,9 @@ def test_gym_action_maps_through_the_same_bounds():
     )
 
 
-def test_cli_gain_bounds_reach_the_config_and_bad_ones_are_one_line(tmp_path, monkeypatch, capsys):
+def test_cli_agent_flags_reach_the_config_and_bad_bounds_are_one_line(
+    tmp_path, monkeypatch, capsys
+):
     seen = {}
 
     def fake_train(config, out, **kwargs):
@@ -111,8 +113,11 @@ def test_cli_gain_bounds_reach_the_config_and_bad_ones_are_one_line(tmp_path, mo
 
     monkeypatch.setattr("mjpid.learning.train.train", fake_train)
     with pytest.raises(SystemExit):
-        cli.main(["train", "--gain-bounds", "0.25", "3", "--out", str(tmp_path / "r")])
-    assert seen["config"].agent.gain_bounds == (0.25, 3.0)
+        args = ["--objective", "return", "--tuner-inputs", "plant", "--feedforward", "identifier"]
+        cli.main(["train", "--gain-bounds", "0.25", "3", *args, "--out", str(tmp_path / "r")])
+    agent = seen["config"].agent
+    assert agent.gain_bounds == (0.25, 3.0) and agent.objective == "return"
+    assert (agent.tuner_inputs, agent.feedforward) == ("plant", "identifier")
     status = cli.main(["train", "--gain-bounds", "1.5", "3", "--out", str(tmp_path / "s")])
     err = capsys.readouterr().err
     assert status == 2

@@ -41,6 +41,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="each tuned gain stays within K^s x (LO, HI), 0 < LO < 1 < HI "
         "(default: 0.5 1.5; the wide variant is 0.25 3)",
     )
+    parser.add_argument(
+        "--tuner-inputs",
+        choices=("paper", "plant"),
+        help="the tuner's inputs: the paper's 7, or plus the identifier residual and the "
+        "feed-forward per axis (default: paper)",
+    )
+    parser.add_argument(
+        "--feedforward",
+        choices=("none", "identifier"),
+        help="identifier-driven disturbance feed-forward (default: none)",
+    )
     parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
@@ -90,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
         objective=args.objective,
         rollout_length=args.rollout_length,
         gain_bounds=None if args.gain_bounds is None else tuple(args.gain_bounds),
+        tuner_inputs=args.tuner_inputs,
+        feedforward=args.feedforward,
     )
     check_output_dir(args.out)
     warning = worker_warning(config)
