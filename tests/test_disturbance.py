@@ -53,10 +53,11 @@ def test_first_observation_has_no_residual():
     assert np.all(est.d_hat == 0) and np.all(est.residual == 0)
 
 
-def test_numpy_identifier_mean_equals_the_torch_training_code():
+@pytest.mark.parametrize("prior", ["none", "nominal"])
+def test_numpy_identifier_mean_equals_the_torch_training_code(prior):
     torch.manual_seed(0)
     nets = AgentNets((8, 8))
-    config = AgentConfig()
+    config = AgentConfig(identifier_prior=prior)
     scales = obj.Scales.from_config(config, DT)
     rng = np.random.default_rng(1)
     u, s = rng.normal(0, 3, 4), rng.normal(0, 0.1, 4)
@@ -66,7 +67,9 @@ def test_numpy_identifier_mean_equals_the_torch_training_code():
         "state": np.array(config.state_scale),
         "rate": np.array(config.rate_scale),
     }
-    mu = identifier_mean(numpy_layers(nets.actor.mlp.layers()), u, s, s_prev, numpy_scales, DT)
+    nominal = prior == "nominal"
+    layers = numpy_layers(nets.actor.mlp.layers())
+    mu = identifier_mean(layers, u, s, s_prev, numpy_scales, DT, nominal)
     with torch.no_grad():
 
         def col(x):
@@ -74,9 +77,33 @@ def test_numpy_identifier_mean_equals_the_torch_training_code():
 
         head_mu, head_sigma = nets.actor(obj.sysid_features(col(u), col(s), col(s_prev), scales))
         expected, _ = obj.sysid_gaussian(
-            head_mu, head_sigma, col(s), col(s_prev), scales, config.sigma_bounds
+            head_mu,
+            head_sigma,
+            col(s),
+            col(s_prev),
+            scales,
+            config.sigma_bounds,
+            obj.prior_u(config, col(u)),
         )
     np.testing.assert_allclose(mu, expected.numpy()[:, 0], rtol=1e-13, atol=1e-15)
+    # by hand: the prior adds the commanded acceleration's dt^2 u
+    plain = identifier_mean(layers, u, s, s_prev, numpy_scales, DT)
+    np.testing.assert_allclose(mu - plain, DT**2 * u if nominal else 0.0, rtol=1e-9, atol=1e-16)
+
+
+def test_a_nominal_prior_identifier_starts_as_the_nominal_plant():
+    config = AgentConfig(identifier_prior="nominal")
+    torch.manual_seed(0)
+    nets = AgentNets.for_config(config)
+    rng = np.random.default_rng(2)
+    u, s, s_prev = rng.normal(0, 3, 4), rng.normal(0, 0.1, 4), rng.normal(0, 0.1, 4)
+    scales = {k: np.array(getattr(config, f"{k}_scale")) for k in ("command", "state", "rate")}
+    mu = identifier_mean(numpy_layers(nets.actor.mlp.layers()), u, s, s_prev, scales, DT, True)
+    np.testing.assert_allclose(mu, 2 * s - s_prev + DT**2 * u, rtol=1e-14, atol=1e-17)
+    # the spread head keeps its random start (only the mean head is zeroed)
+    assert nets.actor.mlp.out.weight[..., 1].abs().sum() > 0
+    with pytest.raises(ConfigError, match="identifier_prior must be one of none, nominal"):
+        AgentConfig(identifier_prior="exact")
 
 
 @pytest.mark.parametrize("objective", ["tracking", "return"])

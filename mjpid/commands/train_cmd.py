@@ -52,6 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("none", "identifier"),
         help="identifier-driven disturbance feed-forward (default: none)",
     )
+    parser.add_argument(
+        "--identifier-prior",
+        choices=("none", "nominal"),
+        help="identification net: learned from scratch, or a correction to the nominal "
+        "plant (default: none)",
+    )
     parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
@@ -103,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         gain_bounds=None if args.gain_bounds is None else tuple(args.gain_bounds),
         tuner_inputs=args.tuner_inputs,
         feedforward=args.feedforward,
+        identifier_prior=args.identifier_prior,
     )
     check_output_dir(args.out)
     warning = worker_warning(config)

@@ -167,6 +167,7 @@ class AdaptivePID:
         self._plant = config.tuner_inputs == "plant"
         self._feedforward = config.feedforward == "identifier"
         self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
+        self._nominal = config.identifier_prior == "nominal"
         self._sysid_scales = {
             "command": np.array(config.command_scale),
             "state": np.array(config.state_scale),
@@ -230,6 +231,7 @@ class AdaptivePID:
                         slot.hist[:, 2],
                         self._sysid_scales,
                         self.dt,
+                        self._nominal,
                     )
                 )
             if self.record:

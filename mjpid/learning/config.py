@@ -24,6 +24,7 @@ from mjpid.learning.bounds import check_bounds, legacy_gain_range
 OBJECTIVES = ("paper", "tracking", "return")
 TUNER_INPUT_SETS = ("paper", "plant")
 FEEDFORWARDS = ("none", "identifier")
+IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
@@ -161,6 +162,11 @@ class AgentConfig:
     low-passed (feedforward_tau) one-step prediction residual of the identification net
     divided by dt^2, i.e. the measured minus the predicted acceleration (rad/s^2, m/s^2),
     clipped to +-feedforward_limit command_scale. "none": no feed-forward."""
+    identifier_prior: str = "none"
+    """"none": the identification mean is 2 s(t) - s(t-1) + D head (Eq. 9 as read here).
+    "nominal": it adds dt^2 u(t), the commanded acceleration (what the nominal plant does,
+    the cascade inverting mass, inertia and tilt), and its head starts at zero, so the
+    untrained identifier is the nominal model and learns the plant's departure from it."""
     feedforward_tau: float = 0.2
     """Time constant of the disturbance estimate d_hat, s."""
     feedforward_limit: float = 1.0
@@ -189,6 +195,11 @@ class AgentConfig:
         if self.feedforward not in FEEDFORWARDS:
             raise ConfigError(
                 f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got '{self.feedforward}'"
+            )
+        if self.identifier_prior not in IDENTIFIER_PRIORS:
+            raise ConfigError(
+                f"identifier_prior must be one of {', '.join(IDENTIFIER_PRIORS)}, "
+                f"got '{self.identifier_prior}'"
             )
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")

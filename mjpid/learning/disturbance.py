@@ -2,7 +2,9 @@
 "plant" tuner inputs and the identifier-driven disturbance feed-forward (issue 12).
 
 The identifier predicts mu(t) = 2 s(t) - s(t-1) + D head for s(t+1), D = dt^2 c (c the
-command scale), so c head is the acceleration it predicts. At t+1 the residual
+command scale), so c head is the acceleration it predicts (c head + u(t) with
+identifier_prior "nominal", whose head starts at zero: the untrained identifier is then
+the nominal plant, and the residual the classical disturbance observer's). At t+1 the residual
 s(t+1) - mu(t), divided by dt^2, is the measured minus the predicted acceleration: an
 acceleration deficit per axis (rad/s^2 for roll, pitch, yaw; m/s^2 for z). A payload
 the identifier has not seen makes the vehicle climb less than predicted (a negative z
@@ -30,17 +32,20 @@ from mjpid.learning.nets import mlp_apply_numpy
 from mjpid.state import wrap_angle
 
 
-def identifier_mean(layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float):
+def identifier_mean(
+    layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float, nominal: bool = False
+):
     """mu(t) of the identification net (numpy, no autograd), shape=(4,).
 
     layers: `numpy_layers` of the actor; u, s, s_prev: u(t), s(t), s(t-1), raw units,
     shape=(4,); scales: "command", "state", "rate" (4,) arrays of the config. The same
-    features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`.
+    features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`
+    (nominal: identifier_prior "nominal", the mean adds dt^2 u).
     """
     command = scales["command"]
     x = np.stack([u / command, s / scales["state"], (s - s_prev) / (dt * scales["rate"])], -1)
     head = mlp_apply_numpy(layers, x[:, None, :])[:, 0, 0]
-    return 2.0 * s - s_prev + dt * dt * command * head
+    return 2.0 * s - s_prev + dt * dt * (command * head + (u if nominal else 0.0))
 
 
 class ResidualFilter:

@@ -177,11 +177,16 @@ class AgentNets(nn.Module):
     @classmethod
     def for_config(cls, config) -> AgentNets:
         """The nets an `AgentConfig` asks for (sizes, objective, tuner inputs)."""
-        return cls(
+        nets = cls(
             config.hidden,
             tuner_inputs=tuner_input_size(config.tuner_inputs),
             policy_log_std=config.init_log_std if config.objective == "return" else None,
         )
+        if config.identifier_prior == "nominal":  # start as the nominal plant: head_mu = 0
+            with torch.no_grad():
+                nets.actor.mlp.out.weight[..., 0] = 0.0
+                nets.actor.mlp.out.bias[..., 0] = 0.0
+        return nets
 
     def tuner_parameters(self) -> list[nn.Parameter]:
         """The tuner's, and the return objective's log-std and value net (lr_tuner)."""

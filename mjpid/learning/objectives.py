@@ -122,12 +122,24 @@ def sysid_features(u: torch.Tensor, s: torch.Tensor, s_prev: torch.Tensor, scale
     return torch.stack([u / scales.command, s / scales.state, rate], dim=-1)
 
 
-def sysid_gaussian(head_mu, head_sigma, s, s_prev, scales: Scales, sigma_bounds):
-    """Mean and standard deviation of the predicted s(t+1), raw units, shape=(A, B)."""
+def sysid_gaussian(head_mu, head_sigma, s, s_prev, scales: Scales, sigma_bounds, prior_u=None):
+    """Mean and standard deviation of the predicted s(t+1), raw units, shape=(A, B).
+
+    prior_u: with identifier_prior "nominal", u(t): the mean adds dt^2 u(t) (the
+    commanded acceleration, which the cascade's inversion makes the nominal plant's), so
+    the head learns only the plant's departure from it.
+    """
     lo, hi = sigma_bounds
     mu = 2.0 * s - s_prev + scales.prediction * head_mu
+    if prior_u is not None:
+        mu = mu + scales.dt * scales.dt * prior_u
     sigma = scales.prediction * (lo + (hi - lo) * torch.sigmoid(head_sigma))
     return mu, sigma
+
+
+def prior_u(config: AgentConfig, u):
+    """u for `sysid_gaussian` under identifier_prior "nominal", else None."""
+    return u if config.identifier_prior == "nominal" else None
 
 
 def paper_reward(s_model, s, s_next, rate_next, u, scales: Scales, kappa) -> torch.Tensor:
@@ -267,7 +279,13 @@ def compute_losses(
     features = sysid_features(u_sysid, batch.s, batch.s_prev, scales)
     head_mu, head_sigma = nets.actor(features)
     mu, sigma = sysid_gaussian(
-        head_mu, head_sigma, batch.s, batch.s_prev, scales, config.sigma_bounds
+        head_mu,
+        head_sigma,
+        batch.s,
+        batch.s_prev,
+        scales,
+        config.sigma_bounds,
+        prior_u(config, u_sysid),
     )
     s_model = mu + sigma * batch.noise
     v = nets.critic(features)
@@ -313,7 +331,13 @@ def tuner_tracking_loss(nets: AgentNets, u, batch: Batch, scales: Scales, config
     features = sysid_features(u, batch.s, batch.s_prev, scales)
     head = mlp_apply(nets.actor.mlp.layers(detach=True), features)
     mu, _ = sysid_gaussian(
-        head[..., 0], head[..., 1], batch.s, batch.s_prev, scales, config.sigma_bounds
+        head[..., 0],
+        head[..., 1],
+        batch.s,
+        batch.s_prev,
+        scales,
+        config.sigma_bounds,
+        prior_u(config, u),
     )
     loss = ((batch.reference_next - mu) / scales.state) ** 2
     if config.value_weight:
@@ -328,7 +352,13 @@ def sysid_losses(nets: AgentNets, batch: Batch, config: AgentConfig, scales: Sca
     features = sysid_features(batch.u, batch.s, batch.s_prev, scales)
     head_mu, head_sigma = nets.actor(features)
     mu, sigma = sysid_gaussian(
-        head_mu, head_sigma, batch.s, batch.s_prev, scales, config.sigma_bounds
+        head_mu,
+        head_sigma,
+        batch.s,
+        batch.s_prev,
+        scales,
+        config.sigma_bounds,
+        prior_u(config, batch.u),
     )
     s_model = mu + sigma * batch.noise
     v = nets.critic(features)
