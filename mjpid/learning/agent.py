@@ -10,6 +10,7 @@ the stored inputs (`objectives.compute_losses`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -30,26 +31,25 @@ from mjpid.learning.nets import (
 )
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
 from mjpid.params import QuadrotorParams
-from mjpid.state import wrap_angle
 
 
-def _fields(tuner_inputs: int) -> dict[str, tuple[int, ...]]:
-    """Per-step record fields and their shapes per axis."""
-    return {
+def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:
+    """Per-step record fields and their shapes per axis (policy: the return objective's)."""
+    fields = {
         "tuner_input": (tuner_inputs,),
         "errors": (3,),
         "u": (),
-        "u_prev": (),
         "s": (),
         "s_prev": (),
         "rate": (),
         "reference": (),
-        "action": (3,),
-        "value_input": (VALUE_INPUTS,),
     }
+    if policy:
+        fields.update({"u_prev": (), "action": (3,), "value_input": (VALUE_INPUTS,)})
+    return fields
 
 
-#: Fields of step t+1 that complete transition t.
+#: Fields of step t+1 that complete transition t (value_input: when recorded).
 _NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 
 
@@ -143,7 +143,8 @@ class AdaptivePID:
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
-        self._fields = _fields(tuner_input_size(config.tuner_inputs))
+        self._policy = config.objective == "return"
+        self._fields = _fields(tuner_input_size(config.tuner_inputs), self._policy)
         # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
         # evaluation (record=False) flies the mean.
         self._sample = self.record and config.objective == "return"
@@ -216,7 +217,7 @@ class AdaptivePID:
             x_i, refs, meas, errors, rate, value_input = prepared[j]
             gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
             slot = self.slots[i]
-            u_prev = slot.hist[:, 0].copy()
+            u_prev = slot.hist[:, 0].copy() if self._policy else None
             ff = slot.residual.feedforward() if self._feedforward else None
             out = self.cascades[i].apply_gains(
                 observations[i], gains, refs, meas, errors, feedforward=ff
@@ -235,17 +236,18 @@ class AdaptivePID:
                     )
                 )
             if self.record:
+                policy = {}
+                if self._policy:
+                    policy = {"u_prev": u_prev, "action": f[:, j, :], "value_input": value_input}
                 slot.append(
                     tuner_input=x_i,
                     errors=errors,
                     u=out.commands,
-                    u_prev=u_prev,
                     s=meas,
                     s_prev=slot.hist[:, 2],
                     rate=rate,
                     reference=refs,
-                    action=f[:, j, :],
-                    value_input=value_input,
+                    **policy,
                 )
             _shift_history(slot.hist, out.commands, meas, errors)
             slot.ref_prev = refs
@@ -266,14 +268,16 @@ class AdaptivePID:
             slot.ref_prev = refs
         rates = obs["euler_rates"]
         rate = np.array([rates[0], rates[1], rates[2], obs["velocity"][2]])
-        value_input = np.empty((4, VALUE_INPUTS))
-        value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
-        value_input[:, 3] = rate
-        ref_step = refs - slot.ref_prev
-        ref_step[2] = wrap_angle(ref_step[2])
-        value_input[:, 4] = ref_step / self.dt
-        value_input[:, 5] = slot.hist[:, 0]
-        value_input /= self._value_scale
+        value_input = None
+        if self._policy:
+            value_input = np.empty((4, VALUE_INPUTS))
+            value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
+            value_input[:, 3] = rate
+            ref_step = refs - slot.ref_prev
+            ref_step[2] = (ref_step[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
+            value_input[:, 4] = ref_step / self.dt
+            value_input[:, 5] = slot.hist[:, 0]
+            value_input /= self._value_scale
         x = slot.hist / self._input_scale
         if slot.residual is not None:
             slot.residual.observe(meas)
@@ -298,17 +302,22 @@ class AdaptivePID:
         u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
         if self._feedforward:
             u = u + slot.residual.feedforward()
+        policy = {}
+        if self._policy:  # the action is not applied: only the state (the bootstrap) is used
+            policy = {
+                "u_prev": slot.hist[:, 0],
+                "action": np.zeros((4, 3)),
+                "value_input": value_input,
+            }
         slot.append(
             tuner_input=x,
             errors=errors,
             u=u,
-            u_prev=slot.hist[:, 0],
             s=meas,
             s_prev=slot.hist[:, 2],
             rate=rate,
             reference=refs,
-            action=np.zeros((4, 3)),  # not applied: only its state (the bootstrap) is used
-            value_input=value_input,
+            **policy,
         )
         slot.terminal = terminal
 
@@ -326,7 +335,7 @@ class AdaptivePID:
         """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
         length = self.config.rollout_length
         now = {k: [] for k in self._fields}
-        nxt = {k: [] for k in _NEXT}
+        nxt = {k: [] for k in _NEXT if k in self._fields}
         boot = []
         for slot in self.slots:
             available = slot.n - 1
@@ -335,7 +344,7 @@ class AdaptivePID:
                 # Copies: the buffer is reused (drop_front) before the batch is assembled.
                 for k in self._fields:
                     now[k].append(slot.buf[k][:take].copy())
-                for k in _NEXT:
+                for k in nxt:
                     nxt[k].append(slot.buf[k][1 : take + 1].copy())
                 b = np.ones(take)
                 # The window ends at the terminal observation: no bootstrap from it.
@@ -353,6 +362,14 @@ class AdaptivePID:
             return torch.from_numpy(np.ascontiguousarray(np.swapaxes(np.concatenate(parts), 0, 1)))
 
         n = sum(len(b) for b in boot)
+        policy = {}
+        if self._policy:
+            policy = {
+                "action": axes_first(now["action"]),
+                "value_input": axes_first(now["value_input"]),
+                "value_input_next": axes_first(nxt["value_input"]),
+                "u_prev": axes_first(now["u_prev"]),
+            }
         return Batch(
             tuner_input=axes_first(now["tuner_input"]),
             errors=axes_first(now["errors"]),
@@ -366,11 +383,8 @@ class AdaptivePID:
             u_next=axes_first(nxt["u"]),
             bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
             noise=torch.randn((4, n), generator=self.generator, dtype=DTYPE),
-            action=axes_first(now["action"]),
-            value_input=axes_first(now["value_input"]),
-            value_input_next=axes_first(nxt["value_input"]),
-            u_prev=axes_first(now["u_prev"]),
             segments=tuple(len(b) for b in boot),
+            **policy,
         )
 
     def losses(self, batch: Batch) -> LossTerms:

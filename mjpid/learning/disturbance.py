@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from mjpid.learning.nets import mlp_apply_numpy
-from mjpid.state import wrap_angle
 
 
 def identifier_mean(
@@ -72,7 +71,7 @@ class ResidualFilter:
         if self.mu is None:
             return
         error = s - self.mu
-        error[2] = wrap_angle(error[2])  # yaw
+        error[2] = (error[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
         self.residual += self.alpha_residual * (error / self.prediction - self.residual)
         self.d_hat += self.alpha_feedforward * (error / (self.dt * self.dt) - self.d_hat)
 
