@@ -33,9 +33,6 @@ class ControlOutput:
     vertical acceleration m/s^2 (z), shape=(4,)."""
     gains: np.ndarray
     """Per-axis gains (Kp, Ki, Kd) used this step, shape=(4, 3)."""
-    feedforward: np.ndarray | None = None
-    """Feed-forward accelerations added to the PID outputs (roll, pitch, yaw rad/s^2,
-    z m/s^2), shape=(4,), or None; `commands` includes it."""
 
 
 class Controller(Protocol):

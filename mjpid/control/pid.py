@@ -289,15 +289,9 @@ class CascadePID:
         references: np.ndarray,
         measurements: np.ndarray,
         errors: np.ndarray,
-        feedforward: np.ndarray | None = None,
     ) -> ControlOutput:
-        """The inner loops' outputs for these gains, through the mixer (second half of `act`).
-
-        feedforward: per-axis accelerations added to the PID outputs, shape=(4,), or None.
-        """
+        """The inner loops' outputs for these gains, through the mixer (second half of `act`)."""
         commands = (gains * errors).sum(axis=1)
-        if feedforward is not None:
-            commands = commands + feedforward
         inputs = self.commands_to_inputs(commands, observation)
         mixed = self.mixer.mix(inputs[None])
         self._saturated = bool(mixed.saturated[0])
@@ -312,5 +306,4 @@ class CascadePID:
             errors=errors,
             commands=commands,
             gains=gains,
-            feedforward=feedforward,
         )
