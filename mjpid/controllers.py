@@ -12,14 +12,16 @@ from mjpid.params import QuadrotorParams
 
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
 #: committed static PID (2-DOF, back-calculation); "pid_band": the original one
-#: (integral separation band), kept so comparisons stay reproducible.
-CONTROLLER_NAMES = ("pid", "pid_band")
+#: (integral separation band), kept so comparisons stay reproducible; "pid_dob": "pid"
+#: plus a disturbance observer on the four inner axes (`mjpid.control.dob`).
+CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob")
 
 
 def make_controller(
     spec: str, params: QuadrotorParams, dt: float, *, online: bool = False, seed: int | None = None
 ):
-    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path, or
+    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path,
+    "gains:FILE.json" (fixed or scheduled gain multipliers, `mjpid.control.schedule`), or
     "sb3:PATH" (a Stable-Baselines3 model saved by train/sb3_baselines.py).
 
     online: for learned controllers, keep learning during the episode (frozen otherwise).
@@ -31,7 +33,17 @@ def make_controller(
             )
         if spec == "pid_band":
             return CascadePID(params, CascadeDesign.load(BAND_PID_CONFIG), dt=dt, label="pid_band")
+        if spec == "pid_dob":
+            from mjpid.control.dob import DOBPID
+
+            return DOBPID(params, dt=dt)
         return CascadePID(params, dt=dt)
+    if spec.startswith("gains:"):
+        if online:
+            raise ConfigError(f"--online applies to learned controllers, not '{spec}'")
+        from mjpid.control.schedule import GainsFile, ScheduledPID
+
+        return ScheduledPID(params, GainsFile.load(spec[len("gains:") :]), dt=dt)
     if spec.startswith("sb3:"):
         if online:
             raise ConfigError("--online applies to mjpid checkpoints, not to sb3: policies")
@@ -44,5 +56,5 @@ def make_controller(
 
         return load_controller(path, params, dt, online=online, seed=seed)
     raise ConfigError(
-        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, or sb3:PATH"
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, gains:FILE.json or sb3:PATH"
     )
