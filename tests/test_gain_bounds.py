@@ -123,3 +123,29 @@ def test_cli_agent_flags_reach_the_config_and_bad_bounds_are_one_line(
     assert status == 2
     assert err.startswith("mjpid train: error: ") and "0 < low < 1 < high" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_a_checkpoint_written_before_gain_bounds_loads_with_its_old_meaning(tmp_path):
+    from mjpid.control import CascadeDesign
+    from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint, write_payload
+
+    nets = AgentNets((16, 16))
+    config = TrainConfig().to_dict()
+    del config["agent"]["gain_bounds"]  # as an older mjpid wrote it
+    config["agent"]["gain_range"] = 0.5
+    write_payload(
+        tmp_path / "old.pt",
+        {
+            "format": "mjpid-adaptive-pid",
+            "version": 2,
+            "config": config,
+            "design": CascadeDesign.load().to_dict(),
+            "nets": nets.state_dict(),
+            "optimizer": None,
+            "progress": {"episodes": 1, "updates": 1, "wall_s": 1.0},
+        },
+    )
+    payload = load_checkpoint(tmp_path / "old.pt")
+    assert payload["config"].agent.gain_bounds == (0.5, 1.5)
+    loaded = nets_from_checkpoint(payload)
+    assert torch.equal(loaded.tuner.mlp.out.weight, nets.tuner.mlp.out.weight)
