@@ -100,6 +100,10 @@ def test_gym_action_maps_through_the_same_bounds():
     np.testing.assert_allclose(
         core.gains(np.full(12, np.tanh(f))), sigmoid_form(f, *WIDE_BOUNDS) * k, rtol=1e-12
     )
+    # a float32 action (what SB3 policies give) is mapped in float64
+    a32 = np.full(12, 0.3, dtype=np.float32)
+    assert core.gains(a32).dtype == np.float64
+    np.testing.assert_array_equal(core.gains(a32), core.gains(a32.astype(np.float64)))
 
 
 def test_cli_agent_flags_reach_the_config_and_bad_bounds_are_one_line(

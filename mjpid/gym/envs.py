@@ -110,7 +110,8 @@ class GainTuningCore:
 
     def gains(self, action: np.ndarray) -> np.ndarray:
         """(Kp, Ki, Kd) per axis, shape=(4, 3), for an action of shape (12,) in [-1, 1]."""
-        return self.static_gains * gain_multiplier(np.reshape(action, (4, 3)), self.gain_bounds)
+        a = np.reshape(np.asarray(action, dtype=float), (4, 3))  # float32 actions: in float64
+        return self.static_gains * gain_multiplier(a, self.gain_bounds)
 
     def act(self, obs: Mapping[str, np.ndarray], action: np.ndarray) -> ControlOutput:
         if self._pending is None:
