@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjpid.control.dob import FEEDFORWARD_LIMITS, DisturbanceObserver
+from mjpid.control.dob import DOBPID, FEEDFORWARD_LIMITS, DisturbanceObserver
 from mjpid.controllers import CONTROLLER_NAMES, make_controller
 from mjpid.errors import ConfigError
 from mjpid.metrics import episode_metrics, run_episode
@@ -58,7 +58,10 @@ def test_on_mujoco_it_finds_the_payload_deficit():
     g = env.physics.params.gravity
     ff = ep.trajectory.feedforward
     assert ff[-1, 3] == pytest.approx(0.6 * g, rel=0.01)
-    np.testing.assert_allclose(ff[-1, :3], 0.0, atol=0.05)
+    np.testing.assert_array_equal(ff[:, :2], 0.0)  # roll and pitch are not fed forward
+    np.testing.assert_allclose(ff[-1, 2], 0.0, atol=0.05)
+    np.testing.assert_allclose(ctrl.observer.estimate[:3], 0.0, atol=0.05)
+    assert ctrl.observer.estimate[3] == pytest.approx(-ff[-1, 3])
     # The PID integral is left with (almost) nothing to carry.
     assert abs(ctrl.cascade._axis_integral[3]) < 0.02
     assert abs(ep.trajectory.position[-1, 2] - 1.0) < 1e-3
@@ -78,16 +81,16 @@ def _event(controller: str, scenario: str) -> dict:
 
 
 def test_pid_dob_cuts_the_payload_step_peak_deviation():
-    # Measured (one 50 s lap, seed 0): pid 0.148 m, recovered in 1.57 s; pid_dob
-    # 0.038 m, never outside the 5 cm band.
+    # Measured (one 50 s lap, seed 0): pid 0.148 m, back within 5 cm after 1.57 s;
+    # pid_dob 0.038 m, never outside the 5 cm band.
     pid, dob = _event("pid", "payload_60_step"), _event("pid_dob", "payload_60_step")
     assert dob["peak_deviation_m"] < 0.4 * pid["peak_deviation_m"]
     assert dob["recovery_s"] == 0.0 < pid["recovery_s"]
 
 
 def test_pid_dob_keeps_the_margin_under_motor_lag_and_latency():
-    # With tau = 0.1 s on the attitude axes this hit the attitude limit within 7 s; the
-    # 1 s attitude observers fly it, no worse than pid (measured 0.0041 vs 0.0036 m).
+    # Feeding the roll and pitch estimates forward (tau 0.1 s) hit the attitude limit
+    # within 7 s here; yaw and z alone fly it like pid (measured 0.0037 vs 0.0036 m).
     costs = {}
     for controller in ("pid", "pid_dob"):
         env = load("square", seed=0, scenario="motor_lag+sensor_noise", time_limit=50.0)
@@ -95,4 +98,8 @@ def test_pid_dob_keeps_the_margin_under_motor_lag_and_latency():
         m = episode_metrics(run_episode(env, ctrl), env.task.reference, 0.0)
         assert not m["terminated"], controller
         costs[controller] = m["headline_cost_m"]
-    assert costs["pid_dob"] < 1.25 * costs["pid"]
+    assert costs["pid_dob"] < 1.1 * costs["pid"]
+    # ... and the four-axis observer does not (what FEEDFORWARD_AXES is for).
+    env = load("square", seed=0, scenario="motor_lag+sensor_noise", time_limit=50.0)
+    four = DOBPID(env.physics.params, dt=env.control_timestep(), axes=(True,) * 4)
+    assert run_episode(env, four).terminated

@@ -17,7 +17,7 @@ rotor, a shifted inertia, wind. The observer estimates
 
 per axis, rate the measured Euler rates (roll, pitch, yaw) and vertical velocity, a_prev
 the previous step's delivered acceleration, LP_tau a first-order low-pass of time
-constant tau (exact discretisation, gain alpha = 1 - exp(-dt / tau) per step; tau per axis). It is
+constant tau (exact discretisation, gain alpha = 1 - exp(-dt / tau) per step; tau per axis possible). It is
 written in velocity form,
 
     d_hat <- (1 - alpha) d_hat + (alpha / dt) (rate_k - rate_{k-1}) - alpha a_{k-1},
@@ -29,14 +29,18 @@ nominal plant, and its integral no longer has to carry the load. d_hat is clampe
 `FEEDFORWARD_LIMITS` so a fault the vehicle cannot fly through (or a sensor glitch)
 cannot command more than a bounded share of the rotors' authority.
 
-The time constants `TIME_CONSTANT` (roll, pitch, yaw 1.0 s; z 0.1 s) were chosen by
-measurement (one 50 s lap of the square, seed 0; README, "Disturbance observer"): with
-0.1 s on every axis payload_60_step and rotor_loss_60 fall from 0.148 / 0.086 m peak
-deviation (pid) to 0.038 / 0.023 m, but under motor_lag+sensor_noise (50 ms motor lag,
-one step of latency) the attitude loops lose their thin phase margin and the vehicle
-hits the attitude limit within seconds (0.05-0.5 s and a second-order Q filter all did
-too). Attitude axes at 1 s (z kept at 0.1 s: the altitude loop has margin) fly every
-scenario; the payload step keeps its 0.038 m and rotor_loss_60 gets 0.063 m.
+`TIME_CONSTANT` = 0.1 s and the axes fed forward were chosen by measurement (one 50 s
+lap of the square, seed 0, peak 3-D deviation after the event; README, "Disturbance
+observer"). On all four axes at 0.1 s, payload_60_step and rotor_loss_60 fall from
+0.148 / 0.086 m (pid) to 0.038 / 0.023 m (0.05 s: 0.023 / 0.014 m, but motor_lag's cost
++15 %; 0.2 / 0.4 s: 0.059 / 0.083 m on the payload), yet with a 50 ms motor lag and one
+step of sensor latency together (motor_lag+sensor_noise) the roll and pitch observers
+take the attitude loops' thin phase margin and the vehicle hits the attitude limit in
+seconds, at every attitude tau from 0.1 to 0.5 s, with a second-order Q filter, and with
+a lag or a delay in the observer's nominal model (which then broke inertia_200);
+at 1 s they fly it but make inertia_200 1.9x worse. So `pid_dob` feeds forward yaw and
+z only (`FEEDFORWARD_AXES`; the roll and pitch estimates are kept, not applied):
+payload_60_step 0.038 m, rotor_loss_60 0.080 m, no scenario or randomized episode worse.
 """
 
 from __future__ import annotations
@@ -51,8 +55,10 @@ from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
 from mjpid.params import QuadrotorParams
 
-#: Observer low-pass time constants tau per axis (roll, pitch, yaw, z), s.
-TIME_CONSTANT = (1.0, 1.0, 1.0, 0.1)
+#: Observer low-pass time constant tau, s (one for every axis).
+TIME_CONSTANT = 0.1
+#: The axes whose estimate `DOBPID` feeds forward (roll, pitch, yaw, z); see the module doc.
+FEEDFORWARD_AXES = (False, False, True, True)
 #: Clamp on |d_hat| (so on the feed-forward) per axis: roll, pitch 40 rad/s^2 (about a
 #: third of the roll authority l T_max / J of the reference vehicle), yaw 10 rad/s^2,
 #: z 8 m/s^2 (0.8 g: an unknown payload of up to 80 % of the mass, at hover).
@@ -104,7 +110,8 @@ class DisturbanceObserver:
 
 class DOBPID:
     """The static cascade PID plus a disturbance observer on roll, pitch, yaw and z:
-    feed-forward = -d_hat (`ControlOutput.feedforward`)."""
+    feed-forward = -d_hat on the `axes` fed forward, 0 on the others
+    (`ControlOutput.feedforward`)."""
 
     name = "pid_dob"
 
@@ -116,9 +123,15 @@ class DOBPID:
         *,
         time_constant: float | tuple[float, ...] = TIME_CONSTANT,
         limits: tuple[float, ...] = FEEDFORWARD_LIMITS,
+        axes: tuple[bool, ...] = FEEDFORWARD_AXES,
         axis_gains: np.ndarray | None = None,
         label: str = "pid_dob",
     ):
+        """Args as `CascadePID`, plus the observer's time_constant (s) and limits (see
+        `DisturbanceObserver`), and axes: which of (roll, pitch, yaw, z) get the feed-forward."""
+        self._sign = -np.array(axes, dtype=float)
+        if self._sign.shape != (4,):
+            raise ConfigError("axes must be 4 flags (roll, pitch, yaw, z)")
         self.cascade = CascadePID(params, design, dt, axis_gains=axis_gains, label=label)
         self.observer = DisturbanceObserver(dt, time_constant, limits)
         self.label = label
@@ -143,7 +156,7 @@ class DOBPID:
         rates = np.empty(4)
         rates[:3] = observation["euler_rates"]
         rates[3] = observation["velocity"][2]
-        feedforward = -self.observer.update(rates, self._applied)
+        feedforward = self._sign * self.observer.update(rates, self._applied)
         k = cascade.static_gains if gains is None else gains
         out = cascade.apply_gains(
             observation, k, references, measurements, errors, feedforward=feedforward
