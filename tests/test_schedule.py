@@ -3,7 +3,9 @@ of train/best_fixed_gains.py."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +13,10 @@ import pytest
 from mjpid.control.schedule import GainsFile, ScheduledPID
 from mjpid.controllers import make_controller
 from mjpid.errors import ConfigError
+from mjpid.metrics import episode_metrics, run_episode
 from mjpid.params import load_model
 from mjpid.paths import DEFAULT_MODEL
+from mjpid.tasks import load
 
 from .test_pid import _obs
 
@@ -80,3 +84,46 @@ def test_schedule_switches_at_the_step_it_says(tmp_path):
         ctrl.reset()
         kp = [ctrl.act(_obs()).gains[0, 0] / k_s[0, 0] for _ in range(8)]
         assert kp == [1.0] * 5 + [2.0] * 3
+
+
+def _search_module():
+    path = Path(__file__).resolve().parents[1] / "train" / "best_fixed_gains.py"
+    spec = importlib.util.spec_from_file_location("best_fixed_gains", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_tiny_search_picks_the_better_of_two_candidates(tmp_path):
+    # Two z Kp multipliers, 0.25 and 1, on a 6 s hover carrying 60 % extra mass: the
+    # soft altitude loop sags further. The search must keep the one whose cost, flown
+    # here through "gains:FILE.json", is lower.
+    bfg = _search_module()
+    costs = {}
+    for kp in (0.25, 1.0):
+        path = tmp_path / f"z{kp}.json"
+        GainsFile(bfg.multipliers(np.array([1, 1, 1, kp, 1, 1.0]))).save(path)
+        env = load("hover", seed=0, scenario="payload_60", time_limit=6.0)
+        ctrl = make_controller(f"gains:{path}", env.physics.params, env.control_timestep())
+        m = episode_metrics(run_episode(env, ctrl), env.task.reference, 0.0)
+        costs[kp] = m["headline_cost_m"]
+    assert costs[0.25] > 1.5 * costs[1.0]  # they can be told apart
+
+    def make(x):
+        return GainsFile(bfg.multipliers(x)).to_dict()
+
+    x, score, flown, start = bfg.search(
+        make,
+        (0.25, 1.0),
+        task="hover",
+        scenarios=["payload_60"],
+        seeds=[0],
+        seconds=6.0,
+        points=2,
+        passes=1,
+        workers=1,
+        coordinates=(3,),
+        log=lambda line: None,
+    )
+    assert x[3] == 1.0 and flown == 3
+    assert score == pytest.approx(costs[1.0], rel=1e-12) and start == score

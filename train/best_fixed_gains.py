@@ -11,8 +11,10 @@ parallel over the cores.
 
 Each candidate flies `--seeds` episodes of `--task` (`--seconds` long, default one 50 s
 lap of the square) under each of `--scenario` (comma-separated; default `randomized`,
-the training distribution, episode seed s = 0 .. N-1 seeding its draws, so the score is
+the training distribution, the episode seed seeding its draws, so the score is
 deterministic), plus one nominal episode from the nominal start for the overshoot rule.
+The seeds are the first N (`--seeds`) on which the static gains (all ones) finish every
+scenario (`training_seeds`: the static PID crashes in some randomized draws).
 Acceptance (as in tune_static_pid.py): it finishes every episode, and the nominal
 episode's max overshoot is <= 5 %. Score: the mean headline cost (`headline_cost_m`)
 over the episodes. Writes a gains file (`mjpid.control.schedule`, format mjpid-gains).
@@ -37,6 +39,8 @@ Run times on the 2-core machine (measured, `--workers 2`): best fixed with the d
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import multiprocessing
 import os
 import sys
@@ -89,9 +93,23 @@ def evaluate(job: tuple) -> tuple[bool, float]:
     nominal = fly(gains, task, "nominal", 0, seconds)
     ok = (
         not any(m["terminated"] for m in [*runs, nominal])
-        and nominal["step_response"]["max_overshoot_pct"] <= MAX_OVERSHOOT_PCT
+        and (nominal["step_response"]["max_overshoot_pct"] or 0.0) <= MAX_OVERSHOOT_PCT
     )
     return ok, float(np.mean([m["headline_cost_m"] for m in runs]))
+
+
+def training_seeds(make_gains, task: str, scenarios: list[str], n: int, seconds: float) -> list:
+    """The first n episode seeds (0, 1, ...) on which the static gains (all ones) finish
+    every scenario: the static PID itself crashes in some randomized draws (seeds 2 and 6
+    of `randomized`, 50 s), and "finishes every episode" is meant against it."""
+    static = GainsFile.from_dict(make_gains(np.ones(len(COORDINATES))))
+    seeds: list[int] = []
+    for seed in range(8 * n):
+        if not any(fly(static, task, s, seed, seconds)["terminated"] for s in scenarios):
+            seeds.append(seed)
+            if len(seeds) == n:
+                return seeds
+    raise ConfigError(f"the static gains finish fewer than {n} of seeds 0..{8 * n - 1}")
 
 
 def search(
@@ -106,11 +124,13 @@ def search(
     passes: int,
     workers: int,
     coordinates: tuple[int, ...] = tuple(range(len(COORDINATES))),
-    log=print,
+    log=None,
 ) -> tuple[np.ndarray, float, int, float]:
     """Coordinate search of the six numbers; make_gains(x) -> a gains dict to fly.
     Returns (best x, its score, candidates flown, the score of the start, all ones
-    clipped into the range; inf where infeasible)."""
+    clipped into the range; inf where infeasible). log: a line printer (default print,
+    flushed)."""
+    log = log or functools.partial(print, flush=True)
     lo, hi = bounds
     grid = np.geomspace(lo, hi, points)
     x = np.clip(np.ones(len(COORDINATES)), lo, hi)
@@ -118,15 +138,19 @@ def search(
     if not best_ok:
         best = np.inf
     start, flown = best, 1
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers) as pool:
+    with contextlib.ExitStack() as stack:
+        if workers > 1:
+            pool = stack.enter_context(multiprocessing.get_context("spawn").Pool(workers))
+            mapper = pool.map
+        else:
+            mapper = map  # in-process (tests load this file by path)
         for p in range(passes):
             for c in coordinates:
                 trials = [x.copy() for _ in grid]
                 for t, v in zip(trials, grid, strict=True):
                     t[c] = v
                 jobs = [(make_gains(t), task, scenarios, seeds, seconds) for t in trials]
-                for t, (ok, score) in zip(trials, pool.map(evaluate, jobs), strict=True):
+                for t, (ok, score) in zip(trials, mapper(evaluate, jobs), strict=True):
                     flown += 1
                     log(
                         f"pass {p + 1} {COORDINATES[c][0]:<14} = {t[c]:.3f}: score "
@@ -143,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bounds", type=float, nargs=2, default=(0.5, 1.5), metavar=("LO", "HI"))
     parser.add_argument("--scenario", default="randomized", help="comma-separated scenarios")
-    parser.add_argument("--seeds", type=int, default=4, help="episode seeds 0..N-1 (default 4)")
+    parser.add_argument(
+        "--seeds", type=int, default=4, help="episodes per scenario (default 4), see above"
+    )
     parser.add_argument("--task", default="square")
     parser.add_argument("--seconds", type=float, default=50.0, help="episode length, s")
     parser.add_argument("--points", type=int, default=5, help="values per coordinate")
@@ -184,12 +210,14 @@ def _run(args) -> int:
                 before.multipliers, ((at, multipliers(x)),), before.dob, label
             ).to_dict()
     else:
-        scenarios, seeds = [s for s in args.scenario.split(",") if s], list(range(args.seeds))
+        scenarios = [s for s in args.scenario.split(",") if s]
         for s in scenarios:
             get_scenario(s)  # a bad name fails here, in one line
 
         def make(x):
             return GainsFile(multipliers(x), label=label).to_dict()
+
+        seeds = training_seeds(make, args.task, scenarios, args.seeds, args.seconds)
 
     x, score, flown, unit = search(
         make,
