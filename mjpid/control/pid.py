@@ -52,6 +52,8 @@ from mjpid.mixer import Mixer
 from mjpid.params import QuadrotorParams
 from mjpid.state import wrap_angle
 
+_TWO_PI = 2.0 * math.pi
+
 
 class CascadePID:
     """Static cascaded PID: the baseline and the skeleton of the adaptive controller."""
@@ -236,7 +238,8 @@ class CascadePID:
         errors = np.empty((4, 3))
         errors[0, 0] = weighted(2, phi_d, float(euler[0]))
         errors[1, 0] = weighted(3, theta_d, float(euler[1]))
-        errors[2, 0] = wrap_angle(psi_d - psi)
+        # wrap_angle in scalar math (the same floored modulo as numpy's, bit for bit)
+        errors[2, 0] = (psi_d - psi + math.pi) % _TWO_PI - math.pi
         errors[3, 0] = weighted(4, float(ref_pos[2]), float(pos[2]), float(ref_vel[2]))
         errors[:, 1] = self._axis_integral
         errors[:3, 2] = -rates
@@ -256,8 +259,11 @@ class CascadePID:
         applied = self.applied_accelerations(thrusts, obs)
         self.last_applied = applied
         ki = gains[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
+        if ki.min() > 0:  # the usual case; np.errstate costs more than the arithmetic
+            back = (applied - commands) / (ki * self._axis_tt)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
         stepped = self._axis_integral + self.dt * (errors[:, 0] + back)
         self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
 
