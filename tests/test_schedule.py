@@ -127,3 +127,23 @@ def test_a_tiny_search_picks_the_better_of_two_candidates(tmp_path):
     )
     assert x[3] == 1.0 and flown == 3
     assert score == pytest.approx(costs[1.0], rel=1e-12) and start == score
+
+
+def test_the_committed_gains_files_load_and_say_how_they_were_made():
+    folder = Path(__file__).resolve().parents[1] / "mjpid" / "configs" / "gains"
+    names = sorted(p.name for p in folder.glob("*.json"))
+    assert names == [
+        "best_fixed_pm50.json",
+        "best_fixed_wide.json",
+        "oracle_payload_60_step_pm50.json",
+        "oracle_rotor_loss_60_pm50.json",
+    ]
+    for name in names:
+        g = GainsFile.load(folder / name)
+        assert "train/best_fixed_gains.py" in g.source, name
+        lo, hi = (0.25, 3.0) if "wide" in name else (0.5, 1.5)
+        for m in [g.multipliers, *(m for _, m in g.schedule)]:
+            assert np.all((m >= lo - 1e-12) & (m <= hi + 1e-12)), name
+            np.testing.assert_array_equal(m[2], 1.0)  # yaw is not searched
+            np.testing.assert_array_equal(m[0], m[1])  # roll and pitch share
+        assert [a for a, _ in g.schedule] == ([30.0] if name.startswith("oracle") else [])

@@ -25,12 +25,15 @@ after it are searched as above on that one scenario (seed 0, nominal start), whi
 oracle knows: written as a scheduled gains file switching at the event. It bounds what
 any gain schedule within the range can do on that event.
 
-Run times on the 2-core machine (measured, `--workers 2`): best fixed with the defaults
-(4 randomized seeds, 5 points, 2 passes: 60 candidates x 5 episodes of 50 s) about
-4 minutes; an oracle about 1.5 minutes.
+Run times on the 2-core machine (`--workers 2`), measured while its cores were shared
+with other jobs (load ~5): best fixed with the defaults (4 randomized seeds, 5 points,
+2 passes: 61 candidates x 5 laps of 50 s) 24 min; `--passes 1` 13 min; an oracle
+(61 candidates x 2 laps) 7 min. A 50 s lap costs about 0.6 s of one idle core, so on an
+idle machine these are about 2-3 min and 1 min (use `--passes 1` or `--points 3` to
+shorten further).
 
     python train/best_fixed_gains.py --bounds 0.5 1.5 --out mjpid/configs/gains/best_fixed_pm50.json
-    python train/best_fixed_gains.py --bounds 0.25 3 --out mjpid/configs/gains/best_fixed_wide.json
+    python train/best_fixed_gains.py --bounds 0.25 3 --passes 1 --out mjpid/configs/gains/best_fixed_wide.json
     python train/best_fixed_gains.py --bounds 0.5 1.5 --oracle payload_60_step \\
         --fixed mjpid/configs/gains/best_fixed_pm50.json \\
         --out mjpid/configs/gains/oracle_payload_60_step_pm50.json
