@@ -40,7 +40,8 @@ seconds, at every attitude tau from 0.1 to 0.5 s, with a second-order Q filter, 
 a lag or a delay in the observer's nominal model (which then broke inertia_200);
 at 1 s they fly it but make inertia_200 1.9x worse. So `pid_dob` feeds forward yaw and
 z only (`FEEDFORWARD_AXES`; the roll and pitch estimates are kept, not applied):
-payload_60_step 0.038 m, rotor_loss_60 0.080 m, no scenario or randomized episode worse.
+payload_60_step 0.038 m, rotor_loss_60 0.080 m; no preset scenario worse, and of 8
+randomized laps it ends early in the same two as pid.
 """
 
 from __future__ import annotations
