@@ -23,7 +23,8 @@ Oracle (`--oracle SCENARIO --fixed FILE`): for an event scenario (payload_60_ste
 rotor_loss_60; event at 30 s), gains before the event are FILE's, and the multipliers
 after it are searched as above on that one scenario (seed 0, nominal start), which the
 oracle knows: written as a scheduled gains file switching at the event. It bounds what
-any gain schedule within the range can do on that event.
+any gain schedule within the range can do on that event (as far as a coordinate search
+from the static gains finds the best after-event gains).
 
 Run times on the 2-core machine (`--workers 2`), measured while its cores were shared
 with other jobs (load ~5): best fixed with the defaults (4 randomized seeds, 5 points,
