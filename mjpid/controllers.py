@@ -13,8 +13,12 @@ from mjpid.params import QuadrotorParams
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
 #: committed static PID (2-DOF, back-calculation); "pid_band": the original one
 #: (integral separation band), kept so comparisons stay reproducible; "pid_dob": "pid"
-#: plus a disturbance observer on the four inner axes (`mjpid.control.dob`).
-CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob")
+#: plus a disturbance observer (`mjpid.control.dob`; fed forward on yaw and z);
+#: "pid_dob4": "pid" plus the identifier-driven feed-forward of the learned controllers
+#: with an untrained identifier (identifier_prior "nominal": the nominal plant), i.e. a
+#: classical disturbance observer on all four inner axes in the learned one's own form,
+#: so that a trained identifier is credited only with what training adds.
+CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob", "pid_dob4")
 
 
 def make_controller(
@@ -37,6 +41,8 @@ def make_controller(
             from mjpid.control.dob import DOBPID
 
             return DOBPID(params, dt=dt)
+        if spec == "pid_dob4":
+            return untrained_identifier_feedforward(params, dt)
         return CascadePID(params, dt=dt)
     if spec.startswith("gains:"):
         if online:
@@ -58,3 +64,20 @@ def make_controller(
     raise ConfigError(
         f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, gains:FILE.json or sb3:PATH"
     )
+
+
+def untrained_identifier_feedforward(params: QuadrotorParams, dt: float):
+    """ "pid_dob4": the static PID with the identifier feed-forward and a nominal-prior
+    identifier that never learns. The tuner's and the identifier mean's output layers start
+    at zero, so the gains are exactly K^s and the prediction exactly the nominal plant's,
+    whatever the (seeded) hidden weights."""
+    import torch
+
+    from mjpid.learning.agent import AdaptivePID
+    from mjpid.learning.config import AgentConfig
+    from mjpid.learning.nets import AgentNets
+
+    config = AgentConfig(feedforward="identifier", identifier_prior="nominal")
+    torch.manual_seed(0)  # hidden weights do not reach the outputs; seeded all the same
+    nets = AgentNets.for_config(config)
+    return AdaptivePID(params, nets, config, dt, record=False, label="pid_dob4")

@@ -103,3 +103,24 @@ def test_pid_dob_keeps_the_margin_under_motor_lag_and_latency():
     env = load("square", seed=0, scenario="motor_lag+sensor_noise", time_limit=50.0)
     four = DOBPID(env.physics.params, dt=env.control_timestep(), axes=(True,) * 4)
     assert run_episode(env, four).terminated
+
+
+def test_pid_dob4_flies_the_static_gains_and_carries_a_known_payload_deficit():
+    # "pid_dob4": the identifier feed-forward with an untrained nominal-prior identifier.
+    # Its gains must be exactly K^s at every step, and at a hover with a +30 % payload
+    # the nominal-model residual makes the z feed-forward carry the whole load: at rest,
+    # m_nom (g + a_z) = m_true g, so a_z = 0.3 g, and the PID's own share goes to zero.
+    env = load("hover", backend="mujoco", seed=0, scenario="payload_30", time_limit=12.0)
+    params, dt = env.physics.params, env.control_timestep()
+    controller = make_controller("pid_dob4", params, dt)
+    static = make_controller("pid", params, dt).static_gains
+    episode = run_episode(env, controller)
+    traj = episode.trajectory
+    assert np.array_equal(traj.gains, np.broadcast_to(static, traj.gains.shape))
+    g = params.gravity
+    np.testing.assert_allclose(traj.feedforward[-1, 3], 0.3 * g, rtol=0.02)
+    # The commanded vertical acceleration (from the rotors' total thrust) is the
+    # feed-forward's alone: the PID's share has gone to zero.
+    phi, theta = traj.euler[-1, :2]
+    a_z = traj.thrusts[-1].sum() * np.cos(phi) * np.cos(theta) / params.mass - g
+    assert abs(a_z - traj.feedforward[-1, 3]) < 0.02 * 0.3 * g
