@@ -1,4 +1,4 @@
-"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking
+"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
 --seed S --out DIR [--config FILE] [--resume]`."""
 
 from __future__ import annotations
@@ -29,7 +29,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
     add_scenario_argument(parser, default=None)
     parser.add_argument(
-        "--objective", choices=("paper", "tracking"), help="learning objective (default: tracking)"
+        "--objective",
+        choices=("paper", "tracking", "return"),
+        help="learning objective (default: tracking)",
+    )
+    parser.add_argument(
+        "--gain-bounds",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each tuned gain stays within K^s x (LO, HI), 0 < LO < 1 < HI "
+        "(default: 0.5 1.5; the wide variant is 0.25 3)",
+    )
+    parser.add_argument(
+        "--tuner-inputs",
+        choices=("paper", "plant"),
+        help="the tuner's inputs: the paper's 7, or plus the identifier residual and the "
+        "feed-forward per axis (default: paper)",
+    )
+    parser.add_argument(
+        "--feedforward",
+        choices=("none", "identifier"),
+        help="identifier-driven disturbance feed-forward (default: none)",
+    )
+    parser.add_argument(
+        "--identifier-prior",
+        choices=("none", "nominal"),
+        help="identification net: learned from scratch, or a correction to the nominal "
+        "plant (default: none)",
     )
     parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
@@ -79,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         objective=args.objective,
         rollout_length=args.rollout_length,
+        gain_bounds=None if args.gain_bounds is None else tuple(args.gain_bounds),
+        tuner_inputs=args.tuner_inputs,
+        feedforward=args.feedforward,
+        identifier_prior=args.identifier_prior,
     )
     check_output_dir(args.out)
     warning = worker_warning(config)

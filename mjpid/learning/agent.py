@@ -10,6 +10,7 @@ the stored inputs (`objectives.compute_losses`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -17,37 +18,58 @@ import torch
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import TrainingError
+from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
-from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply_numpy, numpy_layers
+from mjpid.learning.disturbance import ResidualFilter, identifier_mean
+from mjpid.learning.nets import (
+    DTYPE,
+    VALUE_INPUTS,
+    AgentNets,
+    mlp_apply_numpy,
+    numpy_layers,
+    tuner_input_size,
+)
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
 from mjpid.params import QuadrotorParams
 
-#: Per-step record fields and their shapes per axis.
-_FIELDS = {
-    "tuner_input": (7,),
-    "errors": (3,),
-    "u": (),
-    "s": (),
-    "s_prev": (),
-    "rate": (),
-    "reference": (),
-}
-#: Fields of step t+1 that complete transition t.
-_NEXT = ("s", "rate", "errors", "reference", "u")
+
+def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:
+    """Per-step record fields and their shapes per axis (policy: the return objective's)."""
+    fields = {
+        "tuner_input": (tuner_inputs,),
+        "errors": (3,),
+        "u": (),
+        "s": (),
+        "s_prev": (),
+        "rate": (),
+        "reference": (),
+    }
+    if policy:
+        fields.update({"u_prev": (), "action": (3,), "value_input": (VALUE_INPUTS,)})
+    return fields
+
+
+#: Fields of step t+1 that complete transition t (value_input: when recorded).
+_NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 
 
 class _Slot:
     """One environment's delayed inputs for the tuner, and its pending step records.
 
     hist (4, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
+    ref_prev (4,): the axis references of the step before (the value net's reference rate).
     Records live in preallocated arrays (steps first), grown if a trainer lags.
     """
 
-    def __init__(self, capacity: int):
+    def __init__(
+        self, capacity: int, fields: dict[str, tuple[int, ...]], residual: ResidualFilter | None
+    ):
         self.hist: np.ndarray | None = None
+        self.ref_prev: np.ndarray | None = None
+        self.residual = residual  # the identifier's residual (plant inputs, feed-forward)
         self.n = 0
         self.terminal = False
-        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in _FIELDS.items()}
+        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in fields.items()}
 
     def append(self, **values) -> None:
         if self.n == len(self.buf["u"]):
@@ -121,14 +143,53 @@ class AdaptivePID:
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
-        self._gain_span = config.gain_range * self._static_np  # K^d = span * tanh(f_st)
-        self.slots = [_Slot(config.rollout_length + 2) for _ in range(n_envs)]
+        self._policy = config.objective == "return"
+        self._fields = _fields(tuner_input_size(config.tuner_inputs), self._policy)
+        # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
+        # evaluation (record=False) flies the mean.
+        self._sample = self.record and config.objective == "return"
+        if config.objective == "return" and nets.log_std is None:
+            raise TrainingError("the return objective needs nets with a policy log-std")
+        self._log_std = None if nets.log_std is None else nets.log_std.detach().numpy()
+        self._rng = np.random.default_rng(0 if seed is None else seed)
+        self._value_scale = np.stack(
+            [
+                np.array(config.state_scale),
+                np.array(config.integral_scale),
+                np.array(config.rate_scale),
+                np.array(config.rate_scale),
+                np.array(config.rate_scale),
+                np.array(config.command_scale),
+            ],
+            axis=1,
+        )  # (4, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
+        # The identifier's residual is tracked when the tuner sees it or it drives the
+        # feed-forward (`mjpid.learning.disturbance`).
+        self._plant = config.tuner_inputs == "plant"
+        self._feedforward = config.feedforward == "identifier"
+        self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
+        self._nominal = config.identifier_prior == "nominal"
+        self._sysid_scales = {
+            "command": np.array(config.command_scale),
+            "state": np.array(config.state_scale),
+            "rate": np.array(config.rate_scale),
+        }
+        self.slots = [self._new_slot() for _ in range(n_envs)]
+
+    def _new_slot(self) -> _Slot:
+        residual = None
+        if self._plant or self._feedforward:
+            c = self.config
+            residual = ResidualFilter(
+                c.command_scale, self.dt, c.residual_tau, c.feedforward_tau, c.feedforward_limit
+            )
+        return _Slot(self.config.rollout_length + 2, self._fields, residual)
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
         for cascade in self.cascades:
             cascade.reset()
-        self.slots = [_Slot(self.config.rollout_length + 2) for _ in self.cascades]
+        self.slots = [self._new_slot() for _ in self.cascades]
 
     def act(self, observation: Mapping[str, np.ndarray]) -> ControlOutput:
         """One control step for a single environment (the `Controller` interface)."""
@@ -147,15 +208,37 @@ class AdaptivePID:
             x = prepared[0][0][:, None, :]
         else:
             x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
-        adjust = self._tuner(x)  # (4, E, 3)
+        f = mlp_apply_numpy(self._tuner_layers, x)  # (4, E, 3) pre-tanh
+        if self._sample:
+            f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
+        adjust = np.tanh(f)
         outputs: list[ControlOutput | None] = [None] * len(observations)
         for j, i in enumerate(idx):
-            x_i, refs, meas, errors, rate = prepared[j]
-            gains = self._static_np + self._gain_span * adjust[:, j, :]
-            out = self.cascades[i].apply_gains(observations[i], gains, refs, meas, errors)
-            outputs[i] = out
+            x_i, refs, meas, errors, rate, value_input = prepared[j]
+            gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
             slot = self.slots[i]
+            u_prev = slot.hist[:, 0].copy() if self._policy else None
+            ff = slot.residual.feedforward() if self._feedforward else None
+            out = self.cascades[i].apply_gains(
+                observations[i], gains, refs, meas, errors, feedforward=ff
+            )
+            outputs[i] = out
+            if slot.residual is not None:  # predict s(t+1) from the applied u(t)
+                slot.residual.predict(
+                    identifier_mean(
+                        self._sysid_layers,
+                        out.commands,
+                        meas,
+                        slot.hist[:, 2],
+                        self._sysid_scales,
+                        self.dt,
+                        self._nominal,
+                    )
+                )
             if self.record:
+                policy = {}
+                if self._policy:
+                    policy = {"u_prev": u_prev, "action": f[:, j, :], "value_input": value_input}
                 slot.append(
                     tuner_input=x_i,
                     errors=errors,
@@ -164,24 +247,45 @@ class AdaptivePID:
                     s_prev=slot.hist[:, 2],
                     rate=rate,
                     reference=refs,
+                    **policy,
                 )
             _shift_history(slot.hist, out.commands, meas, errors)
+            slot.ref_prev = refs
         return outputs
 
     def _tuner(self, x: np.ndarray) -> np.ndarray:
-        """f_st on normalised inputs (4, E, 7) -> tanh outputs (4, E, 3), no autograd."""
+        """f_st's mean on normalised inputs (4, E, n) -> tanh outputs (4, E, 3), no autograd."""
         return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
 
     def _prepare(self, i: int, obs):
-        """Errors from the cascade's outer loop and the tuner's (delayed) input for env i."""
+        """Errors from the cascade's outer loop, the tuner's (delayed) input and the value
+        net's input (at t, before the gains act) for env i."""
         slot = self.slots[i]
         refs, meas, errors = self.cascades[i].axis_errors(obs)
         if slot.hist is None:  # first step: no past commands or errors, past states = now
             slot.hist = np.zeros((4, 7))
             slot.hist[:, 2] = slot.hist[:, 3] = meas
+            slot.ref_prev = refs
         rates = obs["euler_rates"]
         rate = np.array([rates[0], rates[1], rates[2], obs["velocity"][2]])
-        return slot.hist / self._input_scale, refs, meas, errors, rate
+        value_input = None
+        if self._policy:
+            value_input = np.empty((4, VALUE_INPUTS))
+            value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
+            value_input[:, 3] = rate
+            ref_step = refs - slot.ref_prev
+            ref_step[2] = (ref_step[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
+            value_input[:, 4] = ref_step / self.dt
+            value_input[:, 5] = slot.hist[:, 0]
+            value_input /= self._value_scale
+        x = slot.hist / self._input_scale
+        if slot.residual is not None:
+            slot.residual.observe(meas)
+        if self._plant:
+            ff = slot.residual.feedforward() if self._feedforward else np.zeros(4)
+            plant = np.stack([slot.residual.residual, ff / self._sysid_scales["command"]], 1)
+            x = np.concatenate([x, plant], axis=1)
+        return x, refs, meas, errors, rate, value_input
 
     def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:
         """Record the episode's last observation (not acted on) so its transition counts.
@@ -191,11 +295,20 @@ class AdaptivePID:
         slot = self.slots[i]
         if not self.record or slot.n == 0:
             return
-        x, refs, meas, errors, rate = self._prepare(i, observation)
-        gains = self._static_np * (
-            1.0 + self.config.gain_range * self._tuner(x[:, None, :])[:, 0, :]
+        x, refs, meas, errors, rate, value_input = self._prepare(i, observation)
+        gains = self._static_np * gain_multiplier(
+            self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
         )
         u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
+        if self._feedforward:
+            u = u + slot.residual.feedforward()
+        policy = {}
+        if self._policy:  # the action is not applied: only the state (the bootstrap) is used
+            policy = {
+                "u_prev": slot.hist[:, 0],
+                "action": np.zeros((4, 3)),
+                "value_input": value_input,
+            }
         slot.append(
             tuner_input=x,
             errors=errors,
@@ -204,6 +317,7 @@ class AdaptivePID:
             s_prev=slot.hist[:, 2],
             rate=rate,
             reference=refs,
+            **policy,
         )
         slot.terminal = terminal
 
@@ -220,17 +334,17 @@ class AdaptivePID:
     def take_batch(self, flush: bool = False) -> Batch | None:
         """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
         length = self.config.rollout_length
-        now = {k: [] for k in _FIELDS}
-        nxt = {k: [] for k in _NEXT}
+        now = {k: [] for k in self._fields}
+        nxt = {k: [] for k in _NEXT if k in self._fields}
         boot = []
         for slot in self.slots:
             available = slot.n - 1
             take = available if flush else (length if available >= length else 0)
             if take > 0:
                 # Copies: the buffer is reused (drop_front) before the batch is assembled.
-                for k in _FIELDS:
+                for k in self._fields:
                     now[k].append(slot.buf[k][:take].copy())
-                for k in _NEXT:
+                for k in nxt:
                     nxt[k].append(slot.buf[k][1 : take + 1].copy())
                 b = np.ones(take)
                 # The window ends at the terminal observation: no bootstrap from it.
@@ -248,6 +362,14 @@ class AdaptivePID:
             return torch.from_numpy(np.ascontiguousarray(np.swapaxes(np.concatenate(parts), 0, 1)))
 
         n = sum(len(b) for b in boot)
+        policy = {}
+        if self._policy:
+            policy = {
+                "action": axes_first(now["action"]),
+                "value_input": axes_first(now["value_input"]),
+                "value_input_next": axes_first(nxt["value_input"]),
+                "u_prev": axes_first(now["u_prev"]),
+            }
         return Batch(
             tuner_input=axes_first(now["tuner_input"]),
             errors=axes_first(now["errors"]),
@@ -261,6 +383,8 @@ class AdaptivePID:
             u_next=axes_first(nxt["u"]),
             bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
             noise=torch.randn((4, n), generator=self.generator, dtype=DTYPE),
+            segments=tuple(len(b) for b in boot),
+            **policy,
         )
 
     def losses(self, batch: Batch) -> LossTerms:

@@ -19,8 +19,12 @@ from typing import Any
 
 from mjpid.errors import ConfigError
 from mjpid.io import read_json_file
+from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
-OBJECTIVES = ("paper", "tracking")
+OBJECTIVES = ("paper", "tracking", "return")
+TUNER_INPUT_SETS = ("paper", "plant")
+FEEDFORWARDS = ("none", "identifier")
+IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
@@ -102,11 +106,18 @@ class AgentConfig:
     """"paper": the literal Eqs. 13-16 (R and L_a are identification losses plus effort;
     the tuner follows their gradient through u, Eq. 23). "tracking": the sysid nets learn
     the same way to predict the next state, the reward measures tracking, and the tuner
-    descends the predicted next-step tracking error through the (frozen) sysid model."""
+    descends the predicted next-step tracking error through the (frozen) sysid model.
+    "return": the actor-critic reading; the sysid nets learn as for tracking, the tuner is
+    a Gaussian policy over its pre-tanh output f (rollouts sample f, frozen evaluation
+    flies the mean) trained with GAE advantages of the tracking reward minus
+    kappa_du (delta u / command_scale)^2 against a value net on the tracking state."""
     hidden: tuple[int, ...] = (16, 16)
     """Sizes of the sigmoid hidden layers of every net."""
-    gain_range: float = 0.5
-    """Dynamic gains K^d = gain_range * K^s * tanh(.): at most +-50% of each static gain."""
+    gain_bounds: tuple[float, float] = (0.5, 1.5)
+    """(low, high): each inner-loop gain is K^s times a multiplier m in (low, high),
+    m = 1 at a zero tuner output (`mjpid.learning.bounds`). The default is the paper
+    reading K^s (1 + 0.5 tanh(.)); the wide variant is (0.25, 3). A config or checkpoint
+    from before this field, with `gain_range: r`, means (1 - r, 1 + r)."""
     rollout_length: int = 50
     """L: control steps per rollout between updates (Algorithm 1's trajectory length;
     the paper gives none). 0.5 s at 100 Hz; 20 costs 25% more time per step."""
@@ -126,6 +137,40 @@ class AgentConfig:
     """tracking objective only: weight of -v(u) (the frozen critic) in the tuner's loss."""
     sigma_bounds: tuple[float, float] = (0.05, 5.0)
     """sigma of the sysid Gaussian, in units of the prediction scale dt^2 * command_scale."""
+    init_log_std: float = -1.6
+    """return objective: initial log standard deviation of the policy over f, every axis
+    and gain (exp(-1.6) = 0.2: the sampled multiplier moves by about +-10% around its mean
+    with the default bounds); learned from then on."""
+    gae_lambda: float = 0.95
+    """return objective: lambda of the GAE(lambda) advantages (1: L-step returns)."""
+    entropy_weight: float = 0.001
+    """return objective: beta_H, weight of the policy's entropy bonus."""
+    value_coef: float = 0.5
+    """return objective: c_v, weight of the value loss c_v (V - G)^2."""
+    kappa_du: float = 0.1
+    """return objective: kappa4 of the reward's command-change (effort/chatter) penalty
+    kappa4 ((u(t) - u(t-1)) / command_scale)^2; it also prices the chatter of sampled gains."""
+    tuner_inputs: str = "paper"
+    """"paper": the tuner's 7 inputs of Eqs. 6-8. "plant": two more per axis that change
+    when the plant does: the identifier's one-step prediction residual s(t) - mu(t-1),
+    low-passed (residual_tau), in units of the prediction scale D = dt^2 command_scale,
+    and the feed-forward of `feedforward` over command_scale (0 when "none")."""
+    residual_tau: float = 0.1
+    """Time constant of the residual low-pass of tuner_inputs = "plant", s."""
+    feedforward: str = "none"
+    """"identifier": add the feed-forward -d_hat to the inner loops' commands, d_hat the
+    low-passed (feedforward_tau) one-step prediction residual of the identification net
+    divided by dt^2, i.e. the measured minus the predicted acceleration (rad/s^2, m/s^2),
+    clipped to +-feedforward_limit command_scale. "none": no feed-forward."""
+    identifier_prior: str = "none"
+    """"none": the identification mean is 2 s(t) - s(t-1) + D head (Eq. 9 as read here).
+    "nominal": it adds dt^2 u(t), the commanded acceleration (what the nominal plant does,
+    the cascade inverting mass, inertia and tilt), and its head starts at zero, so the
+    untrained identifier is the nominal model and learns the plant's departure from it."""
+    feedforward_tau: float = 0.2
+    """Time constant of the disturbance estimate d_hat, s."""
+    feedforward_limit: float = 1.0
+    """Largest feed-forward, in units of command_scale."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
@@ -143,14 +188,29 @@ class AgentConfig:
             raise ConfigError(
                 f"objective must be one of {', '.join(OBJECTIVES)}, got '{self.objective}'"
             )
+        if self.tuner_inputs not in TUNER_INPUT_SETS:
+            raise ConfigError(
+                f"tuner_inputs must be one of {', '.join(TUNER_INPUT_SETS)}, got '{self.tuner_inputs}'"
+            )
+        if self.feedforward not in FEEDFORWARDS:
+            raise ConfigError(
+                f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got '{self.feedforward}'"
+            )
+        if self.identifier_prior not in IDENTIFIER_PRIORS:
+            raise ConfigError(
+                f"identifier_prior must be one of {', '.join(IDENTIFIER_PRIORS)}, "
+                f"got '{self.identifier_prior}'"
+            )
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        for name in ("residual_tau", "feedforward_tau", "feedforward_limit"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.rollout_length < 1:
             raise ConfigError(f"rollout_length must be >= 1, got {self.rollout_length}")
         if not 0.0 <= self.gamma < 1.0:
             raise ConfigError(f"gamma must be in [0, 1), got {self.gamma}")
-        if not 0.0 <= self.gain_range < 1.0:
-            raise ConfigError(
-                f"gain_range must be in [0, 1) (gains stay positive), got {self.gain_range}"
-            )
+        check_bounds(self.gain_bounds)
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ConfigError(f"hidden sizes must be positive, got {self.hidden}")
         lo, hi = self.sigma_bounds
@@ -163,7 +223,15 @@ class AgentConfig:
         for name in ("lr_tuner", "lr_sysid", "grad_clip"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("zeta", "value_weight", "kappa", "lambdas"):
+        for name in (
+            "zeta",
+            "value_weight",
+            "kappa",
+            "lambdas",
+            "entropy_weight",
+            "value_coef",
+            "kappa_du",
+        ):
             values = getattr(self, name)
             if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):
                 raise ConfigError(f"{name} must not be negative, got {values}")
@@ -245,7 +313,7 @@ class TrainConfig:
             raise ConfigError(f"agent must be a JSON object of fields, got {_json_kind(agent)}")
         agent = dict(agent)
         known = {f.name for f in dataclasses.fields(cls)}
-        known_agent = {f.name for f in dataclasses.fields(AgentConfig)}
+        known_agent = {f.name for f in dataclasses.fields(AgentConfig)} | set(LEGACY_AGENT_FIELDS)
         unknown = sorted(set(data) - known) + [
             f"agent.{k}" for k in sorted(set(agent) - known_agent)
         ]
@@ -261,12 +329,23 @@ class TrainConfig:
         return cls.from_dict(read_json_file(path, "config file"))
 
 
+#: Agent fields of older configs and checkpoints, read as their replacements:
+#: gain_range r -> gain_bounds (1 - r, 1 + r).
+LEGACY_AGENT_FIELDS = ("gain_range",)
+
+
 def _agent_from_dict(fields: dict[str, Any]) -> AgentConfig:
-    """An AgentConfig from JSON-like fields (lists become tuples)."""
-    unknown = sorted(set(fields) - {f.name for f in dataclasses.fields(AgentConfig)})
+    """An AgentConfig from JSON-like fields (lists become tuples; legacy fields become
+    their replacements, see `LEGACY_AGENT_FIELDS`)."""
+    known = {f.name for f in dataclasses.fields(AgentConfig)} | set(LEGACY_AGENT_FIELDS)
+    unknown = sorted(set(fields) - known)
     if unknown:
         raise ConfigError(f"unknown config field(s): {', '.join('agent.' + k for k in unknown)}")
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    if "gain_range" in fields:
+        if "gain_bounds" in fields:
+            raise ConfigError("agent.gain_range (legacy) and agent.gain_bounds: give one of them")
+        fields["gain_bounds"] = legacy_gain_range(fields.pop("gain_range"))
     return AgentConfig(**fields)
 
 
