@@ -170,14 +170,17 @@ def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path
         # The static PID flies K^s itself; the learned ones stay within K^s (1 +- 0.5).
         assert np.all(np.asarray(runs["pid"]["traces"][0]["gain_multiplier"]) == 1.0)
         # pid_dob's z feed-forward settles at the +30 % payload's deficit, 0.3 g (m/s^2 on
-        # the nominal mass), and its pitch feed-forward takes up the front rotor's loss.
+        # the nominal mass); after the front rotor drops to 80 % the vehicle is short of
+        # ~5 % of its thrust, 0.05 x 1.3 g on the nominal mass, which z takes up too.
+        # pid_dob feeds forward yaw and z only: its roll and pitch stay zero.
         pickup, fault = runs["pid_dob"]["traces"]
         t, ff = np.asarray(pickup["time_s"]), np.asarray(pickup["feedforward"])
         assert np.all(np.abs(ff[t < 0]) < 0.05)
         assert np.mean(ff[(t >= 0.5) & (t < 1.0), 3]) == pytest.approx(0.3 * 9.81, rel=0.03)
         t, ff = np.asarray(fault["time_s"]), np.asarray(fault["feedforward"])
-        assert np.all(np.abs(ff[(t > -0.5) & (t < 0), 1]) < 0.1)
-        assert np.mean(np.abs(ff[t >= 0.5, 1])) > 1.0
+        assert np.all(ff[:, :2] == 0.0)
+        rise = np.mean(ff[t >= 0.5, 3]) - np.mean(ff[(t > -0.5) & (t < 0), 3])
+        assert rise == pytest.approx(0.05 * 1.3 * 9.81, rel=0.5), rise
         for label in ("a2c_tiny", "a2c_tiny (online)"):
             m = np.asarray(runs[label]["traces"][0]["gain_multiplier"])
             assert np.all((m >= 0.5) & (m <= 1.5)) and np.any(np.abs(m - 1.0) > 1e-6)

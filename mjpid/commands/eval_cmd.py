@@ -39,6 +39,12 @@ def run(args: argparse.Namespace) -> int:
         if args.plot is None
         else check_output_file(args.plot, "--plot", suffixes=PLOT_SUFFIXES, default_suffix=".png")
     )
+    if args.online:
+        import torch
+
+        # Online updates on these tiny nets: one thread is faster than several (as in
+        # training and in the matrix workers).
+        torch.set_num_threads(1)
     result, episode = evaluate(
         task=args.task,
         controller=args.controller,
