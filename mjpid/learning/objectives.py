@@ -306,6 +306,12 @@ def compute_losses(
         l_tuner = torch.zeros_like(l_actor)
     else:
         l_tuner = tuner_tracking_loss(nets, u, batch, scales, config)
+    return _loss_terms(l_actor, l_critic, l_tuner, reward, gains)
+
+
+def _loss_terms(l_actor, l_critic, l_tuner, reward, gains, **extra) -> LossTerms:
+    """Per-transition losses (A, B) -> `LossTerms`: per-axis means, the identification
+    and tuner totals with their graphs; `extra`: further per-axis terms (detached means)."""
     sysid_total = (l_actor + l_critic).mean(dim=1).sum()
     tuner_total = l_tuner.mean(dim=1).sum()
     return LossTerms(
@@ -317,6 +323,7 @@ def compute_losses(
         critic=l_critic.detach().mean(dim=1),
         tuner=l_tuner.detach().mean(dim=1),
         gains=gains.detach().mean(dim=1),
+        **{k: v.detach().mean(dim=1) for k, v in extra.items()},
     )
 
 
@@ -394,18 +401,5 @@ def compute_return_losses(
     l_policy = -log_prob * adv - config.entropy_weight * entropy
     l_value = config.value_coef * (v - returns) ** 2
     l_tuner = l_policy + l_value
-    sysid_total = (l_actor + l_critic).mean(dim=1).sum()
-    tuner_total = l_tuner.mean(dim=1).sum()
     gains = static_gains[:, None, :] * gain_multiplier(torch.tanh(batch.action), config.gain_bounds)
-    return LossTerms(
-        total=sysid_total + tuner_total,
-        sysid_total=sysid_total,
-        tuner_total=tuner_total,
-        reward=reward.mean(dim=1),
-        actor=l_actor.detach().mean(dim=1),
-        critic=l_critic.detach().mean(dim=1),
-        tuner=l_tuner.detach().mean(dim=1),
-        gains=gains.detach().mean(dim=1),
-        value=l_value.detach().mean(dim=1),
-        entropy=entropy.detach().mean(dim=1),
-    )
+    return _loss_terms(l_actor, l_critic, l_tuner, reward, gains, value=l_value, entropy=entropy)
