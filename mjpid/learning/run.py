@@ -96,7 +96,14 @@ class RunFolder:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            # The holder writes its pid just after taking the lock: give it a moment.
+            deadline = time.monotonic() + 1.0
+            while True:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+                if holder or time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
+            holder = holder or "unknown"
             os.close(fd)
             raise ConfigError(
                 f"{self.path} is in use by another mjpid train (pid {holder})"
