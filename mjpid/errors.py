@@ -23,3 +23,7 @@ class TrainingError(MjpidError):
 
 class OutputError(MjpidError):
     """An output path cannot be written: a directory, under a file, not writable, disk full."""
+
+
+class RenderError(MjpidError):
+    """Off-screen rendering is not possible (no working GL backend, renderer failure)."""

@@ -7,9 +7,9 @@ import functools
 
 import pytest
 
-from mjpid import render
-from mjpid.params import load_model
 from mjpid.paths import DEFAULT_MODEL
+from mjpid.sim.vehicle import load_model
+from mjpid.viz import gl
 
 from .mjcf_factory import write_quadrotor
 
@@ -27,13 +27,13 @@ def _run_in_a_scratch_folder(tmp_path_factory):
 @functools.cache
 def _gl_problem(backend: str) -> str | None:
     """Why off-screen rendering with `backend` does not work here (None when it does)."""
-    return render.probe_gl(backend)
+    return gl.probe_gl(backend)
 
 
 def _require_gl(backend: str) -> None:
     problem = _gl_problem(backend)
     if problem is not None:
-        hint = f"; install it with: {render.OSMESA_INSTALL}" if backend == "osmesa" else ""
+        hint = f"; install it with: {gl.OSMESA_INSTALL}" if backend == "osmesa" else ""
         pytest.skip(f"{backend} off-screen rendering is not available ({problem}){hint}")
 
 

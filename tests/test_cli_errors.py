@@ -18,10 +18,10 @@ import pytest
 
 from mjpid import cli
 from mjpid.errors import ConfigError, ModelError, OutputError
-from mjpid.io import check_output_dir, check_output_file, write_json
+from mjpid.files import check_output_dir, check_output_file, write_json
 from mjpid.learning.config import TrainConfig
-from mjpid.params import load_model
-from mjpid.report import ReportError, load_run
+from mjpid.sim.vehicle import load_model
+from mjpid.viz.report import ReportError, load_run
 
 from .mjcf_factory import write_quadrotor
 
@@ -37,12 +37,12 @@ OUTPUTS = {
 }  # fmt: skip
 #: command -> the functions that do its work (fly, train, render, read runs): none may run.
 WORK = {
-    "eval": [("mjpid.evaluation", "evaluate")],
-    "validate": [("mjpid.validate", "run_validation")],
-    "bench": [("mjpid.bench", "run_bench")],
-    "render": [("mjpid.render", "choose_gl"), ("mjpid.render", "render_rollout")],
+    "eval": [("mjpid.apps.evaluate", "evaluate")],
+    "validate": [("mjpid.apps.validate", "run_validation")],
+    "bench": [("mjpid.apps.bench", "run_bench")],
+    "render": [("mjpid.viz.gl", "choose_gl"), ("mjpid.apps.render", "render_rollout")],
     "train": [("mjpid.learning.train", "train")],
-    "report": [("mjpid.report", "load_run")],
+    "report": [("mjpid.viz.report", "load_run")],
     "matrix": [("mjpid.commands.matrix_cmd", "run_matrix")],
 }
 BAD = ("under_a_file", "wrong_kind", "unwritable")
@@ -134,7 +134,7 @@ def test_a_plot_path_without_extension_gets_png_and_that_path_is_printed(tmp_pat
 
 
 def test_a_plot_path_naming_an_existing_folder_is_refused(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr("mjpid.evaluation.evaluate", lambda **kw: pytest.fail("flew first"))
+    monkeypatch.setattr("mjpid.apps.evaluate.evaluate", lambda **kw: pytest.fail("flew first"))
     folder = tmp_path / "figures"
     folder.mkdir()
     assert cli.main(["eval", "--plot", str(folder)]) == 2
@@ -147,7 +147,7 @@ def test_an_oserror_while_writing_later_is_one_line(tmp_path, monkeypatch, capsy
     def disk_full(path, data):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr("mjpid.io.atomic_write_bytes", disk_full)
+    monkeypatch.setattr("mjpid.files.atomic_write_bytes", disk_full)
     with pytest.raises(OutputError, match=r"cannot write .*x\.json: No space left on device"):
         write_json(tmp_path / "x.json", {"a": 1})
     status = cli.main(
@@ -164,7 +164,7 @@ def test_an_oserror_while_saving_a_figure_is_one_line(tmp_path, monkeypatch, cap
     def read_only_fs(fig, path):
         raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
 
-    monkeypatch.setattr("mjpid.plots._save", read_only_fs)
+    monkeypatch.setattr("mjpid.viz.plots._save", read_only_fs)
     plot = tmp_path / "p.png"
     status = cli.main(["eval", "--task", "hover", "--seconds", "0.3", "--plot", str(plot)])
     err = capsys.readouterr().err

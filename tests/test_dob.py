@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mjpid.apps.controllers import CONTROLLER_NAMES, make_controller
 from mjpid.control.dob import DOBPID, FEEDFORWARD_LIMITS, DisturbanceObserver
-from mjpid.controllers import CONTROLLER_NAMES, make_controller
 from mjpid.errors import ConfigError
-from mjpid.metrics import episode_metrics, run_episode
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import run_episode
 from mjpid.tasks import load
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjpid.dynamics import Eq1Model, RigidBodyModel
-from mjpid.state import (
+from mjpid.sim.eq1 import Eq1Model
+from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.state import (
     QuadState,
     attitude_error,
     body_rates_from_euler_rates,

@@ -13,9 +13,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mjpid.gym
+from mjpid.apps.evaluate import evaluate
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.errors import ConfigError
-from mjpid.evaluation import evaluate
 from mjpid.gym import envs as gym_envs
 from mjpid.learning.config import AgentConfig
 from mjpid.tasks import load
@@ -74,7 +74,7 @@ def test_gymnasium_check_env(env_id):
 @pytest.mark.parametrize("action", [0.0, 0.6, -0.8])
 def test_constant_gain_action_flies_the_static_cascade_with_those_gains(action):
     """GainTuning with a constant action a == the dm_env task flown by CascadePID with
-    gains K^s (1 + 0.5 a), through mjpid.evaluation's loop (a = 0: the static PID)."""
+    gains K^s (1 + 0.5 a), through mjpid.apps.evaluate's loop (a = 0: the static PID)."""
     a = np.full(12, action, dtype=np.float32)
     a[3] = 0.5 * action  # pitch Kp differs from the rest: the axis order is checked
     static = CascadeDesign.load().axis_gains()

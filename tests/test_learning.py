@@ -11,13 +11,13 @@ import torch
 import torch.multiprocessing as mp
 
 from mjpid.control import CascadePID
+from mjpid.eval.rollout import run_episode
 from mjpid.learning import objectives as obj
 from mjpid.learning.a3c import push_gradients
 from mjpid.learning.agent import AdaptivePID, make_optimizer
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets
 from mjpid.learning.shared_adam import SharedAdam
-from mjpid.metrics import run_episode
 from mjpid.tasks import load
 
 

@@ -14,11 +14,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from mjpid import cli, render
+from mjpid import cli
+from mjpid.apps.evaluate import evaluate
 from mjpid.errors import ConfigError
-from mjpid.evaluation import evaluate
 from mjpid.learning import config as config_module
 from mjpid.learning.config import TrainConfig, worker_warning
+from mjpid.viz import gl as viz_gl
+from mjpid.viz import video
 
 
 def _mjpid(*args, cwd=None, env=None):
@@ -88,13 +90,13 @@ def test_more_workers_than_episodes_is_refused_in_one_line(tmp_path, capsys):
 
 def test_frames_may_not_outnumber_physics_steps():
     # 1 s at 1 ms: 1000 physics steps, so at most 1000 frames.
-    assert render.check_frame_count(1.0, 1000.0, 1.0, 0.001) == 1000
+    assert video.check_frame_count(1.0, 1000.0, 1.0, 0.001) == 1000
     with pytest.raises(ConfigError, match="100000 frames from 1000 physics steps"):
-        render.check_frame_count(1.0, 100_000.0, 1.0, 0.001)
+        video.check_frame_count(1.0, 100_000.0, 1.0, 0.001)
     # A 4x time-lapse shows a quarter of the frames: 4000 fps is then one frame per step.
-    assert render.check_frame_count(1.0, 4000.0, 4.0, 0.001) == 1000
+    assert video.check_frame_count(1.0, 4000.0, 4.0, 0.001) == 1000
     with pytest.raises(ConfigError, match=r"--fps <= 4000 at --speed 4"):
-        render.check_frame_count(1.0, 4004.0, 4.0, 0.001)
+        video.check_frame_count(1.0, 4004.0, 4.0, 0.001)
 
 
 def test_render_refuses_more_frames_than_physics_steps_before_flying(tmp_path, offscreen_gl):
@@ -133,7 +135,7 @@ _VIA_CHILD = (
 def test_sigterm_during_render_removes_the_partial_file(tmp_path, via_child, offscreen_gl):
     out = tmp_path / "v.mp4"
     if via_child:
-        gl = "egl" if render.probe_gl("egl") is None else "osmesa"
+        gl = "egl" if viz_gl.probe_gl("egl") is None else "osmesa"
         argv = [sys.executable, "-c", _VIA_CHILD, *LONG, "--gl", gl, "--out", str(out)]
         env = {**os.environ, "MUJOCO_GL": "glfw", "PYOPENGL_PLATFORM": ""}
     else:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjpid.metrics import Episode, Trajectory, episode_metrics, step_responses
+from mjpid.eval.metrics import episode_metrics, step_responses
+from mjpid.eval.rollout import Episode, Trajectory
 from mjpid.tasks.references import Hold, Step
 
 

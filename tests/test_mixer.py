@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjpid.mixer import Mixer
+from mjpid.sim.mixer import Mixer
 
 
 @pytest.fixture(scope="module")

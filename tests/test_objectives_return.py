@@ -11,12 +11,12 @@ import pytest
 import torch
 
 from mjpid.control import CascadePID
+from mjpid.eval.rollout import run_episode
 from mjpid.learning import objectives as obj
 from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig, TrainConfig
 from mjpid.learning.nets import DTYPE, VALUE_INPUTS, AgentNets
-from mjpid.metrics import run_episode
 from mjpid.tasks import load
 
 RETURN = AgentConfig(objective="return")

@@ -61,7 +61,12 @@ def test_the_wheel_holds_every_bundled_model_file(installed_wheel):
     bundled = [p.relative_to(MODELS_DIR.parent.parent).as_posix() for p in MODELS_DIR.iterdir()]
     assert "mjpid/models/quadrotor.xml" in bundled and "mjpid/models/scene.xml" in bundled
     assert set(bundled) <= names
-    assert "mjpid/configs/static_pid.json" in names
+    package = MODELS_DIR.parent
+    configs = [
+        p.relative_to(package.parent).as_posix() for p in (package / "configs").rglob("*.json")
+    ]
+    assert "mjpid/configs/gains/best_fixed_pm50.json" in configs  # the gains: baselines
+    assert set(configs) <= names
     assert "mjpid/__main__.py" in names
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from mjpid.errors import ModelError
-from mjpid.params import load_model
 from mjpid.paths import DEFAULT_MODEL, DEFAULT_SCENE, MODELS_DIR
+from mjpid.sim.vehicle import load_model
 
 from .mjcf_factory import write_quadrotor
 

@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from mjpid.apps.controllers import make_controller
 from mjpid.control import CascadeDesign, CascadePID, LoopDesign
 from mjpid.control.gains import BAND_PID_CONFIG
-from mjpid.controllers import make_controller
-from mjpid.metrics import episode_metrics, run_episode
-from mjpid.physics import BACKENDS
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import run_episode
+from mjpid.sim.physics import BACKENDS
 from mjpid.tasks import load
 
 

@@ -12,8 +12,10 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from mjpid import render
+from mjpid import errors
+from mjpid.apps import render
 from mjpid.commands import render_cmd
+from mjpid.viz import gl, video
 
 # 2 s at 10 fps, 160x120: 20 small frames.
 SMALL = ("--seconds", "2", "--fps", "10", "--width", "160", "--height", "120")
@@ -62,13 +64,13 @@ def test_render_writes_one_frame_every_1_over_fps_seconds(tmp_path, capfd, ext, 
 
 
 def test_frame_count_is_rounded_seconds_times_fps():
-    assert len(render.frame_times(2.0, 10.0)) == 20
-    assert len(render.frame_times(1.05, 30.0)) == round(1.05 * 30.0)
-    assert len(render.frame_times(0.5, 25.0)) == 12  # round(12.5), half to even
-    np.testing.assert_allclose(render.frame_times(1.0, 4.0), [0.0, 0.25, 0.5, 0.75])
+    assert len(video.frame_times(2.0, 10.0)) == 20
+    assert len(video.frame_times(1.05, 30.0)) == round(1.05 * 30.0)
+    assert len(video.frame_times(0.5, 25.0)) == 12  # round(12.5), half to even
+    np.testing.assert_allclose(video.frame_times(1.0, 4.0), [0.0, 0.25, 0.5, 0.75])
     # A 4x time-lapse: a quarter of the frames, four times as far apart.
-    np.testing.assert_allclose(render.frame_times(4.0, 4.0, speed=4.0), [0.0, 1.0, 2.0, 3.0])
-    assert len(render.frame_times(100.0, 10.0, speed=5.0)) == 200
+    np.testing.assert_allclose(video.frame_times(4.0, 4.0, speed=4.0), [0.0, 1.0, 2.0, 3.0])
+    assert len(video.frame_times(100.0, 10.0, speed=5.0)) == 200
 
 
 def test_analytic_backend_is_drawn_in_the_scene(tmp_path, offscreen_gl):
@@ -141,9 +143,9 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, args, needle):
 
 def test_nothing_works_gives_one_line_naming_both_options(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
-    monkeypatch.setattr(render, "probe_gl", lambda backend, timeout=60.0: f"no {backend}")
-    with pytest.raises(render.RenderError) as err:
-        render.choose_gl(None)
+    monkeypatch.setattr(gl, "probe_gl", lambda backend, timeout=60.0: f"no {backend}")
+    with pytest.raises(errors.RenderError) as err:
+        gl.choose_gl(None)
     message = str(err.value)
     assert "\n" not in message
     for needle in ("--gl egl (no egl)", "--gl osmesa (no osmesa)", "apt-get install libosmesa6"):

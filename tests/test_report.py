@@ -8,11 +8,11 @@ import sys
 
 import pytest
 
-from mjpid.evaluation import evaluate, save_evaluation
-from mjpid.io import write_json
+from mjpid.apps.evaluate import evaluate, save_evaluation
+from mjpid.files import write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.train import train
-from mjpid.report import ReportError, build_report, load_run
+from mjpid.viz.report import ReportError, build_report, load_run
 
 
 @pytest.fixture(scope="module")

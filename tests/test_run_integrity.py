@@ -95,7 +95,7 @@ def gone(pid: int) -> bool:
 
 
 def test_a_folder_locked_by_a_running_train_is_refused_with_one_line(tmp_path):
-    from mjpid.learning.run import RunFolder
+    from mjpid.learning.run_folder import RunFolder
 
     run = tmp_path / "run"
     holder = RunFolder(run)
@@ -474,7 +474,7 @@ def test_a_dead_a3c_worker_is_noticed_while_the_other_keeps_reporting(tmp_path):
 
 def test_a_dead_worker_is_noticed_within_the_poll_interval(monkeypatch):
     from mjpid.learning import a3c
-    from mjpid.learning.run import RunState
+    from mjpid.learning.run_folder import RunState
 
     config = small(algo="a3c", workers=2, episodes=300, episode_seconds=0.5)
     nets = AgentNets(config.agent.hidden)

@@ -11,9 +11,9 @@ import pytest
 
 from mjpid.control import CascadePID
 from mjpid.errors import ConfigError
-from mjpid.metrics import run_episode
-from mjpid.physics import BACKENDS, make_physics
-from mjpid.state import QuadState
+from mjpid.eval.rollout import run_episode
+from mjpid.sim.physics import BACKENDS, make_physics
+from mjpid.sim.state import QuadState
 from mjpid.tasks import load
 from mjpid.tasks import scenarios as sc
 

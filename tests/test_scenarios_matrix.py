@@ -122,10 +122,10 @@ def tiny_run(tmp_path_factory):
 def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path, tiny_run):
     import numpy as np
 
+    from mjpid.apps.evaluate import evaluate
     from mjpid.control import CascadePID
-    from mjpid.evaluation import evaluate
-    from mjpid.params import load_model
     from mjpid.paths import DEFAULT_SCENE
+    from mjpid.sim.vehicle import load_model
 
     scenario = tmp_path / "events.json"
     scenario.write_text(

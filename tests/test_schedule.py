@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mjpid.apps.controllers import make_controller
 from mjpid.control.schedule import GainsFile, ScheduledPID
-from mjpid.controllers import make_controller
 from mjpid.errors import ConfigError
-from mjpid.metrics import episode_metrics, run_episode
-from mjpid.params import load_model
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import run_episode
 from mjpid.paths import DEFAULT_MODEL
+from mjpid.sim.vehicle import load_model
 from mjpid.tasks import load
 
 from .test_pid import _obs

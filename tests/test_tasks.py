@@ -10,7 +10,7 @@ import pytest
 from dm_env import specs
 
 from mjpid.errors import ConfigError
-from mjpid.physics import BACKENDS
+from mjpid.sim.physics import BACKENDS
 from mjpid.tasks import load, task_names
 
 ALL = list(itertools.product(task_names(), BACKENDS))
@@ -188,3 +188,12 @@ def test_tracking_tolerance_is_dm_controls_gaussian_tolerance():
             assert tracking_tolerance(d, margin) == pytest.approx(
                 float(expected), rel=1e-12, abs=1e-300
             )
+
+
+def test_registering_a_taken_task_name_is_refused():
+    from mjpid.tasks.quadrotor import _TASKS, register
+
+    before = dict(_TASKS)
+    with pytest.raises(ConfigError, match="a task named 'square' is already registered"):
+        register("square")(lambda **kwargs: None)
+    assert before == _TASKS  # the original factory is still the one registered

@@ -20,7 +20,7 @@ from mjpid.learning.a3c import make_shared_optimizer, train_a3c
 from mjpid.learning.checkpoint import load_checkpoint, read_payload, write_payload
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run import RunState
+from mjpid.learning.run_folder import RunState
 from mjpid.learning.train import train
 
 TIMING_KEYS = ("charts/wall_s", "charts/realtime_factor", "charts/elapsed_s")

@@ -14,9 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjpid.params import load_model
-from mjpid.paths import DEFAULT_MODEL
-from mjpid.validate import (
+from mjpid.apps.validate import (
     ValidationConfig,
     check_actuator_wrench,
     check_eq1,
@@ -25,6 +23,8 @@ from mjpid.validate import (
     check_rigid_body,
     run_validation,
 )
+from mjpid.paths import DEFAULT_MODEL
+from mjpid.sim.vehicle import load_model
 
 from .docs_keys import documented_keys, missing_keys
 from .mjcf_factory import write_quadrotor
@@ -148,7 +148,7 @@ def test_default_model_path_exists():
 
 
 def test_closed_loop_models_agree_as_measured():
-    from mjpid.validate import check_closed_loop
+    from mjpid.apps.validate import check_closed_loop
 
     square = check_closed_loop(DEFAULT_MODEL, "square")
     # Measured: MuJoCo vs Eq. 1 2.9e-7 m / 1.4e-6 rad (one axis tilts at a time, yaw held at

@@ -55,7 +55,8 @@ import numpy as np
 
 from mjpid.control.schedule import GainsFile, ScheduledPID
 from mjpid.errors import ConfigError
-from mjpid.metrics import episode_metrics, run_episode
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import run_episode
 from mjpid.tasks import load
 from mjpid.tasks.scenarios import get_scenario
 

@@ -18,12 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-from mjpid.controllers import CONTROLLER_NAMES
-from mjpid.evaluation import evaluate, save_evaluation
-from mjpid.io import format_table, write_json
+from mjpid.apps.controllers import CONTROLLER_NAMES
+from mjpid.apps.evaluate import evaluate, save_evaluation
+from mjpid.files import format_table, write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.train import config_from_args, train
-from mjpid.report import build_report
+from mjpid.viz.report import build_report
 
 HERE = Path(__file__).resolve().parent
 #: The adaptation result: a +60 % payload picked up at 30 s of the square, 45 s flown.

@@ -33,10 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mjpid.apps.evaluate import evaluate, save_evaluation
 from mjpid.control import CascadePID
-from mjpid.evaluation import evaluate, save_evaluation
-from mjpid.io import format_table, write_json
+from mjpid.files import format_table, write_json
 from mjpid.learning.config import TrainConfig
+from mjpid.learning.run_folder import read_metrics_log
 from mjpid.learning.train import config_from_args, train
 
 HERE = Path(__file__).resolve().parent
@@ -123,7 +124,7 @@ def main() -> None:
                 held, gains = held_gains_controller(run)
                 held_result, held_episode = evaluate("square", held, "mujoco", seed=0)
                 save_evaluation(run, "square_mujoco_held_gains", held_result, held_episode)
-                lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+                lines = read_metrics_log(run / "metrics.jsonl")
                 sim = sum(m["charts/sim_seconds"] for m in lines)
                 entry = {
                     "name": name,

@@ -89,7 +89,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def load_plan(path: Path, *, quick: bool, seeds: int | None, episodes: int | None) -> dict:
     """The study's plan from its JSON file, with --quick / --seeds / --episodes applied;
     `ConfigError` (one line) for a malformed one."""
-    from mjpid.io import read_json_file
+    from mjpid.files import read_json_file
 
     plan = read_json_file(path, "robustness plan")
     if not isinstance(plan, dict):
@@ -139,7 +139,7 @@ def _rooted(spec: str) -> str:
 def train_config(plan: dict, variant: str, algo: str, seed: int):
     """The TrainConfig of one run: train/configs/<algo>.json, the variant's agent fields,
     the plan's training scenario, episodes and length, the seed."""
-    from mjpid.io import read_json_file
+    from mjpid.files import read_json_file
     from mjpid.learning.config import TrainConfig
 
     base = read_json_file(HERE / "configs" / f"{algo}.json", "config file")
@@ -150,9 +150,9 @@ def train_config(plan: dict, variant: str, algo: str, seed: int):
 
 def check_buildable(plan: dict) -> dict[str, str]:
     """What this checkout cannot build: 'variant NAME' / controller spec -> why."""
-    from mjpid.controllers import make_controller
-    from mjpid.params import load_model
+    from mjpid.apps.controllers import make_controller
     from mjpid.paths import DEFAULT_SCENE
+    from mjpid.sim.vehicle import load_model
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
     missing = {}
@@ -190,8 +190,8 @@ def run_name(algo: str, variant: str, seed: int) -> str:
 def train_all(plan: dict, out: Path) -> list[dict]:
     """Stage (i): every variant x algorithm x seed; their run folders and training cost."""
     from mjpid.learning.train import train
-    from mjpid.report import load_run
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+    from mjpid.viz.report import load_run
 
     runs = []
     for variant in plan["variants"]:
@@ -292,7 +292,7 @@ def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
 def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | None:
     """Mean +- std over the member labels' cells of one scenario (each cell: the mean over
     its evaluation seeds): cost, crashes, event peak and recovery; None if none flew."""
-    from mjpid.report import mean_std
+    from mjpid.viz.report import mean_std
 
     mine = [c for c in cells if c["scenario"] == scenario and c["label"] in members]
     if not mine:
@@ -319,7 +319,7 @@ def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, s
     """Per backend: group x scenario aggregates (oracles on their own scenario) and the
     markdown of the cost matrix and of the event metrics."""
     from mjpid.commands.matrix_cmd import controller_label
-    from mjpid.report import fmt
+    from mjpid.viz.report import fmt
 
     groups = groups_of(plan, runs)
     oracle_labels = {s: controller_label(c) for s, c in plan["oracles"].items()}
@@ -415,7 +415,7 @@ def training_table(plan: dict, runs: list[dict]) -> str:
         "| variant | algorithm | runs | episodes (each) | env steps (mean) | wall s (mean ± std) |",
         "|---|---|---|---|---|---|",
     ]
-    from mjpid.report import fmt, mean_std
+    from mjpid.viz.report import fmt, mean_std
 
     for variant in plan["variants"]:
         for algo in plan["algos"]:
@@ -435,7 +435,7 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
     oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
     (mean headline cost over the scenarios)."""
     from mjpid.commands.matrix_cmd import controller_label
-    from mjpid.report import load_run, loss_level, mean_std, time_to_level
+    from mjpid.viz.report import load_run, loss_level, mean_std, time_to_level
 
     if not {"a3c", "a2c"} <= set(plan["algos"]):
         return [], "(needs both A3C and A2C)"
@@ -505,7 +505,7 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
     """Gain multipliers and feed-forward around the events (MuJoCo): the baselines, and
     each variant's first A3C seed (first algorithm's), frozen and online."""
     from mjpid.commands.matrix_cmd import controller_label, gain_trace_panels
-    from mjpid.plots import plot_gain_traces
+    from mjpid.viz.plots import plot_gain_traces
 
     backend = "mujoco" if "mujoco" in data else next(iter(data))
     main = data[backend]["main"]
@@ -534,7 +534,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args, command: str) -> int:
-    from mjpid.io import check_output_dir, write_json
+    from mjpid.files import check_output_dir, write_json
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
@@ -577,14 +577,14 @@ def _main(args, command: str) -> int:
         "times_s": times,
     }
     write_json(out / "summary.json", summary)
-    text = render_report(plan, runs, missing, matrix_md, claims_md, figure, times, command)
+    text = format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command)
     (out / "report.md").write_text(text)
     print(text)
     print(f"wrote {out / 'report.md'}, {out / 'summary.json'}")
     return 0
 
 
-def render_report(plan, runs, missing, matrix_md, claims_md, figure, times, command) -> str:
+def format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command) -> str:
     lines = [
         "# Robustness: does the adaptation pay?",
         "",

@@ -28,11 +28,11 @@ import gymnasium
 import torch
 
 import mjpid.gym  # noqa: F401  (registers the environments)
+from mjpid.apps.evaluate import evaluate
 from mjpid.control import CascadeDesign
 from mjpid.errors import MjpidError
-from mjpid.evaluation import evaluate
+from mjpid.files import write_json
 from mjpid.gym.sb3 import save_model, stable_baselines3
-from mjpid.io import write_json
 
 #: name -> (algorithm, env id, env kwargs, environment steps). Budgets fit a few minutes
 #: each on the 2-core reference machine.

@@ -37,7 +37,8 @@ from pathlib import Path
 
 from mjpid.control import CascadeDesign, CascadePID, LoopDesign
 from mjpid.control.gains import BAND_PID_CONFIG, STATIC_PID_CONFIG
-from mjpid.metrics import episode_metrics, run_episode
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import run_episode
 from mjpid.tasks import load
 
 XY_BANDWIDTHS = (2.5, 3.0, 3.5)  # rad/s

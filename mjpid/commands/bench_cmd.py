@@ -11,12 +11,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.bench import render_bench, run_bench
-    from mjpid.io import check_output_file, write_json
+    from mjpid.apps.bench import format_bench, run_bench
+    from mjpid.files import check_output_file, write_json
 
     json_path = None if args.json is None else check_output_file(args.json, "--json")
     result = run_bench(quick=args.quick)
-    print(render_bench(result))
+    print(format_bench(result))
     if json_path is not None:
         write_json(json_path, result)
         print(f"wrote {json_path}")

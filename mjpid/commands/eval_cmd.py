@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.evaluation import evaluate, render_metrics, save_trajectory
-    from mjpid.io import PLOT_SUFFIXES, check_output_file, write_json, writing
+    from mjpid.apps.evaluate import evaluate, format_metrics, save_trajectory
+    from mjpid.files import PLOT_SUFFIXES, check_output_file, write_json, writing
 
     # Every output is checked before the flight, so a bad path costs no flying.
     json_path = None if args.json is None else check_output_file(args.json, "--json")
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         online=args.online,
         scenario=args.scenario,
     )
-    print(render_metrics(result))
+    print(format_metrics(result))
     if json_path is not None:
         write_json(json_path, result)
         print(f"wrote {json_path}")
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         save_trajectory(trajectory_path, episode)
         print(f"wrote {trajectory_path}")
     if plot_path is not None:
-        from mjpid.plots import plot_tracking
+        from mjpid.viz.plots import plot_tracking
 
         with writing(plot_path):
             plot_tracking(

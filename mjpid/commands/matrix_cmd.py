@@ -11,7 +11,7 @@ Writes DIR/matrix.json (every run's metrics), DIR/matrix.md (mean +- std of the 
 cost per cell, crash counts, event metrics), DIR/matrix.png (heat map of the cost
 relative to the first controller, and z / 3-D deviation traces around the scenario
 events) and, when a scenario has events, DIR/gain_traces.png (gain multipliers K / K^s
-and feed-forward around each event, `mjpid.plots.plot_gain_traces`). Several backends
+and feed-forward around each event, `mjpid.viz.plots.plot_gain_traces`). Several backends
 (`--backend mujoco,eq1`) give one such folder each, DIR/<backend>/. Seed s flies from a
 random initial state (seed s) and seeds the scenario's draws.
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seeds must be >= 1, got {args.seeds}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    from mjpid.io import check_output_dir
+    from mjpid.files import check_output_dir
 
     backends = _split(args.backend)
     controllers, scenarios, tasks = _plan_all(
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _plan_all(controllers, scenarios, tasks, backends, seconds):
     """`plan_matrix` for several backends (each checked, named once)."""
-    from mjpid.physics import BACKENDS
+    from mjpid.sim.physics import BACKENDS
 
     if not backends:
         raise ConfigError("--backend needs at least one entry")
@@ -150,7 +150,7 @@ def controller_label(controller: str) -> str:
     spec, online = parse_controller(controller)
     if online:
         return f"{controller_label(spec)} (online)"
-    from mjpid.controllers import CONTROLLER_NAMES
+    from mjpid.apps.controllers import CONTROLLER_NAMES
 
     if spec in CONTROLLER_NAMES:
         return spec
@@ -183,8 +183,8 @@ def _run_job(job: dict) -> dict:
     """One episode (in a worker process): its compact metrics, and traces for events."""
     import numpy as np
 
-    from mjpid.controllers import make_controller
-    from mjpid.evaluation import evaluate
+    from mjpid.apps.controllers import make_controller
+    from mjpid.apps.evaluate import evaluate
 
     spec, online = parse_controller(job["controller"])
     built = {}
@@ -268,7 +268,7 @@ def run_matrix(
     the markdown table."""
     import multiprocessing
 
-    from mjpid.io import write_json
+    from mjpid.files import write_json
     from mjpid.tasks.scenarios import get_scenario
 
     controllers, scenarios, tasks = plan_matrix(controllers, scenarios, tasks, backend, seconds)
@@ -332,7 +332,7 @@ def run_matrix(
     written = [out / "matrix.json", out / "matrix.md", out / "matrix.png"]
     panels = gain_trace_panels(rows, labels, tasks[0])
     if panels:
-        from mjpid.plots import plot_gain_traces
+        from mjpid.viz.plots import plot_gain_traces
 
         plot_gain_traces(panels, out / "gain_traces.png", title=f"{tasks[0]}, {backend}")
         written.append(out / "gain_traces.png")
@@ -341,7 +341,7 @@ def run_matrix(
 
 def gain_trace_panels(rows: list[dict], labels: list[str], task: str) -> dict[str, dict]:
     """Every traced event of `task` (seed 0's runs): panel title (scenario, event, time)
-    -> label -> trace, for `mjpid.plots.plot_gain_traces`."""
+    -> label -> trace, for `mjpid.viz.plots.plot_gain_traces`."""
     panels: dict[str, dict] = {}
     for r in rows:
         if r["task"] != task or "traces" not in r:
@@ -362,7 +362,7 @@ def plan_matrix(
 ) -> tuple[list[str], list[str], list[str]]:
     """Check the matrix's inputs (one-line `ConfigError`s); expand --scenarios all."""
     from mjpid.errors import ConfigError
-    from mjpid.physics import BACKENDS
+    from mjpid.sim.physics import BACKENDS
     from mjpid.tasks import task_names
     from mjpid.tasks.scenarios import EVALUATION_PRESETS, get_scenario
 
@@ -389,9 +389,9 @@ def plan_matrix(
 def _check_controllers(controllers: list[str]) -> None:
     """Build each controller once (on the bundled vehicle) so that a bad spec is refused,
     by `make_controller`'s own message, before anything is flown."""
-    from mjpid.controllers import make_controller
-    from mjpid.params import load_model
+    from mjpid.apps.controllers import make_controller
     from mjpid.paths import DEFAULT_SCENE
+    from mjpid.sim.vehicle import load_model
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
     params = load_model(DEFAULT_SCENE)[1]

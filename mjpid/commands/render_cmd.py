@@ -121,10 +121,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from mjpid import render
-    from mjpid.io import check_output_file
+    from mjpid import errors
+    from mjpid.apps import render
+    from mjpid.files import check_output_file
+    from mjpid.viz import gl as viz_gl
+    from mjpid.viz import video
 
-    render.check_rollout_options(
+    video.check_rollout_options(
         args.out,
         seconds=args.seconds,
         fps=args.fps,
@@ -132,18 +135,18 @@ def _render(args: argparse.Namespace) -> int:
         height=args.height,
         speed=args.speed,
     )
-    check_output_file(args.out, "--out", suffixes=render.VIDEO_FORMATS)
+    check_output_file(args.out, "--out", suffixes=video.VIDEO_FORMATS)
     child = os.environ.get(CHILD_ENV) == "1"
     if child and args.gl:
         gl = args.gl  # tried by the parent process
     else:
-        choice = render.choose_gl(args.gl)
+        choice = viz_gl.choose_gl(args.gl)
         if choice.egl_error:
             print(f"EGL failed ({choice.egl_error}); rendering with OSMesa", flush=True)
         gl = choice.backend
-    if not render.use_gl_in_process(gl):
+    if not viz_gl.use_gl_in_process(gl):
         if child:
-            raise render.RenderError(f"cannot switch this process to MUJOCO_GL={gl}")
+            raise errors.RenderError(f"cannot switch this process to MUJOCO_GL={gl}")
         return _run_in_fresh_process(args, gl)
 
     result = render.render_rollout(
@@ -182,7 +185,7 @@ def _render(args: argparse.Namespace) -> int:
 def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
     """Run this command again in a new Python with MUJOCO_GL=gl; its exit status."""
     import mjpid
-    from mjpid.render import gl_environment
+    from mjpid.viz.gl import gl_environment
 
     argv = [
         *("--task", args.task, "--controller", args.controller, "--backend", args.backend),
@@ -210,7 +213,7 @@ def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
 
 def _wait_or_kill(proc: subprocess.Popen, out: Path) -> int:
     """The stopped child's exit status; killed (and its partial video removed) if it hangs."""
-    from mjpid.render import partial_path
+    from mjpid.viz.video import partial_path
 
     try:
         return proc.wait(timeout=CHILD_STOP_TIMEOUT_S)

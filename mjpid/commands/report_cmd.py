@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.report import build_report
+    from mjpid.viz.report import build_report
 
     command = "mjpid report " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     report = build_report(args.runs, args.out, command=command)

@@ -82,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.io import check_output_dir
+    from mjpid.files import check_output_dir
     from mjpid.learning.config import TrainConfig, worker_warning
     from mjpid.learning.train import Interrupted, config_from_args, saved_config, train
 

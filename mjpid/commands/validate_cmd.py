@@ -33,8 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.io import PLOT_SUFFIXES, check_output_file, write_json, writing
-    from mjpid.validate import ValidationConfig, render_report, run_validation, without_series
+    from mjpid.apps.validate import ValidationConfig, format_report, run_validation, without_series
+    from mjpid.files import PLOT_SUFFIXES, check_output_file, write_json, writing
 
     # Outputs are checked before the validation flies anything.
     json_path = None if args.json is None else check_output_file(args.json, "--json")
@@ -46,12 +46,12 @@ def run(args: argparse.Namespace) -> int:
     report = run_validation(
         args.model, ValidationConfig(seed=args.seed), closed_loop=not args.skip_closed_loop
     )
-    print(render_report(report))
+    print(format_report(report))
     if json_path is not None:
         write_json(json_path, without_series(report))
         print(f"\nwrote {json_path}")
     if plot_path is not None:
-        from mjpid.plots import plot_validation
+        from mjpid.viz.plots import plot_validation
 
         with writing(plot_path):
             plot_validation(report, plot_path)

@@ -54,7 +54,7 @@ from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
 from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
-from mjpid.params import QuadrotorParams
+from mjpid.sim.vehicle import QuadrotorParams
 
 #: Observer low-pass time constant tau, s (one for every axis).
 TIME_CONSTANT = 0.1

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from mjpid.errors import ConfigError
-from mjpid.io import read_json_file
+from mjpid.files import read_json_file
 from mjpid.paths import PACKAGE_DIR
 
 STATIC_PID_CONFIG = PACKAGE_DIR / "configs" / "static_pid.json"

@@ -48,9 +48,9 @@ import numpy as np
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
 from mjpid.errors import ConfigError
-from mjpid.mixer import Mixer
-from mjpid.params import QuadrotorParams
-from mjpid.state import wrap_angle
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.state import wrap_angle
+from mjpid.sim.vehicle import QuadrotorParams
 
 _TWO_PI = 2.0 * math.pi
 

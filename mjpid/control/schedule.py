@@ -30,8 +30,8 @@ from mjpid.control.base import ControlOutput
 from mjpid.control.dob import DOBPID
 from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
-from mjpid.io import read_json_file
-from mjpid.params import QuadrotorParams
+from mjpid.files import read_json_file
+from mjpid.sim.vehicle import QuadrotorParams
 
 FORMAT = "mjpid-gains"
 

@@ -20,7 +20,7 @@ step = one control period (10 ms by default); `terminated` when the task ends th
 episode (crash, attitude limit, non-finite state or action), `truncated` at its time
 limit. The last step's `info` holds "termination" (why: "time_limit" when truncated),
 "time_s", "scenario" and "metrics", the episode's metrics (the `mjpid eval`
-JSON keys of `mjpid.metrics.episode_metrics`). `reset(seed=s)` starts the episode that
+JSON keys of `mjpid.eval.metrics.episode_metrics`). `reset(seed=s)` starts the episode that
 `mjpid eval --seed s` flies; later resets without a seed continue that seed's stream.
 
 The per-step logic lives in the `*Core` classes, which the `sb3:` controller of `mjpid
@@ -40,11 +40,12 @@ from gymnasium import spaces
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import ConfigError
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import EpisodeRecorder
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
-from mjpid.metrics import EpisodeRecorder, episode_metrics
-from mjpid.params import QuadrotorParams
 from mjpid.paths import DEFAULT_SCENE
+from mjpid.sim.vehicle import QuadrotorParams
 from mjpid.tasks import load
 
 RENDER_MODES = ("rgb_array",)
@@ -195,7 +196,7 @@ class _TrackingEnv(gymnasium.Env):
         task, backend: as `mjpid.tasks.load` (e.g. "square", "mujoco").
         scenario: a scenario preset, passed to `load` when given; recorded in `info`.
         model: MJCF scene file; default the bundled one.
-        render_mode: None or "rgb_array" (frames from `mjpid.render.FrameRenderer`).
+        render_mode: None or "rgb_array" (frames from `mjpid.viz.frames.FrameRenderer`).
         time_limit: episode length, s; default the task's.
         random_init: perturb each episode's initial position and attitude.
         width, height, camera: frame size (px) and scene camera for rendering.
@@ -291,7 +292,7 @@ class _TrackingEnv(gymnasium.Env):
             return None
         if self._ts is None:
             raise ConfigError("call reset() before render()")
-        from mjpid.render import FrameRenderer, reference_path
+        from mjpid.viz.frames import FrameRenderer, reference_path
 
         if self._renderer is None:
             width, height, camera = self._render_args

@@ -12,10 +12,10 @@ import time
 import numpy as np
 import torch
 
+from mjpid.eval.rollout import EpisodeRecorder
 from mjpid.learning.agent import AdaptivePID, apply_update
 from mjpid.learning.episodes import EpisodeStats, Stopped, episode_summary
-from mjpid.learning.run import RunState, make_env
-from mjpid.metrics import EpisodeRecorder
+from mjpid.learning.run_folder import RunState, make_env
 
 
 def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:

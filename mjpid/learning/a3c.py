@@ -38,7 +38,7 @@ from mjpid.errors import TrainingError
 from mjpid.learning.agent import AdaptivePID, make_optimizer
 from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run import RunState, make_env
+from mjpid.learning.run_folder import RunState, make_env
 from mjpid.learning.shared_adam import SharedAdam
 
 POLL_S = 0.5

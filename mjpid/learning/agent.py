@@ -30,7 +30,7 @@ from mjpid.learning.nets import (
     tuner_input_size,
 )
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
-from mjpid.params import QuadrotorParams
+from mjpid.sim.vehicle import QuadrotorParams
 
 
 def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:

@@ -21,7 +21,7 @@ import torch
 
 from mjpid.control import CascadeDesign
 from mjpid.errors import CheckpointError, ConfigError
-from mjpid.io import atomic_write_bytes, writing
+from mjpid.files import atomic_write_bytes, writing
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mjpid.errors import ConfigError
-from mjpid.io import read_json_file
+from mjpid.files import read_json_file
 from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
 OBJECTIVES = ("paper", "tracking", "return")

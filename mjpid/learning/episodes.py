@@ -11,8 +11,9 @@ from collections.abc import Callable
 import numpy as np
 
 from mjpid.control import AXES
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import Episode, run_episode
 from mjpid.learning.objectives import LossTerms
-from mjpid.metrics import Episode, episode_metrics, run_episode
 
 #: Updates averaged into one point of the loss trace kept per episode.
 TRACE_BLOCK = 25

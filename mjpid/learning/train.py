@@ -34,7 +34,7 @@ from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.episodes import Stopped
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run import Progress, RunFolder, RunState, make_env
+from mjpid.learning.run_folder import Progress, RunFolder, RunState, make_env
 
 #: Config fields a resumed run may change (the rest must match the checkpoint).
 RESUMABLE_CHANGES = ("episodes", "checkpoint_every")

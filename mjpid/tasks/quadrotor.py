@@ -25,8 +25,8 @@ from dm_env import specs
 
 from mjpid.errors import ConfigError
 from mjpid.paths import DEFAULT_SCENE
-from mjpid.physics import BACKENDS, make_physics
-from mjpid.state import QuadState, wrap_angle
+from mjpid.sim.physics import BACKENDS, make_physics
+from mjpid.sim.state import QuadState, wrap_angle
 from mjpid.tasks import references as refs
 from mjpid.tasks import scenarios as scen
 
@@ -36,9 +36,12 @@ _TASKS: dict[str, Callable[..., control.Environment]] = {}
 
 
 def register(name: str):
-    """Decorator: register an environment factory under `name`."""
+    """Decorator: register an environment factory under `name`; `ConfigError` if the name
+    is taken (a second factory would silently replace the first)."""
 
     def wrap(factory):
+        if name in _TASKS:
+            raise ConfigError(f"a task named '{name}' is already registered")
         _TASKS[name] = factory
         return factory
 

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from mjpid.errors import ConfigError
-from mjpid.io import read_json_file
-from mjpid.params import QuadrotorParams
-from mjpid.state import euler_rates_from_body_rates
+from mjpid.files import read_json_file
+from mjpid.sim.state import euler_rates_from_body_rates
+from mjpid.sim.vehicle import QuadrotorParams
 
 KNOT = 0.514444  # m/s
 FOOT = 0.3048  # m

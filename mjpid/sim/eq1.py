@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjpid.mixer import Mixer
-from mjpid.params import QuadrotorParams
-from mjpid.state import QuadState, euler_rates_from_body_rates
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.state import QuadState, euler_rates_from_body_rates
+from mjpid.sim.vehicle import QuadrotorParams
 
 POS, VEL, EULER, EULER_RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 STATE_SIZE = 12

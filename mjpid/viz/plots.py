@@ -15,6 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from mjpid.control.base import AXES
+
 
 def _save(fig, path: str | Path) -> None:
     path = Path(path)
@@ -66,7 +68,7 @@ COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:b
 def plot_tracking(trajectories: dict, path: str | Path, title: str = "") -> None:
     """Reference vs flown x, y, z (m) and roll, pitch, yaw (deg), one colour per controller.
 
-    trajectories: label -> `mjpid.metrics.Trajectory`.
+    trajectories: label -> `mjpid.eval.rollout.Trajectory`.
     """
     fig, axes = plt.subplots(3, 2, figsize=(13, 9), sharex=True)
     first = next(iter(trajectories.values()))
@@ -107,7 +109,6 @@ def plot_tracking(trajectories: dict, path: str | Path, title: str = "") -> None
 # Report figures (the paper's Section V). `flown`: [(label, trajectory dict from .npz)];
 # `series`: label -> [metrics lines of one run] per seed.
 
-AXIS_NAMES = ("roll", "pitch", "yaw", "z")
 AXIS_SYMBOLS = {"roll": "φ", "pitch": "θ", "yaw": "ψ", "z": "z"}
 
 
@@ -191,7 +192,7 @@ def _band(ax, runs: list, key: str, color, label: str, x_key: str | None = None)
 def plot_rewards_per_agent(series: dict, path: str | Path, title: str = "") -> None:
     """Mean received reward per episode of the four agents (roll, pitch, yaw, z)."""
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
-    for ax, axis in zip(axes.flat, AXIS_NAMES, strict=True):
+    for ax, axis in zip(axes.flat, AXES, strict=True):
         for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
             _band(ax, runs, f"reward/{axis}", color, label)
         ax.set(
@@ -212,14 +213,14 @@ def plot_losses_per_agent(series: dict, path: str | Path, title: str = "") -> No
     """Actor (L_a), critic (L_c) and tuner losses per agent over episodes (log scale)."""
     names = [("actor", "actor loss L_a"), ("critic", "critic loss L_c"), ("tuner", "tuner loss")]
     has_tuner = any(
-        any(m.get(f"losses/tuner/{a}", 0.0) > 0 for r in runs for m in r for a in AXIS_NAMES)
+        any(m.get(f"losses/tuner/{a}", 0.0) > 0 for r in runs for m in r for a in AXES)
         for runs in series.values()
     )
     names = names if has_tuner else names[:2]
     fig, axes = plt.subplots(
-        len(AXIS_NAMES), len(names), figsize=(5 * len(names), 10), sharex=True, squeeze=False
+        len(AXES), len(names), figsize=(5 * len(names), 10), sharex=True, squeeze=False
     )
-    for row, axis in enumerate(AXIS_NAMES):
+    for row, axis in enumerate(AXES):
         for col, (key, label_y) in enumerate(names):
             ax = axes[row, col]
             for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
@@ -278,7 +279,7 @@ def plot_gains_over_training(series: dict, static_gains, path: str | Path, title
     """Each episode's mean gains relative to the static gains K / K^s, per agent."""
     fig, axes = plt.subplots(1, 4, figsize=(16, 4), sharey=True)
     styles = {"kp": "-", "ki": "--", "kd": ":"}
-    for a, (ax, axis) in enumerate(zip(axes, AXIS_NAMES, strict=True)):
+    for a, (ax, axis) in enumerate(zip(axes, AXES, strict=True)):
         for (label, runs), color in zip(series.items(), COLORS[1:], strict=False):
             n = min(len(r) for r in runs)
             for g, (gain, style) in enumerate(styles.items()):

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from mjpid.params import YAW_SIGNS, QuadrotorParams
+from mjpid.sim.vehicle import YAW_SIGNS, QuadrotorParams
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mjpid.controllers import make_controller
+from mjpid.apps.controllers import make_controller
 from mjpid.errors import ConfigError
-from mjpid.io import format_table
-from mjpid.metrics import Episode, episode_metrics, run_episode
+from mjpid.eval.metrics import episode_metrics
+from mjpid.eval.rollout import Episode, run_episode
+from mjpid.files import format_table
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.tasks import load
 
@@ -69,7 +70,7 @@ def evaluate(
 
 def save_evaluation(folder: str | Path, name: str, result: dict, episode: Episode) -> Path:
     """Write FOLDER/eval/NAME.json (metrics) and NAME.npz (trajectory); returns the JSON path."""
-    from mjpid.io import write_json
+    from mjpid.files import write_json
 
     base = Path(folder) / "eval"
     write_json(base / f"{name}.json", result)
@@ -77,7 +78,7 @@ def save_evaluation(folder: str | Path, name: str, result: dict, episode: Episod
     return base / f"{name}.json"
 
 
-def render_metrics(result: dict) -> str:
+def format_metrics(result: dict) -> str:
     """The eval result as a readable table."""
     r, a = result["rmse_m"], result["rmse_rad"]
     sr = result["step_response"]
@@ -130,7 +131,7 @@ def save_trajectory(path: str | Path, episode: Episode) -> None:
     `path`; `OutputError` if it cannot be written."""
     import io
 
-    from mjpid.io import atomic_write_bytes, writing
+    from mjpid.files import atomic_write_bytes, writing
 
     buf = io.BytesIO()
     fields = {

@@ -23,11 +23,12 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 
-from mjpid.dynamics import Eq1Model, RigidBodyModel
-from mjpid.mixer import Mixer
-from mjpid.params import ModelLayout, QuadrotorParams, load_model
-from mjpid.physics import MujocoPhysics
-from mjpid.state import QuadState, attitude_error, quat_to_matrix
+from mjpid.sim.eq1 import Eq1Model
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.physics import MujocoPhysics
+from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.state import QuadState, attitude_error, quat_to_matrix
+from mjpid.sim.vehicle import ModelLayout, QuadrotorParams, load_model
 from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
 DEFAULT_TILTS_DEG = (2.0, 5.0, 10.0, 20.0, 30.0)
@@ -307,8 +308,8 @@ def check_closed_loop(
     Same controller, same seed, same start: the differences are the models' alone.
     """
     from mjpid.control import CascadePID
-    from mjpid.metrics import run_episode
-    from mjpid.state import euler_to_quat
+    from mjpid.eval.rollout import run_episode
+    from mjpid.sim.state import euler_to_quat
     from mjpid.tasks import load
 
     kwargs = {} if seconds is None else {"time_limit": seconds}
@@ -471,9 +472,9 @@ def without_series(report: dict) -> dict:
     return report
 
 
-def render_report(report: dict) -> str:
+def format_report(report: dict) -> str:
     """The validation report as readable text tables."""
-    from mjpid.io import format_table
+    from mjpid.files import format_table
 
     p = report["params"]
     lines = [

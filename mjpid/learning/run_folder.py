@@ -16,7 +16,7 @@ import torch
 
 from mjpid.control import CascadeDesign
 from mjpid.errors import ConfigError
-from mjpid.io import PROBE_PREFIX, atomic_write_bytes, write_json, writing
+from mjpid.files import PROBE_PREFIX, atomic_write_bytes, write_json, writing
 from mjpid.learning.checkpoint import CHECKPOINT_NAME, save_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
@@ -37,6 +37,38 @@ def make_env(config: TrainConfig, seed: int):
         scenario=config.scenario,
         **kwargs,
     )
+
+
+def read_metrics_log(path: str | Path) -> list[dict]:
+    """The episode records of a metrics.jsonl; [] when there is none.
+
+    A last line that is not a whole record (cut short by a crash) is dropped; any other
+    line that is not a JSON object (binary bytes, a broken record) is a `ConfigError`
+    naming it, since reporting without it would silently count fewer episodes.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_bytes().splitlines()
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror or exc}") from None
+    out = []
+    for number, raw in enumerate(lines, start=1):
+        try:
+            record = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            record = None
+        if isinstance(record, dict):
+            out.append(record)
+        elif number == len(lines):
+            continue  # torn by a crash mid-write
+        else:
+            raise ConfigError(
+                f"{path} line {number} is not a JSON record (corrupt run file; "
+                "remove or repair that line)"
+            )
+    return out
 
 
 @dataclasses.dataclass
@@ -173,18 +205,8 @@ class RunFolder:
             f.flush()
 
     def read_metrics(self) -> list[dict]:
-        """The log's complete lines in order; a torn (crash) or unreadable line is left out."""
-        if not self.metrics_path.exists():
-            return []
-        out = []
-        for raw in self.metrics_path.read_bytes().split(b"\n"):
-            try:
-                line = json.loads(raw)
-            except ValueError:  # JSONDecodeError, UnicodeDecodeError: not a whole line
-                continue
-            if isinstance(line, dict):
-                out.append(line)
-        return out
+        """The log's records in order (`read_metrics_log`)."""
+        return read_metrics_log(self.metrics_path)
 
     def cut_metrics(self, episodes: int) -> int:
         """Make the log hold exactly episodes 1..`episodes`, once each (atomically); returns

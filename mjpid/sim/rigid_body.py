@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjpid.mixer import Mixer
-from mjpid.params import QuadrotorParams
-from mjpid.state import QuadState
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.state import QuadState
+from mjpid.sim.vehicle import QuadrotorParams
 
 POS, QUAT, VEL, OMEGA = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
 STATE_SIZE = 13

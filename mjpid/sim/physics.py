@@ -5,7 +5,7 @@ the dm_control Physics protocol (step, time, timestep, set_control, reset_contex
 one `Task` and one `control.Environment` run on any of them. The analytic backends read
 their parameters from the same MJCF file as MuJoCo.
 
-Frames and units follow `mjpid.state`: world z up, body x forward / y left / z up,
+Frames and units follow `mjpid.sim.state`: world z up, body x forward / y left / z up,
 ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
 
 A scenario's plant effects (`mjpid.tasks.scenarios.PlantRuntime`, set with
@@ -26,11 +26,12 @@ import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
 
-from mjpid.dynamics import Eq1Model, RigidBodyModel
 from mjpid.errors import ConfigError, ModelError
-from mjpid.params import QuadrotorParams, inspect_model, load_mjcf
 from mjpid.paths import DEFAULT_SCENE
-from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
+from mjpid.sim.eq1 import Eq1Model
+from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
+from mjpid.sim.vehicle import QuadrotorParams, inspect_model, load_mjcf
 
 BACKENDS = ("mujoco", "eq1", "rigid_body")
 

@@ -16,7 +16,6 @@ per wall-clock second (100 Hz control, 1 ms physics).
 
 from __future__ import annotations
 
-import json
 import statistics
 import tempfile
 import time
@@ -27,14 +26,16 @@ import numpy as np
 import torch
 
 from mjpid.control import CascadePID
-from mjpid.dynamics import Eq1Model, RigidBodyModel
 from mjpid.learning.agent import AdaptivePID, apply_update, make_optimizer
 from mjpid.learning.config import AgentConfig, TrainConfig
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.run_folder import read_metrics_log
 from mjpid.learning.train import train
 from mjpid.paths import DEFAULT_SCENE
-from mjpid.physics import make_physics
-from mjpid.state import QuadState
+from mjpid.sim.eq1 import Eq1Model
+from mjpid.sim.physics import make_physics
+from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.state import QuadState
 from mjpid.tasks import load
 
 CONTROL_DT = 0.01
@@ -208,9 +209,7 @@ def bench_training(algo: str, workers: int, episodes: int, seconds: float) -> di
         t0 = time.perf_counter()
         train(config, Path(tmp) / "run", progress=False)
         wall = time.perf_counter() - t0
-        lines = [
-            json.loads(x) for x in (Path(tmp) / "run" / "metrics.jsonl").read_text().splitlines()
-        ]
+        lines = read_metrics_log(Path(tmp) / "run" / "metrics.jsonl")
     rates = [m["charts/realtime_factor"] for m in lines]
     # Skip each worker's first episode (imports, allocations) when there are more.
     seen, steady = set(), []
@@ -273,8 +272,8 @@ def run_bench(quick: bool = False) -> dict:
     }
 
 
-def render_bench(r: dict) -> str:
-    from mjpid.io import format_table
+def format_bench(r: dict) -> str:
+    from mjpid.files import format_table
 
     p = r["physics_only"]
     rows = [

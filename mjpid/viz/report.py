@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mjpid.errors import MjpidError
-from mjpid.io import atomic_write_bytes, check_output_dir, writing
+from mjpid.errors import ConfigError, MjpidError
+from mjpid.files import atomic_write_bytes, check_output_dir, writing
+from mjpid.learning.run_folder import read_metrics_log
 
 ALGO_LABELS = {"a3c": "A3C-PID", "a2c": "A2C-PID"}
 
@@ -98,7 +99,10 @@ def load_run(path: str | Path) -> Run:
     evals = {}
     for file in sorted((path / "eval").glob("*.json")):
         evals[file.stem] = _read_json(file)
-    metrics = read_metrics_log(path / "metrics.jsonl")
+    try:
+        metrics = read_metrics_log(path / "metrics.jsonl")
+    except ConfigError as exc:
+        raise ReportError(str(exc)) from None
     if config.get("controller") == "pid":
         kind = "static"
         if not evals:
@@ -138,37 +142,6 @@ def _read_json(path: Path):
         raise ReportError(f"{path} is not text (byte {exc.start} is not UTF-8)") from None
     except json.JSONDecodeError as exc:
         raise ReportError(f"{path} is not valid JSON: {exc}") from None
-
-
-def read_metrics_log(path: Path) -> list[dict]:
-    """The episode records of a metrics.jsonl; [] when there is none.
-
-    A last line that is not a whole record (cut short by a crash) is dropped; any other
-    line that is not a JSON object (binary bytes, a broken record) is a `ReportError`
-    naming it, since reporting without it would silently count fewer episodes.
-    """
-    try:
-        lines = path.read_bytes().splitlines()
-    except FileNotFoundError:
-        return []
-    except OSError as exc:
-        raise ReportError(f"cannot read {path}: {exc.strerror or exc}") from None
-    out = []
-    for number, raw in enumerate(lines, start=1):
-        try:
-            record = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            record = None
-        if isinstance(record, dict):
-            out.append(record)
-        elif number == len(lines):
-            continue  # torn by a crash mid-write
-        else:
-            raise ReportError(
-                f"{path} line {number} is not a JSON record (corrupt run file; "
-                "remove or repair that line)"
-            )
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -230,7 +203,7 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
 
 def build_report(paths: list[str | Path], out: str | Path, command: str = "") -> Path:
     """Load the runs, draw every figure, write report.md; returns its path."""
-    from mjpid.plots import (
+    from mjpid.viz.plots import (
         plot_attitude_comparison,
         plot_gains_over_training,
         plot_loss_convergence,
@@ -322,7 +295,7 @@ def build_report(paths: list[str | Path], out: str | Path, command: str = "") ->
     report = out / "report.md"
     with writing(report):
         atomic_write_bytes(
-            report, render_markdown(runs, static, groups, figures, command).encode("utf-8")
+            report, format_markdown(runs, static, groups, figures, command).encode("utf-8")
         )
     return report
 
@@ -339,7 +312,7 @@ def _static_gains(static: Run) -> np.ndarray | None:
     return None if traj is None else traj["gains"][0]
 
 
-def render_markdown(runs, static, groups, figures, command: str = "") -> str:
+def format_markdown(runs, static, groups, figures, command: str = "") -> str:
     lines = ["# mjpid results report", ""]
     if command:
         lines += [f"Made by `{command}` from the run folders listed at the end.", ""]

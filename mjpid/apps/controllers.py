@@ -8,7 +8,7 @@ from pathlib import Path
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.control.gains import BAND_PID_CONFIG
 from mjpid.errors import ConfigError
-from mjpid.params import QuadrotorParams
+from mjpid.sim.vehicle import QuadrotorParams
 
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
 #: committed static PID (2-DOF, back-calculation); "pid_band": the original one

@@ -1,0 +1,2 @@
+"""Applications built on the layers below, each a function a command calls:
+`controllers` (controller specs -> controllers), `evaluate`, `validate`, `bench`, `render`."""

@@ -1,0 +1,168 @@
+"""Recording an episode: the `Trajectory` of T control steps, the `Episode` (how it ended,
+how long it took), the `EpisodeRecorder` every episode loop uses, and `run_episode`, the
+loop itself. The metrics computed from them are in `mjpid.eval.metrics`."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from mjpid.control.base import ControlOutput
+
+
+@dataclasses.dataclass(eq=False)
+class Trajectory:
+    """One episode, T control steps. World frame, SI units, ZYX Euler angles."""
+
+    time: np.ndarray
+    """Time of each step, s, shape=(T,)."""
+    position: np.ndarray
+    """Vehicle position, m, shape=(T, 3)."""
+    velocity: np.ndarray
+    """Vehicle velocity, m/s, shape=(T, 3)."""
+    euler: np.ndarray
+    """Roll, pitch, yaw, rad, shape=(T, 3)."""
+    reference_position: np.ndarray
+    """Reference position, m, shape=(T, 3)."""
+    reference_yaw: np.ndarray
+    """Reference yaw, rad, shape=(T,)."""
+    attitude_setpoint: np.ndarray
+    """The controller's roll, pitch, yaw setpoints, rad, shape=(T, 3)."""
+    thrusts: np.ndarray
+    """Rotor thrust commands, N, shape=(T, 4)."""
+    saturated: np.ndarray
+    """Mixer saturation per step, shape=(T,)."""
+    gains: np.ndarray
+    """Per-axis (Kp, Ki, Kd) used, shape=(T, 4, 3), axes roll, pitch, yaw, z."""
+    reward: np.ndarray
+    """Task reward received after each step, shape=(T,)."""
+    feedforward: np.ndarray | None = None
+    """Per-axis feed-forward acceleration added to the PID outputs (roll, pitch, yaw
+    rad/s^2, z m/s^2), shape=(T, 4); zeros for a controller without one."""
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+
+@dataclasses.dataclass(eq=False)
+class Episode:
+    """A flown episode: its trajectory, how it ended, and how long it took."""
+
+    trajectory: Trajectory
+    termination: str
+    """"time_limit" or a task termination ("crash", "attitude_limit", "non_finite")."""
+    wall_s: float
+    start_position: np.ndarray
+
+    @property
+    def terminated(self) -> bool:
+        """It ended before the time limit (crash, attitude limit, non-finite state)."""
+        return self.termination != "time_limit"
+
+    @property
+    def crashed(self) -> bool:
+        """It hit the ground."""
+        return self.termination == "crash"
+
+    @property
+    def seconds(self) -> float:
+        """Simulated duration, s."""
+        t = self.trajectory.time
+        return float(t[-1] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0
+
+
+class EpisodeRecorder:
+    """Collects one environment's steps into a `Trajectory` (used by every episode loop)."""
+
+    _KEYS = (
+        "time",
+        "position",
+        "velocity",
+        "euler",
+        "ref",
+        "ref_yaw",
+        "setpoint",
+        "thrusts",
+        "sat",
+        "gains",
+        "reward",
+        "feedforward",
+    )
+    _NO_FEEDFORWARD = np.zeros(4)
+
+    def __init__(self, start_position: np.ndarray):
+        self.start_position = np.array(start_position, dtype=float)
+        self.cols: dict[str, list] = {k: [] for k in self._KEYS}
+
+    def add(self, t: float, obs, out: ControlOutput, reward: float) -> None:
+        """Record step t: the observation, the action chosen from it, the reward after it.
+
+        The true state (`true_*` keys of a task observation) is recorded, not what the
+        controller measured."""
+        c = self.cols
+        c["time"].append(t)
+        c["position"].append(obs.get("true_position", obs["position"]))
+        c["velocity"].append(obs.get("true_velocity", obs["velocity"]))
+        c["euler"].append(obs.get("true_euler", obs["euler"]))
+        c["ref"].append(obs["reference_position"])
+        c["ref_yaw"].append(obs["reference_yaw"][0])
+        c["setpoint"].append(out.references[:3])
+        c["thrusts"].append(out.thrusts)
+        c["sat"].append(out.saturated)
+        c["gains"].append(out.gains)
+        c["reward"].append(reward)
+        ff = out.feedforward
+        c["feedforward"].append(self._NO_FEEDFORWARD if ff is None else ff)
+
+    def __len__(self) -> int:
+        return len(self.cols["time"])
+
+    def episode(self, termination: str | None, wall_s: float) -> Episode:
+        c = self.cols
+        traj = Trajectory(
+            time=np.asarray(c["time"]),
+            position=np.asarray(c["position"]),
+            velocity=np.asarray(c["velocity"]),
+            euler=np.asarray(c["euler"]),
+            reference_position=np.asarray(c["ref"]),
+            reference_yaw=np.asarray(c["ref_yaw"]),
+            attitude_setpoint=np.asarray(c["setpoint"]),
+            thrusts=np.asarray(c["thrusts"]),
+            saturated=np.asarray(c["sat"], dtype=bool),
+            gains=np.asarray(c["gains"]),
+            reward=np.asarray(c["reward"], dtype=float),
+            feedforward=np.asarray(c["feedforward"], dtype=float).reshape(-1, 4),
+        )
+        return Episode(traj, termination or "time_limit", wall_s, self.start_position)
+
+
+def run_episode(
+    env,
+    controller,
+    *,
+    max_steps: int | None = None,
+    after_step: Callable[[object], None] | None = None,
+) -> Episode:
+    """Reset `env` and `controller`, fly until the episode ends (or `max_steps`), record it.
+
+    after_step(timestep) is called after each environment step (learners update there).
+    """
+    controller.reset()
+    ts = env.reset()
+    first = ts.observation
+    recorder = EpisodeRecorder(first.get("true_position", first["position"]))
+    t0 = time.perf_counter()
+    while True:
+        obs = ts.observation
+        out = controller.act(obs)
+        now = env.physics.time()
+        ts = env.step(out.thrusts)
+        recorder.add(now, obs, out, ts.reward)
+        if after_step is not None:
+            after_step(ts)
+        if ts.last() or (max_steps is not None and len(recorder) >= max_steps):
+            break
+    return recorder.episode(env.task.termination, time.perf_counter() - t0)

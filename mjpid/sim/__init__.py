@@ -1,0 +1,3 @@
+"""The plant: the vehicle read from its MJCF (`vehicle`), state conventions (`state`), the
+mixer, the dm_control Physics on every backend (`physics`), and the analytic models in
+numpy, batched over N vehicles (`eq1`, `rigid_body`)."""
