@@ -1,6 +1,7 @@
 """CLI subcommands: each module has add_arguments(parser) and run(args) -> exit code.
 
-Heavy imports (torch, matplotlib, the physics) happen inside run(), so --help is fast.
+Heavy imports (torch, matplotlib) happen inside run(), so --help is fast; the choices in the
+help come from the registries that define them (tasks, scenarios, backends, controllers).
 """
 
 from __future__ import annotations
@@ -9,6 +10,13 @@ import argparse
 
 from mjpid.learning.config import SEED_MAX
 from mjpid.paths import DEFAULT_SCENE
+from mjpid.sim import BACKENDS
+
+
+def one_of(names) -> str:
+    """'a, b or c': choices for a help string, from the registry that defines them."""
+    names = list(names)
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
 
 
 def parse_seed(text: str) -> int:
@@ -24,17 +32,23 @@ def parse_seed(text: str) -> int:
 
 def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = "") -> None:
     """The options of every command that flies one episode (eval, render)."""
-    parser.add_argument("--task", default="square", help="task name (default: %(default)s)")
+    from mjpid.apps.controllers import CONTROLLER_NAMES
+    from mjpid.tasks import task_names
+
+    parser.add_argument(
+        "--task", default="square", help=f"{one_of(task_names())} (default: %(default)s)"
+    )
     parser.add_argument(
         "--controller",
         default="pid",
-        help="'pid' (2-DOF static PID), 'pid_band' (the original one), a checkpoint (file or "
-        "run folder) or sb3:PATH (a Stable-Baselines3 model) (default: %(default)s)",
+        help=f"a named controller ({', '.join(CONTROLLER_NAMES)}; 'pid' is the 2-DOF static PID), "
+        "gains:FILE.json, a checkpoint (file or run folder) or sb3:PATH (a Stable-Baselines3 "
+        "model) (default: %(default)s)",
     )
     parser.add_argument(
         "--backend",
         default="mujoco",
-        help=f"mujoco, eq1 or rigid_body{backend_help} (default: %(default)s)",
+        help=f"{one_of(BACKENDS)}{backend_help} (default: %(default)s)",
     )
     parser.add_argument(
         "--seed",
@@ -53,12 +67,13 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
 
 def add_scenario_argument(parser: argparse.ArgumentParser, default: str | None = "nominal") -> None:
     """--scenario: a preset, presets joined by '+', or a JSON file (docs/scenarios.md)."""
+    from mjpid.tasks.scenarios import scenario_names
+
     parser.add_argument(
         "--scenario",
         default=default,
         metavar="NAME|FILE.json",
-        help="plant, wind and sensor effects: a preset (nominal, payload_30, payload_60, "
-        "payload_60_step, payload_drop_30, rotor_loss_60, inertia_200, wind_dryden, "
-        "sensor_noise, motor_lag, battery_sag, randomized), presets joined by '+', or a "
-        "JSON file (docs/scenarios.md)" + (" (default: %(default)s)" if default else ""),
+        help=f"plant, wind and sensor effects: a preset ({', '.join(scenario_names())}), "
+        "presets joined by '+', or a JSON file (docs/scenarios.md)"
+        + (" (default: %(default)s)" if default else ""),
     )

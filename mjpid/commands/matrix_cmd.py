@@ -29,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+from mjpid.apps.controllers import CONTROLLER_NAMES
 from mjpid.errors import ConfigError
 
 #: Around each event, the traces in the figure: from 2 s before to 8 s after (or the next
@@ -40,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--controllers",
         default="pid",
-        help="comma-separated controller specs (pid, pid_band, checkpoints, sb3:PATH, ...) "
+        help=f"comma-separated controller specs ({', '.join(CONTROLLER_NAMES)}, gains:FILE.json, "
+        "checkpoints, sb3:PATH) "
         "or online:RUN (checkpoint RUN learning online); the first is the reference of the "
         "relative cost (default: %(default)s)",
     )
@@ -150,7 +152,6 @@ def controller_label(controller: str) -> str:
     spec, online = parse_controller(controller)
     if online:
         return f"{controller_label(spec)} (online)"
-    from mjpid.apps.controllers import CONTROLLER_NAMES
 
     if spec in CONTROLLER_NAMES:
         return spec

@@ -25,6 +25,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from mjpid.commands import add_flight_arguments
+from mjpid.viz.gl import GL_BACKENDS
 
 #: Set in the environment of the fresh process: its --gl was already tried; never re-run.
 CHILD_ENV = "MJPID_RENDER_CHILD"
@@ -95,7 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--gl",
-        choices=("egl", "osmesa"),
+        choices=GL_BACKENDS,
         help="OpenGL for off-screen rendering (default: EGL, falling back to OSMesa)",
     )
     parser.add_argument(
