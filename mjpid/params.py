@@ -1,18 +1,20 @@
-"""Quadrotor parameters, read from a compiled MJCF model (the single source of truth).
+"""Multirotor parameters, read from a compiled MJCF model (the single source of truth).
 
-Every physical number mjpid uses comes from the model file: mass and inertia from the
-vehicle body's inertial, the arm length from the rotor sites, b and d from the
-``<custom><numeric>`` entries ``thrust_coefficient`` and ``torque_coefficient``, the
-yaw reaction from the actuator gear, the rotor limits from the actuator ctrlrange,
-gravity and the step from ``<option>``. A model that lacks any of it is refused with a
-`ModelError` naming what is missing.
+Every physical number mjpid uses comes from the model file: the vehicle is the subtree
+of the model's one free joint, its mass, centre of mass and full inertia tensor about
+that centre come from the bodies' inertials, and each actuator's body-frame wrench per
+unit control (site frame, gear, gain; the gear's last component carries the rotor's yaw
+reaction) gives one column of the allocation matrix B (4 x N: thrust, tau_x, tau_y,
+tau_z). The rotor limits are the actuator ctrlranges; gravity, step and integrator come
+from ``<option>``. Optionally the ``<custom><numeric>`` entries ``thrust_coefficient``
+(b) and ``torque_coefficient`` (d) give rotor speeds (thrust = b Omega^2) and Eq. 2.
+A model that cannot be flown is refused with a one-line `ModelError` saying why.
 
-Conventions a model must follow (see models/README.md): one free-floating body with
-its centre of mass at the body origin and principal axes along the body axes; four
-actuators with site transmission on sites of that body, declared in rotor order
-1..4 at (+l, 0), (0, -l), (-l, 0), (0, +l) in body x-y ("+" layout, x forward, y left,
-z up); each actuator's control is the rotor thrust b Omega^2 in newtons, with gear
-(0, 0, 1, 0, 0, s_i d/b) where s = (-1, +1, -1, +1).
+What a model must hold (see models/README.md): one free joint whose subtree is rigid
+(no other joints) and carries every actuator; N >= 4 plain force actuators (fixed gain,
+no bias, no activation dynamics, a ctrlrange) with site transmission on sites of that
+subtree, each pushing along the vehicle's body +z axis; a B of rank 4 (all four wrench
+components reachable). Frames: body x forward, y left, z up; world z up.
 """
 
 from __future__ import annotations
@@ -26,75 +28,144 @@ import numpy as np
 
 from mjpid.errors import ModelError
 
-#: Yaw reaction sign of rotors 1..4 (Eq. 2, corrected): -d, +d, -d, +d times Omega^2.
+#: Yaw reaction sign of rotors 1..4 of the reference "+" vehicle (Eq. 2, corrected).
 YAW_SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])
-#: Unit direction (body x, y) of rotors 1..4 in the "+" layout.
-ROTOR_DIRECTIONS = np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, 0.0], [0.0, 1.0]])
 
 THRUST_COEFFICIENT_NAME = "thrust_coefficient"
 TORQUE_COEFFICIENT_NAME = "torque_coefficient"
 
 _REL_TOL = 1e-6
+#: A thrust direction more than this far (rad) from body +z is "not along the common axis".
+_AXIS_TOL = 1e-9
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class QuadrotorParams:
-    """Physical parameters of a "+" quadrotor. SI units; body frame x forward, y left, z up."""
+    """Physical parameters of a multirotor with N rotors. SI units; body frame x forward,
+    y left, z up (the free joint's frame: positions are of the body origin)."""
 
     mass: float
-    """Total vehicle mass m, kg."""
-    inertia: np.ndarray
-    """Principal moments of inertia (Jx, Jy, Jz) about the body axes, kg m^2, shape=(3,)."""
-    arm_length: float
-    """Distance l from the centre of mass to each rotor axis, m."""
+    """Total vehicle mass m (the free joint's subtree), kg."""
+    inertia_tensor: np.ndarray
+    """Full inertia tensor J about the centre of mass, body axes, kg m^2, shape=(3, 3)."""
+    com: np.ndarray
+    """Centre of mass in the body frame, m, shape=(3,)."""
+    allocation: np.ndarray
+    """B: body wrench (thrust N along body z, tau_x, tau_y, tau_z N m about the centre of
+    mass) per unit control of each actuator, shape=(4, N)."""
     rotor_positions: np.ndarray
-    """Rotor site positions in the body frame, m, shape=(4, 3), rotor order 1..4."""
-    thrust_coefficient: float
-    """b: rotor thrust = b Omega^2, N s^2."""
-    torque_coefficient: float
-    """d: rotor reaction torque magnitude = d Omega^2, N m s^2."""
-    thrust_min: float
-    """Lowest rotor thrust command (actuator ctrlrange), N."""
-    thrust_max: float
-    """Highest rotor thrust command (actuator ctrlrange), N."""
+    """Rotor (actuator site) positions in the body frame, m, shape=(N, 3), actuator order."""
+    thrust_coefficient: float | None
+    """b: rotor thrust = b Omega^2, N s^2; None when the model does not give it."""
+    torque_coefficient: float | None
+    """d: rotor reaction torque magnitude = d Omega^2, N m s^2; None when not given."""
+    thrust_min: np.ndarray
+    """Lowest command of each actuator (ctrlrange), N, shape=(N,)."""
+    thrust_max: np.ndarray
+    """Highest command of each actuator (ctrlrange), N, shape=(N,)."""
     gravity: float
     """Gravitational acceleration g (acting along world -z), m/s^2."""
     timestep: float
     """Physics step of the model, s."""
     integrator: str
-    """MuJoCo integrator name (e.g. "RK4")."""
+    """MuJoCo integrator name ("RK4" or "EULER"; the analytic models mirror it)."""
     ground_clearance: float
-    """Height of the centre of mass above the lowest collision point when level, m."""
+    """Height of the body origin above the lowest collision point when level, m."""
 
     @property
-    def drag_ratio(self) -> float:
-        """d / b, m: yaw reaction torque per newton of thrust."""
+    def n_rotors(self) -> int:
+        """Number of actuators N."""
+        return self.allocation.shape[1]
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """Diagonal (Jxx, Jyy, Jzz) of the inertia tensor, kg m^2, shape=(3,) (the principal
+        moments when the principal axes are the body axes)."""
+        return np.diag(self.inertia_tensor).copy()
+
+    @property
+    def arm_length(self) -> float:
+        """Mean distance of the rotors from the centre of mass in body x-y, m (descriptive:
+        nothing in the control or dynamics reads it; B carries the geometry)."""
+        return float(np.mean(np.linalg.norm(self.rotor_positions[:, :2] - self.com[:2], axis=1)))
+
+    @property
+    def has_rotor_speeds(self) -> bool:
+        """Whether b and d are known (rotor speeds and Eq. 2 can be reported)."""
+        return self.thrust_coefficient is not None
+
+    @property
+    def drag_ratio(self) -> float | None:
+        """d / b, m: yaw reaction torque per newton of thrust (None without b, d)."""
+        if not self.has_rotor_speeds:
+            return None
         return self.torque_coefficient / self.thrust_coefficient
 
     @property
-    def omega_max(self) -> float:
-        """Highest rotor speed sqrt(thrust_max / b), rad/s."""
-        return float(np.sqrt(self.thrust_max / self.thrust_coefficient))
-
-    @property
-    def hover_thrust(self) -> float:
-        """Per-rotor thrust that balances gravity, m g / 4, N."""
-        return self.mass * self.gravity / 4.0
-
-    @property
-    def hover_omega(self) -> float:
-        """Rotor speed at hover sqrt(m g / 4 b), rad/s."""
-        return float(np.sqrt(self.hover_thrust / self.thrust_coefficient))
+    def hover_thrust(self) -> np.ndarray:
+        """Actuator commands that balance gravity with no torque, B^+ (m g, 0, 0, 0), N,
+        shape=(N,) (m g / 4 each on the reference vehicle)."""
+        return allocation_inverse(self.allocation)[:, 0] * (self.mass * self.gravity)
 
     @property
     def thrust_to_weight(self) -> float:
-        """Largest total thrust over weight, 4 thrust_max / (m g)."""
-        return 4.0 * self.thrust_max / (self.mass * self.gravity)
+        """Largest total thrust (every actuator at its maximum) over the weight."""
+        return float(self.allocation[0] @ self.thrust_max / (self.mass * self.gravity))
+
+    def with_mass_properties(
+        self, mass: float, inertia_tensor: np.ndarray, com: np.ndarray
+    ) -> QuadrotorParams:
+        """These parameters with another mass, inertia tensor (about the new centre of mass,
+        body axes) and centre of mass (body frame), m; B's torques move to the new centre:
+        tau' = tau + (c - c') x (0, 0, T)."""
+        com = np.asarray(com, dtype=float)
+        shift = self.com - com
+        allocation = self.allocation.copy()
+        thrust = allocation[0]
+        allocation[1] = allocation[1] + shift[1] * thrust
+        allocation[2] = allocation[2] - shift[0] * thrust
+        return dataclasses.replace(
+            self,
+            mass=float(mass),
+            inertia_tensor=np.array(inertia_tensor, dtype=float),
+            com=com.copy(),
+            allocation=allocation,
+        )
+
+    def rotor_speeds(self, thrusts: np.ndarray) -> np.ndarray:
+        """Rotor speeds sqrt(f / b), rad/s, for thrusts f, N (needs b)."""
+        if not self.has_rotor_speeds:
+            raise ModelError("rotor speeds are unknown: the model gives no thrust_coefficient")
+        return np.sqrt(np.maximum(np.asarray(thrusts, dtype=float), 0.0) / self.thrust_coefficient)
+
+    @property
+    def omega_max(self) -> float | None:
+        """Highest rotor speed sqrt(max thrust_max / b), rad/s (None without b)."""
+        return float(self.rotor_speeds(self.thrust_max).max()) if self.has_rotor_speeds else None
+
+    @property
+    def hover_omega(self) -> float | None:
+        """Largest rotor speed at hover, rad/s (None without b)."""
+        return float(self.rotor_speeds(self.hover_thrust).max()) if self.has_rotor_speeds else None
+
+
+def allocation_inverse(allocation: np.ndarray) -> np.ndarray:
+    """B^+ (B^-1 for four actuators), shape=(N, 4): f = B^+ u realises the wrench u.
+
+    Inverted with each row scaled to unit size (B = D Bn, B^+ = Bn^+ D^-1): the reference
+    vehicle's Bn holds only 0 and +-1, so its inverse comes out exact (0.25, +-0.5), with
+    no 1e-16 residues where zeros belong.
+    """
+    scale = np.abs(allocation).max(axis=1)
+    normalized = allocation / scale[:, None]
+    n = allocation.shape[1]
+    inv = np.linalg.inv(normalized) if n == 4 else np.linalg.pinv(normalized)
+    return inv / scale[None, :]
 
 
 @dataclasses.dataclass(frozen=True)
 class ModelLayout:
-    """Where the quadrotor lives inside a compiled MjModel (indices, names)."""
+    """Where the vehicle lives inside a compiled MjModel (indices, names)."""
 
     body_id: int
     body_name: str
@@ -104,11 +175,13 @@ class ModelLayout:
     qvel_adr: int
     """Address of the free joint in qvel: world linear velocity (3), body angular velocity (3)."""
     actuator_ids: tuple[int, ...]
-    """Actuator ids of rotors 1..4."""
+    """Actuator ids of rotors 1..N."""
     actuator_names: tuple[str, ...]
     site_names: tuple[str, ...]
     geom_ids: tuple[int, ...]
     """Collision geoms of the vehicle (those that can touch something)."""
+    body_ids: tuple[int, ...] = ()
+    """Every body of the vehicle (the free joint's subtree)."""
 
 
 def load_mjcf(path: str | Path) -> mujoco.MjModel:
@@ -123,8 +196,72 @@ def load_mjcf(path: str | Path) -> mujoco.MjModel:
         raise ModelError(f"cannot compile model {path}: {first}") from None
 
 
+def _read_spec(path: Path) -> mujoco.MjSpec:
+    if not path.is_file():
+        raise ModelError(f"model file not found: {path}")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        first = " ".join(str(exc).split())
+        raise ModelError(f"cannot read model {path}: {first}") from None
+
+
+def _copy_fields(src, dst) -> None:
+    for key in dir(src):
+        if not key.startswith("_"):
+            setattr(dst, key, getattr(src, key))
+
+
+def scene_spec(path: str | Path) -> mujoco.MjSpec:
+    """The `mujoco.MjSpec` of the scene that flies the model at `path`.
+
+    A file whose worldbody already holds more than the vehicle (geoms or lights, like
+    models/scene.xml) is the scene itself. A vehicle alone (its worldbody holds only
+    bodies) is put into the arena (models/arena.xml: floor, light, cameras): the arena is
+    attached to the vehicle's spec, so the vehicle keeps its names, options, keyframes
+    and numerics, and the arena's elements are named "arena/..." ("arena/overview",
+    "arena/top"). A vehicle without a camera named "track" gets one that follows it.
+    """
+    from mjpid.paths import ARENA
+
+    path = Path(path)
+    spec = _read_spec(path)
+    world = spec.worldbody
+    if world.geoms or world.lights:
+        return spec
+    # The vehicle alone must be flyable; inspect it before building anything around it.
+    params, layout = inspect_model(load_mjcf(path), source=str(path))
+    arena = _read_spec(ARENA)
+    spec.attach(arena, prefix="arena/", frame=world.add_frame())
+    # attach keeps the parent's visual and statistic; the arena's are the scene's look.
+    for part in ("headlight", "rgba", "global_", "quality", "map", "scale"):
+        _copy_fields(getattr(arena.visual, part), getattr(spec.visual, part))
+    _copy_fields(arena.stat, spec.stat)
+    if not any(c.name == "track" for c in spec.cameras):
+        # As the reference vehicle's: behind-left and above, distance in proportion to size.
+        size = min(max(params.arm_length / 0.23, 0.2), 5.0)
+        camera = spec.body(layout.body_name).add_camera()
+        camera.name = "track"
+        camera.mode = mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+        camera.pos = [-1.2 * size, -1.2 * size, 0.9 * size]
+        camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+        camera.alt.xyaxes = [0.707, -0.707, 0, 0.35, 0.35, 0.87]
+    return spec
+
+
+def load_scene(path: str | Path) -> mujoco.MjModel:
+    """Compile the scene that flies the model at `path` (`scene_spec`), as a `ModelError`
+    on failure."""
+    spec = scene_spec(path)
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        first = " ".join(str(exc).split())
+        raise ModelError(f"cannot compile the scene around {path}: {first}") from None
+
+
 def load_model(path: str | Path) -> tuple[mujoco.MjModel, QuadrotorParams, ModelLayout]:
-    """Compile an MJCF file and read the quadrotor's parameters and layout from it."""
+    """Compile an MJCF file and read the vehicle's parameters and layout from it."""
     model = load_mjcf(path)
     params, layout = inspect_model(model, source=str(path))
     return model, params, layout
@@ -134,10 +271,10 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:
     return mujoco.mj_id2name(model, obj, i) or f"#{i}"
 
 
-def _numeric(model: mujoco.MjModel, name: str, source: str) -> float:
+def _numeric(model: mujoco.MjModel, name: str, source: str) -> float | None:
     i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
     if i < 0:
-        raise ModelError(f'{source}: missing <custom><numeric name="{name}"> (needed for Eq. 2)')
+        return None
     adr, size = model.numeric_adr[i], model.numeric_size[i]
     if size != 1:
         raise ModelError(f'{source}: <numeric name="{name}"> must hold one number, has {size}')
@@ -147,7 +284,9 @@ def _numeric(model: mujoco.MjModel, name: str, source: str) -> float:
     return value
 
 
-def _collision_clearance(model: mujoco.MjModel, geom_ids: list[int]) -> float:
+def _collision_clearance(
+    model: mujoco.MjModel, geom_ids: list[int], poses: dict[int, tuple[np.ndarray, np.ndarray]]
+) -> float:
     """Depth of the lowest collision-geom point below the body origin, level attitude, m."""
     lowest = 0.0
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
@@ -155,9 +294,60 @@ def _collision_clearance(model: mujoco.MjModel, geom_ids: list[int]) -> float:
         center, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, model.geom_quat[g])
-        corners = model.geom_pos[g] + (center + signs * half) @ rot.reshape(3, 3).T
+        body_pos, body_rot = poses[int(model.geom_bodyid[g])]
+        local = model.geom_pos[g] + (center + signs * half) @ rot.reshape(3, 3).T
+        corners = body_pos + local @ body_rot.T
         lowest = min(lowest, float(corners[:, 2].min()))
     return -lowest
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> list[int]:
+    """Bodies of the subtree rooted at `root`, root first."""
+    out = [root]
+    for b in range(root + 1, model.nbody):
+        if int(model.body_parentid[b]) in out:
+            out.append(b)
+    return out
+
+
+def _relative_poses(model: mujoco.MjModel, bodies: list[int]) -> dict[int, tuple]:
+    """Pose (position (3,), rotation (3, 3)) of each body in the root body's frame, at qpos0."""
+    root = bodies[0]
+    poses = {root: (np.zeros(3), np.eye(3))}
+    for b in bodies[1:]:
+        parent_pos, parent_rot = poses[int(model.body_parentid[b])]
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, model.body_quat[b])
+        poses[b] = (parent_pos + parent_rot @ model.body_pos[b], parent_rot @ rot.reshape(3, 3))
+    return poses
+
+
+def _mass_properties(model, bodies, poses) -> tuple[float, np.ndarray, np.ndarray]:
+    """Total mass, centre of mass (root frame) and inertia tensor about it (root axes)."""
+    mass = float(sum(model.body_mass[b] for b in bodies))
+    if not mass > 0.0:
+        raise ModelError("the vehicle has no mass")
+    parts = []
+    for b in bodies:
+        pos, rot = poses[b]
+        iquat = np.empty(9)
+        mujoco.mju_quat2Mat(iquat, model.body_iquat[b])
+        axes = rot @ iquat.reshape(3, 3)
+        parts.append(
+            (
+                float(model.body_mass[b]),
+                pos + rot @ model.body_ipos[b],
+                axes @ np.diag(model.body_inertia[b]) @ axes.T,
+            )
+        )
+    com = sum(m * c for m, c, _ in parts) / mass
+    if len(parts) == 1:  # one body: MuJoCo's numbers as they are (no round-off from sums)
+        return mass, np.array(parts[0][1], dtype=float), parts[0][2]
+    tensor = np.zeros((3, 3))
+    for m, c, j in parts:
+        r = c - com
+        tensor += j + m * (r @ r * np.eye(3) - np.outer(r, r))
+    return mass, com, tensor
 
 
 def inspect_model(
@@ -170,31 +360,41 @@ def inspect_model(
     joint = free[0]
     body = int(model.jnt_bodyid[joint])
     body_name = _name(model, mujoco.mjtObj.mjOBJ_BODY, body)
-    if model.body_subtreemass[body] != model.body_mass[body]:
-        raise ModelError(f"{source}: body '{body_name}' must carry all the vehicle's mass itself")
-
-    site_trn = mujoco.mjtTrn.mjTRN_SITE
-    rotors = [
-        a
-        for a in range(model.nu)
-        if model.actuator_trntype[a] == site_trn
-        and model.site_bodyid[model.actuator_trnid[a, 0]] == body
-    ]
-    if len(rotors) != 4 or model.nu != 4:
+    bodies = _subtree(model, body)
+    others = [j for j in range(model.njnt) if j != joint and int(model.jnt_bodyid[j]) in bodies]
+    if others:
+        name = _name(model, mujoco.mjtObj.mjOBJ_JOINT, others[0])
         raise ModelError(
-            f"{source}: needs exactly four thrust actuators on sites of body '{body_name}' "
-            f"(and no others), found {len(rotors)} of {model.nu} actuators"
+            f"{source}: the vehicle must be one rigid body; joint '{name}' moves a part of it"
         )
+    poses = _relative_poses(model, bodies)
+    mass, com, tensor = _mass_properties(model, bodies, poses)
+
+    n = model.nu
+    if n < 4:
+        raise ModelError(
+            f"{source}: needs at least four thrust actuators (N >= 4) to control thrust, "
+            f"roll, pitch and yaw, has {n}"
+        )
+    site_trn = mujoco.mjtTrn.mjTRN_SITE
+    for a in range(n):
+        name = _name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+        if (
+            model.actuator_trntype[a] != site_trn
+            or int(model.site_bodyid[model.actuator_trnid[a, 0]]) not in bodies
+        ):
+            raise ModelError(
+                f"{source}: actuator '{name}' must act on a site of the vehicle "
+                f"(body '{body_name}' and its children)"
+            )
 
     b = _numeric(model, THRUST_COEFFICIENT_NAME, source)
     d = _numeric(model, TORQUE_COEFFICIENT_NAME, source)
-
-    if not np.allclose(model.body_ipos[body], 0.0, atol=1e-9) or not np.allclose(
-        np.abs(model.body_iquat[body]), [1, 0, 0, 0], atol=1e-9
-    ):
+    if (b is None) != (d is None):
+        missing = THRUST_COEFFICIENT_NAME if b is None else TORQUE_COEFFICIENT_NAME
         raise ModelError(
-            f"{source}: body '{body_name}' needs its centre of mass at the body origin and "
-            'principal axes along the body axes (inertial pos="0 0 0", diaginertia)'
+            f'{source}: gives one of b, d but not <custom><numeric name="{missing}">: '
+            "give both (rotor speeds, Eq. 2) or neither"
         )
 
     timestep = float(model.opt.timestep)
@@ -202,75 +402,98 @@ def inspect_model(
         raise ModelError(
             f"{source}: <option timestep> must be a finite positive number of seconds, is {timestep}"
         )
+    integrator = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
+    if integrator not in ("RK4", "EULER"):
+        raise ModelError(
+            f"{source}: integrator {integrator} has no analytic mirror; use RK4 or Euler"
+        )
 
     g_vec = np.asarray(model.opt.gravity, dtype=float)
     if not (g_vec[0] == 0.0 and g_vec[1] == 0.0 and g_vec[2] < 0.0):
         raise ModelError(f"{source}: gravity must point along world -z, is {g_vec.tolist()}")
 
-    positions = np.zeros((4, 3))
-    names, sites = [], []
-    lo, hi = [], []
-    for k, a in enumerate(rotors):
+    allocation = np.zeros((4, n))
+    positions = np.zeros((n, 3))
+    names, sites, lo, hi = [], [], [], []
+    for a in range(n):
         act_name = _name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
         site = int(model.actuator_trnid[a, 0])
         names.append(act_name)
         sites.append(_name(model, mujoco.mjtObj.mjOBJ_SITE, site))
-        if not np.allclose(np.abs(model.site_quat[site]), [1, 0, 0, 0], atol=1e-9):
-            raise ModelError(f"{source}: rotor site '{sites[-1]}' must be aligned with the body")
-        positions[k] = model.site_pos[site]
-        gear = model.actuator_gear[a]
-        expected = np.array([0, 0, 1, 0, 0, YAW_SIGNS[k] * d / b])
-        if not np.allclose(gear, expected, rtol=_REL_TOL, atol=1e-12):
-            raise ModelError(
-                f"{source}: actuator '{act_name}' (rotor {k + 1}) needs gear "
-                f'"0 0 1 0 0 {expected[5]:+.10g}" (thrust along z, yaw reaction '
-                f"{'+' if YAW_SIGNS[k] > 0 else '-'}d/b), has {gear.tolist()}"
-            )
-        if not model.actuator_ctrllimited[a]:
-            raise ModelError(f"{source}: actuator '{act_name}' needs a ctrlrange (rotor limits)")
         if (
             model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED
-            or not np.isclose(model.actuator_gainprm[a, 0], 1.0)
             or model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE
         ):
             raise ModelError(f"{source}: actuator '{act_name}' must be a plain force actuator")
         if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE:
             raise ModelError(f"{source}: actuator '{act_name}' must have no activation dynamics")
+        if not model.actuator_ctrllimited[a]:
+            raise ModelError(f"{source}: actuator '{act_name}' needs a ctrlrange (rotor limits)")
         lo.append(float(model.actuator_ctrlrange[a, 0]))
         hi.append(float(model.actuator_ctrlrange[a, 1]))
-
-    arm = float(np.linalg.norm(positions[0, :2]))
-    for k in range(4):
-        if not np.allclose(positions[k, :2], arm * ROTOR_DIRECTIONS[k], rtol=0, atol=1e-6 * arm):
+        if not hi[-1] > lo[-1]:
+            raise ModelError(f"{source}: actuator '{act_name}' needs ctrlrange min < max")
+        gain = float(model.actuator_gainprm[a, 0])
+        body_pos, body_rot = poses[int(model.site_bodyid[site])]
+        srot = np.empty(9)
+        mujoco.mju_quat2Mat(srot, model.site_quat[site])
+        rot = body_rot @ srot.reshape(3, 3)  # site axes in the vehicle's body frame
+        positions[a] = body_pos + body_rot @ model.site_pos[site]
+        gear = model.actuator_gear[a]
+        force = gain * (rot @ gear[:3])
+        torque = gain * (rot @ gear[3:]) + np.cross(positions[a] - com, force)
+        magnitude = float(np.linalg.norm(force))
+        if (
+            not magnitude > 0.0
+            or force[2] <= 0.0
+            or (math.hypot(force[0], force[1]) > _AXIS_TOL * magnitude)
+        ):
             raise ModelError(
-                f"{source}: rotor {k + 1} (site '{sites[k]}') must sit at "
-                f'{(arm * ROTOR_DIRECTIONS[k]).tolist()} in body x-y ("+" layout, rotors '
-                f"declared front, right, back, left), is at {positions[k, :2].tolist()}"
+                f"{source}: actuator '{act_name}' must push along the vehicle's body +z axis "
+                f"(the common thrust axis), its force per unit control is {force.tolist()}"
             )
-    if len(set(lo)) != 1 or len(set(hi)) != 1 or lo[0] < 0.0 or hi[0] <= lo[0]:
+        allocation[:, a] = (force[2], *torque)
+        if b is not None:
+            reaction = abs(gear[5] / gear[2]) if gear[2] else math.inf
+            if not math.isclose(reaction, d / b, rel_tol=_REL_TOL) or np.any(gear[3:5]):
+                raise ModelError(
+                    f"{source}: actuator '{act_name}' needs gear \"0 0 1 0 0 +-{d / b:.10g}\" "
+                    f"(thrust along the site's z, yaw reaction d/b), has {gear.tolist()}"
+                )
+
+    row_size = np.abs(allocation).max(axis=1)
+    # Rank on rows scaled to unit size (thrust in N and torques in N m differ by 1e2).
+    sv = (
+        np.linalg.svd(allocation / row_size[:, None], compute_uv=False)
+        if np.all(row_size > 0.0)
+        else np.zeros(1)
+    )
+    if sv[-1] <= 1e-9 * sv[0]:
         raise ModelError(
-            f"{source}: all four rotors need the same ctrlrange [min>=0, max], got {lo}, {hi}"
+            f"{source}: the actuators cannot produce all four of thrust, roll, pitch and yaw "
+            f"torque (the allocation matrix B has rank < 4; rotor layout and gear yaw signs)"
         )
 
     collision = [
         g
         for g in range(model.ngeom)
-        if model.geom_bodyid[g] == body and (model.geom_contype[g] or model.geom_conaffinity[g])
+        if int(model.geom_bodyid[g]) in bodies
+        and (model.geom_contype[g] or model.geom_conaffinity[g])
     ]
-    integrator = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
     params = QuadrotorParams(
-        mass=float(model.body_mass[body]),
-        inertia=np.array(model.body_inertia[body], dtype=float),
-        arm_length=arm,
+        mass=mass,
+        inertia_tensor=np.array(tensor, dtype=float),
+        com=np.array(com, dtype=float),
+        allocation=allocation,
         rotor_positions=positions,
         thrust_coefficient=b,
         torque_coefficient=d,
-        thrust_min=lo[0],
-        thrust_max=hi[0],
+        thrust_min=np.array(lo),
+        thrust_max=np.array(hi),
         gravity=float(-g_vec[2]),
         timestep=timestep,
         integrator=integrator,
-        ground_clearance=_collision_clearance(model, collision),
+        ground_clearance=_collision_clearance(model, collision, poses),
     )
     layout = ModelLayout(
         body_id=body,
@@ -278,9 +501,10 @@ def inspect_model(
         joint_name=_name(model, mujoco.mjtObj.mjOBJ_JOINT, joint),
         qpos_adr=int(model.jnt_qposadr[joint]),
         qvel_adr=int(model.jnt_dofadr[joint]),
-        actuator_ids=tuple(int(a) for a in rotors),
+        actuator_ids=tuple(range(n)),
         actuator_names=tuple(names),
         site_names=tuple(sites),
         geom_ids=tuple(collision),
+        body_ids=tuple(bodies),
     )
     return params, layout

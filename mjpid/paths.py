@@ -13,3 +13,5 @@ MODELS_DIR = PACKAGE_DIR / "models"
 DEFAULT_MODEL = MODELS_DIR / "quadrotor.xml"
 #: The vehicle over a floor with lights and cameras: what tasks fly and `render` draws.
 DEFAULT_SCENE = MODELS_DIR / "scene.xml"
+#: The floor, light and cameras without a vehicle: a vehicle-only `--model` is attached into it.
+ARENA = MODELS_DIR / "arena.xml"

@@ -1,9 +1,10 @@
-"""dm_control `Physics` for the quadrotor on three backends: MuJoCo, Eq. 1, rigid body.
+"""dm_control `Physics` for the multirotor on three backends: MuJoCo, Eq. 1, rigid body.
 
 All three expose the same small named getters (position, velocity, euler, ...) and
 the dm_control Physics protocol (step, time, timestep, set_control, reset_context), so
 one `Task` and one `control.Environment` run on any of them. The analytic backends read
-their parameters from the same MJCF file as MuJoCo.
+their parameters from the same MJCF file as MuJoCo. A model file that holds a vehicle
+alone is flown inside the arena (`mjpid.params.scene_spec`: floor, light, cameras).
 
 Frames and units follow `mjpid.state`: world z up, body x forward / y left / z up,
 ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
@@ -28,7 +29,7 @@ from dm_control.rl import control
 
 from mjpid.dynamics import Eq1Model, RigidBodyModel
 from mjpid.errors import ConfigError, ModelError
-from mjpid.params import QuadrotorParams, inspect_model, load_mjcf
+from mjpid.params import QuadrotorParams, inspect_model, load_scene, scene_spec
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_euler
 
@@ -52,9 +53,10 @@ class Kinematics:
     convention; not frozen because frozen dataclasses are slow to build, every step)."""
 
     position: np.ndarray
-    """Centre-of-mass position, world frame, m, shape=(3,)."""
+    """Body-origin position (the free joint's; the centre of mass when it sits there),
+    world frame, m, shape=(3,)."""
     velocity: np.ndarray
-    """Centre-of-mass velocity, world frame, m/s, shape=(3,)."""
+    """Body-origin velocity, world frame, m/s, shape=(3,)."""
     quaternion: np.ndarray
     """Attitude body -> world (w, x, y, z), shape=(4,)."""
     body_rates: np.ndarray
@@ -122,7 +124,7 @@ class QuadrotorGetters:
         raise NotImplementedError
 
     def _advance(self, thrusts: np.ndarray, force: np.ndarray | None, n: int) -> None:
-        """n physics steps under these rotor thrusts (N, (4,)) and world force (N, (3,))."""
+        """n physics steps under these rotor thrusts (N, (n_rotors,)) and world force (N, (3,))."""
         raise NotImplementedError
 
     def _step_plant(self, command: np.ndarray, nstep: int) -> None:
@@ -249,7 +251,7 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
         else:
             if self._model_path is None:
                 raise ModelError("changing the vehicle's mass needs the physics built from a file")
-            spec = mujoco.MjSpec.from_file(str(self._model_path))
+            spec = scene_spec(self._model_path)
             body = spec.body(self.layout.body_name)
             body.explicitinertial = True
             body.mass = props.mass
@@ -299,7 +301,7 @@ class MujocoPhysics(QuadrotorGetters, dm_mujoco.Physics):
         self._state_changed()
 
     def rotor_thrusts(self) -> np.ndarray:
-        """Commanded rotor thrusts (actuator controls), N, shape=(4,)."""
+        """Commanded rotor thrusts (actuator controls), N, shape=(n_rotors,)."""
         return self._ctrl.copy()
 
     def ground_contact(self) -> bool:
@@ -325,7 +327,7 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
         self.backend = model.name
         self.params = model.params
         self._initial = _initial_state(mj_model)
-        self._ctrl = np.zeros(4)
+        self._ctrl = np.zeros(model.params.n_rotors)
         self._x = model.from_state(self._initial)
         self._time = 0.0
         self._state: QuadState | None = None
@@ -350,17 +352,17 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
             self.diverged = True
 
     def set_mass_properties(self, props) -> None:
-        """The model's mass and principal moments; the centre of mass must stay at the body
-        origin with principal axes along the body axes (what these models assume)."""
+        """The vehicle's new mass, inertia (principal moments along `props.axes`) and centre
+        of mass; the allocation's torques move to the new centre of mass."""
         if props is None:
             params = self.params
         else:
-            if np.any(props.com != 0.0) or np.any(props.axes != [1.0, 0.0, 0.0, 0.0]):
-                raise ConfigError(
-                    f"a payload centre-of-mass offset is modelled on the mujoco backend only, "
-                    f"not on {self.backend}"
-                )
-            params = dataclasses.replace(self.params, mass=props.mass, inertia=props.inertia.copy())
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, np.asarray(props.axes, dtype=float))
+            rot = rot.reshape(3, 3)
+            params = self.params.with_mass_properties(
+                props.mass, rot @ np.diag(props.inertia) @ rot.T, props.com
+            )
         if params is not self.dynamics.params:
             self.dynamics = type(self.dynamics)(params)
 
@@ -375,7 +377,7 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
         # As MuJoCo does with bad controls: warn (record) and apply zeros.
         if not np.all(np.isfinite(c)):
             self.diverged = True
-            c = np.zeros(4)
+            c = np.zeros(len(self._ctrl))
         np.copyto(self._ctrl, c)
 
     def reset(self) -> None:
@@ -400,7 +402,7 @@ class AnalyticPhysics(QuadrotorGetters, control.Physics):
         self._state_changed()
 
     def rotor_thrusts(self) -> np.ndarray:
-        """Commanded rotor thrusts, clamped to the actuator range, N, shape=(4,)."""
+        """Commanded rotor thrusts, clamped to the actuator range, N, shape=(n_rotors,)."""
         return np.clip(self._ctrl, self.params.thrust_min, self.params.thrust_max)
 
     def ground_contact(self) -> bool:
@@ -417,10 +419,11 @@ def _initial_state(mj_model: mujoco.MjModel) -> QuadState:
 def make_physics(
     backend: str = "mujoco", model_path: str | Path = DEFAULT_SCENE
 ) -> MujocoPhysics | AnalyticPhysics:
-    """A quadrotor Physics on `backend` ("mujoco", "eq1" or "rigid_body") from an MJCF file."""
+    """A multirotor Physics on `backend` ("mujoco", "eq1" or "rigid_body") from an MJCF file
+    (a scene, or a vehicle alone, which is flown in the arena)."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend '{backend}'; choose from: {', '.join(BACKENDS)}")
-    mj_model = load_mjcf(model_path)
+    mj_model = load_scene(model_path)
     params, _ = inspect_model(mj_model, source=str(model_path))
     if backend == "mujoco":
         physics = MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(mj_model))

@@ -463,9 +463,9 @@ class FrameRenderer:
     ):
         import mujoco
 
-        from mjpid.params import inspect_model, load_mjcf
+        from mjpid.params import inspect_model, load_scene
 
-        self.model = load_mjcf(model_path)
+        self.model = load_scene(model_path)
         _, layout = inspect_model(self.model, source=str(model_path))
         cameras = camera_names(self.model)
         if camera not in cameras:

@@ -1,21 +1,28 @@
-"""`mjpid validate`: the MuJoCo quadrotor checked against Eq. 2, Eq. 1 and a rigid body.
+"""`mjpid validate`: the MuJoCo multirotor checked against its allocation B, Eq. 1 and a
+rigid body.
 
 Each check returns a plain dict (its JSON keys are listed in docs/json.md), and
 `assess` marks each one passed or failed against a documented tolerance (`Tolerances`):
 
 - lift: the rotors can lift the vehicle with a margin to control it;
 - physics_step: the physics step is a whole fraction of the 100 Hz control period;
-- mixer: Eq. 2 round trip u -> rotor thrusts -> u on random inputs;
-- actuator_wrench: the generalized force MuJoCo applies (qfrc_actuator) against Eq. 2;
+- mixer: round trip u -> actuator thrusts -> u on random inputs (and, with b and d, the
+  rotor-speed form of Eq. 2);
+- actuator_wrench: the generalized force MuJoCo applies (qfrc_actuator) against B f;
 - hover: the hover keyframe held open loop, position drift;
 - mujoco_vs_rigid_body: open loop under random rotor commands around hover, same
   integrator and step: agreement to integration round-off;
 - mujoco_vs_eq1: open loop under an attitude manoeuvre designed on Eq. 1, for a sweep
   of tilt amplitudes: how the small-angle simplification's error grows.
+
+Forces the analytic models lack (air density, viscosity or wind; contacts) are reported
+under `extra_forces`: the comparisons run with them switched off, and their size is
+measured on the rigid-body input sequence with them on.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,12 +55,12 @@ class Tolerances:
     """lift: all rotors at full thrust over the weight; at 1.2 hover needs 83 % of the
     rotors' range, leaving the rest to steer (the reference model has 2.4)."""
     mixer_roundtrip_max_err: float = 1e-9
-    """mixer: Eq. 2 round trip u -> rotor thrusts -> u, N and N m."""
+    """mixer: round trip u -> actuator thrusts -> u, N and N m."""
     actuator_wrench_max_err: float = 1e-9
-    """actuator_wrench: MuJoCo's qfrc_actuator against Eq. 2, N and N m."""
+    """actuator_wrench: MuJoCo's qfrc_actuator against B f, N and N m."""
     hover_max_drift_m: float = 1e-3
-    """hover: drift of the hover keyframe (or m g / 4 on each rotor) over the hover time, m."""
-    rigid_body_max_err: float = 1e-6
+    """hover: drift of the hover keyframe (or B^+ (m g, 0, 0, 0)) over the hover time, m."""
+    rigid_body_max_err: float = 1e-9
     """mujoco_vs_rigid_body and closed_loop rigid body: position m and attitude rad; the
     same ODE and integrator, so they agree to round-off."""
     eq1_growth_exponent_min: float = 1.5
@@ -95,11 +102,11 @@ class ValidationConfig:
 
 
 def check_lift(params: QuadrotorParams) -> dict:
-    """Maximum total thrust over the weight, and the hover thrust per rotor."""
+    """Maximum total thrust over the weight, and the hover thrust of each rotor."""
     return {
         "thrust_to_weight": float(params.thrust_to_weight),
-        "hover_thrust_N": float(params.hover_thrust),
-        "thrust_max_N": float(params.thrust_max),
+        "hover_thrust_N": [float(v) for v in params.hover_thrust],
+        "thrust_max_N": [float(v) for v in params.thrust_max],
     }
 
 
@@ -115,31 +122,42 @@ def check_physics_step(params: QuadrotorParams, control_period: float = CONTROL_
 
 
 def check_mixer(params: QuadrotorParams, rng: np.random.Generator, samples: int) -> dict:
-    """Round trip u -> thrusts -> u, and Eq. 2 on Omega against Eq. 2 on thrusts."""
+    """Round trip u -> thrusts -> u; with b and d, Eq. 2 on Omega against B on thrusts
+    (None and rotor_speeds "unknown" without them)."""
     mixer = Mixer(params)
-    thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=(samples, 4))
+    n = params.n_rotors
+    thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=(samples, n))
     u = mixer.inputs(thrusts)
     roundtrip = np.abs(mixer.inputs(mixer.thrusts(u)) - u).max()
-    omega = np.sqrt(thrusts / params.thrust_coefficient)
-    omega_form = np.abs(mixer.inputs_from_omega(omega) - u).max()
-    equal = mixer.inputs(np.full((1, 4), params.hover_thrust))[0]
-    w = params.hover_omega**2
-    return {
+    hover = mixer.inputs(params.hover_thrust[None])[0]
+    out = {
         "samples": samples,
+        "n_rotors": n,
         "roundtrip_max_err": float(roundtrip),
-        "omega_form_max_err": float(omega_form),
-        "equal_rotors_torque": [float(v) for v in equal[1:]],
-        "printed_yaw_row_at_hover_Nm": float(2.0 * params.torque_coefficient * w),
+        "rotor_speeds": "known" if params.has_rotor_speeds else "unknown",
+        "omega_form_max_err": None,
+        "hover_torque_Nm": [float(v) for v in hover[1:]],
+        "printed_yaw_row_at_hover_Nm": None,
     }
+    if params.has_rotor_speeds:
+        omega = params.rotor_speeds(thrusts)
+        out["omega_form_max_err"] = float(np.abs(mixer.inputs_from_omega(omega) - u).max())
+        if n == 4:  # the paper's Eq. 2 as printed: u4 = d (W4 + W2 - W1 + W3)
+            w = params.rotor_speeds(params.hover_thrust) ** 2
+            out["printed_yaw_row_at_hover_Nm"] = float(
+                params.torque_coefficient * (w[3] + w[1] - w[0] + w[2])
+            )
+    return out
 
 
 def check_actuator_wrench(
     model: mujoco.MjModel, layout: ModelLayout, params: QuadrotorParams, rng, samples: int
 ) -> dict:
-    """MuJoCo's actuator generalized force against Eq. 2, random thrusts and attitudes.
+    """MuJoCo's actuator generalized force against B f, random thrusts and attitudes.
 
     For a free joint, qfrc_actuator holds the world-frame force (3) then the body-frame
-    torque about the body origin (3); Eq. 2 gives (u1 along body z, l u2, l u3, u4).
+    torque about the body origin (3); B f gives (T along body z, tau about the centre of
+    mass c), so the torque about the origin is tau + c x (0, 0, T).
     """
     data = mujoco.MjData(model)
     mixer = Mixer(params)
@@ -149,14 +167,16 @@ def check_actuator_wrench(
         quat = rng.normal(size=4)
         quat /= np.linalg.norm(quat)
         data.qpos[layout.qpos_adr + 3 : layout.qpos_adr + 7] = quat
-        thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=4)
+        thrusts = rng.uniform(params.thrust_min, params.thrust_max)
         data.ctrl[list(layout.actuator_ids)] = thrusts
         mujoco.mj_forward(model, data)
-        wrench = mixer.body_wrench(mixer.inputs(thrusts))
-        force_world = quat_to_matrix(quat) @ np.array([0.0, 0.0, wrench[0]])
+        wrench = mixer.inputs(thrusts)
+        force_body = np.array([0.0, 0.0, wrench[0]])
+        force_world = quat_to_matrix(quat) @ force_body
+        torque_origin = wrench[1:] + np.cross(params.com, force_body)
         worst_force = max(worst_force, np.abs(data.qfrc_actuator[va : va + 3] - force_world).max())
         worst_torque = max(
-            worst_torque, np.abs(data.qfrc_actuator[va + 3 : va + 6] - wrench[1:]).max()
+            worst_torque, np.abs(data.qfrc_actuator[va + 3 : va + 6] - torque_origin).max()
         )
     return {
         "samples": samples,
@@ -169,13 +189,14 @@ def check_actuator_wrench(
 def check_hover(
     model: mujoco.MjModel, layout: ModelLayout, params: QuadrotorParams, seconds: float
 ) -> dict:
-    """Hold the `hover` keyframe open loop; report position drift (or m g / 4 if no keyframe)."""
+    """Hold the `hover` keyframe open loop; report position drift (without a keyframe: the
+    hover allocation B^+ (m g, 0, 0, 0) from the model's initial pose)."""
     data = mujoco.MjData(model)
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "hover")
     if key >= 0:
         mujoco.mj_resetDataKeyframe(model, data, key)
     else:
-        data.ctrl[:] = params.hover_thrust
+        data.ctrl[list(layout.actuator_ids)] = params.hover_thrust
     start = data.qpos[layout.qpos_adr : layout.qpos_adr + 3].copy()
     steps = round(seconds / params.timestep)
     drift = 0.0
@@ -187,7 +208,7 @@ def check_hover(
         "seconds": seconds,
         "keyframe": bool(key >= 0),
         "ctrl_N": [float(c) for c in ctrl],
-        "ctrl_err_vs_mg_over_4_N": float(np.abs(ctrl - params.hover_thrust).max()),
+        "ctrl_err_vs_hover_allocation_N": float(np.abs(ctrl - params.hover_thrust).max()),
         "max_drift_m": float(drift),
     }
 
@@ -201,7 +222,7 @@ def _compare(
 ) -> dict:
     """Run MuJoCo and an analytic model from `initial` under the same held thrusts.
 
-    thrusts: N, shape=(K, 4), each held for `substeps` physics steps.
+    thrusts: N, shape=(K, n_rotors), each held for `substeps` physics steps.
     Returns the maxima of the errors and, under "series", the errors after each hold.
     """
     physics = MujocoPhysics.from_model(dm_mujoco.wrapper.MjModel(model))
@@ -224,13 +245,71 @@ def _compare(
     }
 
 
+def extra_forces(model: mujoco.MjModel) -> list[str]:
+    """The forces in `model` that the analytic models lack: "air" (density, viscosity or
+    wind in <option>) and "contacts" (contact enabled and geoms that can collide)."""
+    found = []
+    if model.opt.density or model.opt.viscosity or np.any(model.opt.wind):
+        found.append("air")
+    contact_on = not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    collidable = (model.geom_contype | model.geom_conaffinity) != 0
+    # Geoms of one body never collide with each other: contacts need two bodies.
+    if contact_on and len(set(model.geom_bodyid[collidable].tolist())) > 1:
+        found.append("contacts")
+    return found
+
+
+def without_extra_forces(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of `model` with air (density, viscosity, wind) and contacts switched off."""
+    out = copy.copy(model)
+    out.opt.density = 0.0
+    out.opt.viscosity = 0.0
+    out.opt.wind[:] = 0.0
+    out.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return out
+
+
+def check_extra_forces(
+    model: mujoco.MjModel, layout: ModelLayout, thrusts: np.ndarray, substeps: int
+) -> dict:
+    """How large the forces the analytic models lack are: the same held thrusts (K, N) on
+    `model` as it is and with them switched off, from the model's initial pose."""
+    present = extra_forces(model)
+    out = {"present": present, "compared_without": bool(present)}
+    if not present:
+        return out
+    runs = []
+    for m in (model, without_extra_forces(model)):
+        data = mujoco.MjData(m)
+        positions, passive, contacts = [], 0.0, 0
+        for f in thrusts:
+            data.ctrl[list(layout.actuator_ids)] = f
+            for _ in range(substeps):
+                mujoco.mj_step(m, data)
+                va = layout.qvel_adr
+                passive = max(passive, float(np.abs(data.qfrc_passive[va : va + 6]).max()))
+                contacts = max(contacts, int(data.ncon))
+            positions.append(data.qpos[layout.qpos_adr : layout.qpos_adr + 3].copy())
+        runs.append((np.array(positions), passive, contacts))
+    (on, passive, contacts), (off, _, _) = runs
+    out.update(
+        {
+            "max_pos_effect_m": float(np.linalg.norm(on - off, axis=1).max()),
+            "max_passive_force": passive,
+            "max_contacts": contacts,
+        }
+    )
+    return out
+
+
 def check_rigid_body(
     model, params: QuadrotorParams, rng, seconds: float, noise: float, period: float
 ) -> dict:
     """MuJoCo vs the Newton-Euler model: random rotor commands around hover, open loop."""
     substeps = round(period / params.timestep)
     k = round(seconds / period)
-    thrusts = params.hover_thrust * (1.0 + noise * rng.uniform(-1.0, 1.0, size=(k, 4)))
+    n = params.n_rotors
+    thrusts = params.hover_thrust * (1.0 + noise * rng.uniform(-1.0, 1.0, size=(k, n)))
     initial = QuadState.hover(1, height=1.0)
     result = _compare(model, RigidBodyModel(params), initial, thrusts, substeps)
     result.pop("series")
@@ -240,16 +319,16 @@ def check_rigid_body(
 def eq1_manoeuvre(
     params: QuadrotorParams, amplitude: float, seconds: float, period: float
 ) -> tuple[QuadState, np.ndarray]:
-    """Initial state and rotor thrusts (K, 4) under which Eq. 1 flies a tilting manoeuvre.
+    """Initial state and actuator thrusts (K, N) under which Eq. 1 flies a tilting manoeuvre.
 
     Euler angles follow phi = A sin(w1 t), theta = A sin(w2 t + 1), psi = A sin(w3 t)
-    (w = 2 pi (1.0, 0.7, 0.5) rad/s); the inputs invert Eq. 1 at each command's
-    midpoint, u1 holds altitude (m g / cos(phi) cos(theta)). Amplitude A in rad.
+    (w = 2 pi (1.0, 0.7, 0.5) rad/s); the wrench inverts Eq. 1 at each command's
+    midpoint, T holds altitude (m g / cos(phi) cos(theta)). Amplitude A in rad.
     """
     w = 2.0 * np.pi * np.array([1.0, 0.7, 0.5])
     phase = np.array([0.0, 1.0, 0.0])
     jx, jy, jz = params.inertia
-    l, m, g = params.arm_length, params.mass, params.gravity
+    m, g = params.mass, params.gravity
     mixer = Mixer(params)
 
     def path(t):
@@ -263,8 +342,8 @@ def eq1_manoeuvre(
     for i in range(k):
         eta, deta, ddeta = path((i + 0.5) * period)
         inputs[i, 0] = m * g / (np.cos(eta[0]) * np.cos(eta[1]))
-        inputs[i, 1] = jx / l * (ddeta[0] - deta[1] * deta[2] * (jy - jz) / jx)
-        inputs[i, 2] = jy / l * (ddeta[1] - deta[0] * deta[2] * (jz - jx) / jy)
+        inputs[i, 1] = jx * (ddeta[0] - deta[1] * deta[2] * (jy - jz) / jx)
+        inputs[i, 2] = jy * (ddeta[1] - deta[0] * deta[2] * (jz - jx) / jy)
         inputs[i, 3] = jz * (ddeta[2] - deta[0] * deta[1] * (jx - jy) / jz)
     eta0, deta0, _ = path(0.0)
     initial = QuadState.from_euler([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], eta0, deta0)
@@ -315,6 +394,10 @@ def check_closed_loop(
     flown = {}
     for backend in ("mujoco", "eq1", "rigid_body"):
         env = load(task, backend=backend, seed=0, model_path=model_path, **kwargs)
+        if backend == "mujoco":  # the analytic models have no air: compare without it
+            opt = env.physics.model.opt
+            opt.density, opt.viscosity = 0.0, 0.0
+            opt.wind[:] = 0.0
         episode = run_episode(env, CascadePID(env.physics.params, dt=env.control_timestep()))
         flown[backend] = episode
     ref = flown["mujoco"].trajectory
@@ -342,13 +425,30 @@ def run_validation(
 ) -> dict:
     """Every check on one model; returns the report dict (with time series)."""
     config = config or ValidationConfig()
-    model, params, layout = load_model(model_path)
+    full_model, params, layout = load_model(model_path)
+    present = extra_forces(full_model)
+    # The analytic models lack these forces: every comparison runs with them switched off.
+    model = without_extra_forces(full_model) if present else full_model
     rng = np.random.default_rng(config.seed)
+    substeps = round(config.command_period / params.timestep)
+    probe = params.hover_thrust * (
+        1.0
+        + config.rigid_body_noise
+        * np.random.default_rng(config.seed + 1).uniform(
+            -1.0,
+            1.0,
+            size=(round(config.rigid_body_seconds / config.command_period), params.n_rotors),
+        )
+    )
     report = {
         "model": str(model_path),
         "params": {
             "mass_kg": params.mass,
             "inertia_kg_m2": params.inertia,
+            "inertia_tensor_kg_m2": params.inertia_tensor,
+            "com_m": params.com,
+            "n_rotors": params.n_rotors,
+            "allocation": params.allocation,
             "arm_length_m": params.arm_length,
             "thrust_coefficient_N_s2": params.thrust_coefficient,
             "torque_coefficient_N_m_s2": params.torque_coefficient,
@@ -359,6 +459,7 @@ def run_validation(
             "timestep_s": params.timestep,
             "integrator": params.integrator,
         },
+        "extra_forces": check_extra_forces(full_model, layout, probe, substeps),
         "lift": check_lift(params),
         "physics_step": check_physics_step(params),
         "mixer": check_mixer(params, rng, config.samples),
@@ -476,14 +577,29 @@ def render_report(report: dict) -> str:
     from mjpid.io import format_table
 
     p = report["params"]
+    com = ", ".join(f"{v:.4g}" for v in p["com_m"])
+    if p["thrust_coefficient_N_s2"] is None:
+        rotor = "b, d not given: rotor speeds unknown"
+        speeds = ""
+    else:
+        rotor = f"b = {p['thrust_coefficient_N_s2']} N s^2, d = {p['torque_coefficient_N_m_s2']} N m s^2"
+        speeds = f"hover {p['hover_omega_rad_s']:.1f} rad/s, max {p['omega_max_rad_s']:.1f} rad/s, "
     lines = [
         f"model: {report['model']}",
-        f"  m = {p['mass_kg']} kg, J = {p['inertia_kg_m2']} kg m^2, l = {p['arm_length_m']} m, "
-        f"b = {p['thrust_coefficient_N_s2']} N s^2, d = {p['torque_coefficient_N_m_s2']} N m s^2",
-        f"  hover {p['hover_omega_rad_s']:.1f} rad/s, max {p['omega_max_rad_s']:.1f} rad/s, "
-        f"thrust/weight {p['thrust_to_weight']:.2f}, {p['integrator']} at {p['timestep_s'] * 1e3:g} ms",
-        "",
+        f"  {p['n_rotors']} rotors, m = {p['mass_kg']:.6g} kg, J = {_fmt_inertia(p)} kg m^2, "
+        f"centre of mass ({com}) m, mean arm {p['arm_length_m']:.4g} m, {rotor}",
+        f"  {speeds}thrust/weight {p['thrust_to_weight']:.2f}, {p['integrator']} at "
+        f"{p['timestep_s'] * 1e3:g} ms",
     ]
+    extra = report["extra_forces"]
+    if extra["present"]:
+        lines.append(
+            f"  forces the analytic models lack: {', '.join(extra['present'])}; every comparison "
+            f"runs without them (their effect on the open-loop run: "
+            f"{extra['max_pos_effect_m']:.3g} m, largest passive force "
+            f"{extra['max_passive_force']:.3g} N or N m, up to {extra['max_contacts']} contacts)"
+        )
+    lines.append("")
     mixer, wrench, hover = report["mixer"], report["actuator_wrench"], report["hover"]
     rb, lift, step = report["mujoco_vs_rigid_body"], report["lift"], report["physics_step"]
     rb_input = f"{rb['seconds']:g} s, +-{rb['noise_frac']:.0%} thrust"
@@ -513,7 +629,7 @@ def render_report(report: dict) -> str:
             mixer,
         ],
         [
-            "actuator wrench vs Eq. 2",
+            "actuator wrench vs B f",
             f"{wrench['samples']} random",
             wrench["max_err"],
             f"<= {wrench['tolerance']['max_err']:g}",
@@ -547,10 +663,11 @@ def render_report(report: dict) -> str:
     ]
     rows = [[*row[:5], _verdict(row[5])] for row in rows]
     lines.append(format_table(rows, ["check", "input", "value", "tolerance", "unit", "result"]))
-    lines.append(
-        f"(Eq. 2 as printed would give a yaw torque of {mixer['printed_yaw_row_at_hover_Nm']:.4f} N m "
-        "at hover; the corrected row gives 0.)"
-    )
+    if mixer["printed_yaw_row_at_hover_Nm"] is not None:
+        lines.append(
+            f"(Eq. 2 as printed would give a yaw torque of "
+            f"{mixer['printed_yaw_row_at_hover_Nm']:.4f} N m at hover; the corrected row gives 0.)"
+        )
     eq1 = report["mujoco_vs_eq1"]
     lines += ["", f"MuJoCo vs Eq. 1 (open loop, {eq1['seconds']:g} s attitude manoeuvre):"]
     rows = [
@@ -600,6 +717,13 @@ def render_report(report: dict) -> str:
         )
     lines += ["", _summary(report)]
     return "\n".join(lines)
+
+
+def _fmt_inertia(p: dict) -> str:
+    tensor = np.asarray(p["inertia_tensor_kg_m2"], dtype=float)
+    if np.all(tensor == np.diag(np.diag(tensor))):
+        return "diag(" + ", ".join(f"{v:.4g}" for v in np.diag(tensor)) + ")"
+    return "[" + "; ".join(" ".join(f"{v:.4g}" for v in row) for row in tensor) + "]"
 
 
 def _verdict(check: dict) -> str:

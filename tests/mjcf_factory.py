@@ -26,12 +26,22 @@ def quadrotor_xml(
     yaw_signs=YAW,
     rotor_xy=ROTOR_XY,
     timestep=0.001,
+    integrator="RK4",
+    com=(0.0, 0.0, 0.0),
+    site_euler=None,
+    option="",
+    fullinertia=None,
 ) -> str:
+    """An MJCF quadrotor (or N-rotor: rotor_xy and yaw_signs of length N). `site_euler`:
+    per-rotor site orientation (rad, xyz Euler) or None; `option`: extra <option> attributes;
+    `fullinertia`: (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) in place of the diagonal `inertia`."""
     numeric = {"thrust_coefficient": b, "torque_coefficient": d}
     custom = "".join(f'<numeric name="{n}" data="{numeric[n]}"/>' for n in numerics)
+    custom = f"<custom>{custom}</custom>" if custom else ""
+    euler = site_euler or [(0.0, 0.0, 0.0)] * len(rotor_xy)
     sites = "".join(
-        f'<site name="rotor{i + 1}" pos="{arm * x} {arm * y} 0.01"/>'
-        for i, (x, y) in enumerate(rotor_xy)
+        f'<site name="rotor{i + 1}" pos="{arm * x} {arm * y} 0.01" euler="{e[0]} {e[1]} {e[2]}"/>'
+        for i, ((x, y), e) in enumerate(zip(rotor_xy, euler, strict=True))
     )
     acts = "".join(
         f'<general name="thrust{i + 1}" site="rotor{i + 1}" ctrlrange="0 {thrust_max}" '
@@ -39,13 +49,19 @@ def quadrotor_xml(
         for i in range(n_actuators)
     )
     joint = '<freejoint name="root"/>' if free_joint else ""
+    inertial = (
+        f'diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"'
+        if fullinertia is None
+        else 'fullinertia="' + " ".join(str(v) for v in fullinertia) + '"'
+    )
     return f"""<mujoco model="test_quadrotor">
-  <option timestep="{timestep}" integrator="RK4"/>
-  <custom>{custom}</custom>
+  <compiler angle="radian"/>
+  <option timestep="{timestep}" integrator="{integrator}" {option}/>
+  {custom}
   <worldbody>
     <body name="vehicle" pos="0 0 1">
       {joint}
-      <inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
+      <inertial pos="{com[0]} {com[1]} {com[2]}" mass="{mass}" {inertial}/>
       <geom name="hull" type="box" size="0.08 0.08 0.03" density="0"/>
       {sites}
     </body>

@@ -148,10 +148,10 @@ def test_rotor_thrust_action_maps_onto_the_rotor_range_and_a_fall_terminates():
     np.testing.assert_allclose(
         core.thrusts(np.array([-1.0, 0.0, 1.0, 0.5])),
         [
-            p.thrust_min,
-            (p.thrust_min + p.thrust_max) / 2,
-            p.thrust_max,
-            p.thrust_min + 0.75 * (p.thrust_max - p.thrust_min),
+            p.thrust_min[0],
+            (p.thrust_min[1] + p.thrust_max[1]) / 2,
+            p.thrust_max[2],
+            p.thrust_min[3] + 0.75 * (p.thrust_max[3] - p.thrust_min[3]),
         ],
     )
     obs, _, info, flags = _fly(env, np.full(4, -1.0, dtype=np.float32))

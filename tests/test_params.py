@@ -83,20 +83,33 @@ def test_a_second_model_loads_unchanged(heavy_model_path):
     assert p.mass == 1.2 and p.arm_length == pytest.approx(0.3)
     assert p.inertia == pytest.approx([0.012, 0.014, 0.022])
     assert p.thrust_coefficient == 4.2e-5 and p.torque_coefficient == 9.0e-7
-    assert p.thrust_max == 6.0
+    assert np.all(p.thrust_max == 6.0)
 
 
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
         ({"free_joint": False}, "free joint"),
-        ({"n_actuators": 3}, "four thrust actuators"),
+        ({"n_actuators": 3}, "at least four thrust actuators"),
+        ({"n_actuators": 1}, "has 1"),
         ({"numerics": ("torque_coefficient",)}, 'numeric name="thrust_coefficient"'),
         ({"numerics": ("thrust_coefficient",)}, 'numeric name="torque_coefficient"'),
-        ({"yaw_signs": (1, 1, -1, 1)}, "rotor 1"),
-        ({"rotor_xy": ((1, 0), (0, 1), (-1, 0), (0, -1))}, "layout"),
+        ({"yaw_signs": (1, 1, 1, 1)}, "rank < 4"),
+        ({"rotor_xy": ((1, 0), (0.5, 0), (-0.5, 0), (-1, 0))}, "rank < 4"),
+        ({"site_euler": [(0, 0, 0), (0.2, 0, 0), (0, 0, 0), (0, 0, 0)]}, "common thrust axis"),
+        ({"site_euler": [(0, 3.14159265358979, 0)] * 4}, "body +z"),
     ],
-    ids=["no-free-joint", "three-actuators", "no-b", "no-d", "wrong-yaw-sign", "wrong-layout"],
+    ids=[
+        "no-free-joint",
+        "three-actuators",
+        "one-actuator",
+        "no-b",
+        "no-d",
+        "no-yaw-authority",
+        "rotors-on-a-line",
+        "tilted-rotor",
+        "thrust-down",
+    ],
 )
 def test_bad_models_are_refused_with_a_message(tmp_path, kwargs, message):
     path = write_quadrotor(tmp_path / "bad.xml", **kwargs)

@@ -176,7 +176,7 @@ def _point_mass_z(pid, params, seconds, *, z0=1.0, z_ref=1.0, extra_accel=0.0):
     for k in range(round(seconds / dt)):
         obs = _obs(position=[0.0, 0.0, z], velocity=[0.0, 0.0, v], reference_position=[0, 0, z_ref])
         u1 = pid.act(obs).inputs[0]
-        a = min(u1, 4 * params.thrust_max) / params.mass - params.gravity + extra_accel
+        a = min(u1, params.thrust_max.sum()) / params.mass - params.gravity + extra_accel
         z, v = z + v * dt + 0.5 * a * dt * dt, v + a * dt
         out.append((k * dt, z))
     return np.array(out)
@@ -238,10 +238,11 @@ def test_near_full_thrust_the_attitude_keeps_its_torque(pid, band_pid, reference
     p = reference[1]
     obs = _obs(position=[0.0, 0.0, -2.0], euler=[0.3, 0.0, 0.0])
     out = pid.act(obs)
-    assert out.thrusts.max() <= p.thrust_max + 1e-12
+    assert out.thrusts.max() <= p.thrust_max.max() + 1e-12
     achieved = pid.mixer.inputs(out.thrusts)
     assert achieved[1] == pytest.approx(out.inputs[1], rel=1e-9)  # the roll torque in full
-    assert out.inputs[0] == pytest.approx(4 * (p.thrust_max - abs(out.inputs[1]) / 2))
+    # Eq. 2: f = T/4 -+ tau_x / 2l on rotors 2, 4 (l = 0.23 m): T = 4 (f_max - |tau_x| / 2l)
+    assert out.inputs[0] == pytest.approx(4 * (p.thrust_max[0] - abs(out.inputs[1]) / 0.46))
     band = band_pid.act(obs)
     assert band_pid.mixer.inputs(band.thrusts)[1] < 0.9 * band.inputs[1]
 
@@ -338,7 +339,7 @@ def test_feedforward_is_added_and_back_calculation_sees_the_total(pid, reference
     np.testing.assert_allclose(out.commands, ff, atol=1e-12)
     assert out.feedforward is ff
     assert out.inputs[0] == pytest.approx(p.mass * (p.gravity + 10.0))
-    assert out.inputs[1] == pytest.approx(p.inertia[0] / p.arm_length * 1.0)
+    assert out.inputs[1] == pytest.approx(p.inertia[0] * 1.0)  # tau_x = Jx alpha, N m
     assert not out.saturated
     ki, tt = pid.static_gains[3, 1], pid._axis_tt[3]
     assert pid._axis_integral[3] == pytest.approx(0.01 * (-2.0) / (ki * tt), rel=1e-9)

@@ -126,10 +126,17 @@ def test_mass_properties_by_the_parallel_axis_theorem():
     # Two masses m at 0.05 m either side of the combined centre: +2 m 0.05^2 about y and z.
     np.testing.assert_allclose(props.inertia, j0 + np.array([0.0, 1, 1]) * 2 * 0.65 * 0.0025)
     np.testing.assert_allclose(props.axes, [1, 0, 0, 0])
-    # An analytic backend keeps its centre of mass at the origin: refused with one line.
-    physics = make_physics("rigid_body")
-    with pytest.raises(ConfigError, match="mujoco backend only"):
+    # The rigid body flies the moved centre of mass (B's torques about it) as MuJoCo does.
+    runs = []
+    for backend in ("mujoco", "rigid_body"):
+        physics = make_physics(backend)
         physics.set_mass_properties(props)
+        physics.set_control(p.hover_thrust * np.array([1.1, 0.9, 1.0, 1.05]))
+        physics.step(300)
+        runs.append(physics.vehicle_state())
+    np.testing.assert_allclose(runs[0].position, runs[1].position, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(runs[0].body_rates, runs[1].body_rates, rtol=0, atol=1e-9)
+    assert np.abs(runs[0].body_rates).max() > 0.1  # the offset mass tips the vehicle
 
 
 def test_mujoco_flies_a_payload_with_an_offset_centre_of_mass():

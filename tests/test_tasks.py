@@ -87,7 +87,8 @@ def test_flipped_vehicle_hits_the_attitude_limit(backend):
     env = load("hover", backend=backend, seed=0, max_tilt_deg=60.0)
     p = env.physics.params
     ts = env.reset()
-    flip = np.array([p.thrust_max, p.thrust_min, p.thrust_max, p.thrust_max])  # rotor 2 off: rolls
+    flip = p.thrust_max.copy()
+    flip[1] = p.thrust_min[1]  # rotor 2 off: rolls
     for _ in range(100):
         ts = env.step(flip)
         if ts.last():

@@ -35,7 +35,7 @@ def test_mixer_round_trip(reference):
     r = check_mixer(p, np.random.default_rng(0), 1000)
     assert r["roundtrip_max_err"] < 1e-12  # measured 1.8e-15
     assert r["omega_form_max_err"] < 1e-12
-    assert r["equal_rotors_torque"] == [0.0, 0.0, 0.0]
+    assert r["hover_torque_Nm"] == [0.0, 0.0, 0.0]
 
 
 def test_actuator_wrench_matches_eq2(reference):

@@ -43,7 +43,10 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
         help="seed of the initial state and learner (default: 0)",
     )
     parser.add_argument(
-        "--model", default=str(DEFAULT_SCENE), help="quadrotor MJCF (default: %(default)s)"
+        "--model",
+        default=str(DEFAULT_SCENE),
+        help="multirotor MJCF: a scene, or a vehicle alone, which is flown in the arena "
+        "(floor, light, cameras) (default: %(default)s)",
     )
     parser.add_argument(
         "--random-init", action="store_true", help="perturb the initial position and attitude"

@@ -76,7 +76,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--camera",
         default="track",
         help="a camera of the model; the scene has overview, top, track (follows the "
-        "vehicle) and chase (default: %(default)s)",
+        "vehicle) and chase; a vehicle flown in the arena has arena/overview, arena/top, "
+        "its own cameras and track (default: %(default)s)",
     )
     parser.add_argument("--width", type=int, default=640, help="frame width, px (default: 640)")
     parser.add_argument("--height", type=int, default=480, help="frame height, px (default: 480)")

@@ -26,7 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="episode length, s (default: the task's)",
     )
     parser.add_argument("--backend", help="plant: mujoco, eq1 or rigid_body (default: mujoco)")
-    parser.add_argument("--model", help="plant MJCF (default: the bundled scene)")
+    parser.add_argument(
+        "--model",
+        help="plant MJCF: a scene, or a vehicle alone, flown in the arena (default: the "
+        "bundled scene)",
+    )
     add_scenario_argument(parser, default=None)
     parser.add_argument(
         "--objective",

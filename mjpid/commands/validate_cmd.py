@@ -14,7 +14,7 @@ from mjpid.paths import DEFAULT_MODEL
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--model", default=str(DEFAULT_MODEL), help="quadrotor MJCF (default: %(default)s)"
+        "--model", default=str(DEFAULT_MODEL), help="multirotor MJCF (default: %(default)s)"
     )
     parser.add_argument("--json", metavar="PATH", help="write the report as JSON")
     parser.add_argument(

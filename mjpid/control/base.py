@@ -17,9 +17,9 @@ class ControlOutput:
     """One control step's result. Axis arrays follow `AXES` (roll, pitch, yaw, z)."""
 
     thrusts: np.ndarray
-    """Rotor thrust commands after saturation, N, shape=(4,): the action."""
+    """Rotor thrust commands after saturation, N, shape=(N,) (one per actuator): the action."""
     inputs: np.ndarray
-    """Requested (u1 N, u2 N, u3 N, u4 N m) before saturation, shape=(4,)."""
+    """Requested body wrench (T N, tau_x, tau_y, tau_z N m) before saturation, shape=(4,)."""
     saturated: bool
     """Whether the mixer had to change the request to fit the rotor limits."""
     references: np.ndarray

@@ -2,9 +2,13 @@
 
 Every loop of the cascade closes around a double integrator once the plant's scale is
 divided out (the cascade commands accelerations: roll/pitch/yaw angular accelerations,
-vertical and horizontal linear accelerations, and converts them to u1..u4 with m, J, l
-from the model). A PID with derivative on measurement on y'' = u places the closed-loop
-poles at the roots of
+vertical and horizontal linear accelerations, and converts them to the wrench with the
+model's m and J: T = m (g + a_z) / cos(phi) cos(theta), tau = J alpha). The gains are
+therefore the same numbers for every vehicle, and the wrench they ask for scales with
+its m and J: a 27 g vehicle and a 1.3 kg one each get the dynamics the design places.
+
+A PID with derivative on measurement on y'' = u places the closed-loop poles at the
+roots of
 
     s^3 + Kd s^2 + Kp s + Ki = (s + alpha w)(s^2 + 2 zeta w s + w^2)
 

@@ -2,10 +2,13 @@
 
     x/y position PID  -> desired horizontal acceleration -> desired roll, pitch
                          (rotated by the measured yaw, tilt-limited)
-    altitude PID      -> vertical acceleration -> u1 = m (g + a_z) / (cos phi cos theta)
-    attitude PIDs     -> angular accelerations -> u2 = Jx a_phi / l, u3 = Jy a_theta / l,
-                         u4 = Jz a_psi
-    Eq. 2 mixer       -> rotor thrusts, saturated (total thrust first)
+    altitude PID      -> vertical acceleration -> total thrust T = m (g + a_z) / (cos phi cos theta)
+    attitude PIDs     -> angular accelerations -> body torques tau = J (a_phi, a_theta, a_psi)
+    mixer (B from the model) -> actuator thrusts, saturated (total thrust first)
+
+The controller speaks the wrench (T N, tau_x, tau_y, tau_z N m): it needs only the
+vehicle's mass m and inertia tensor J (no arm length, no rotor layout; the mixer's B
+carries those), so the same loop design flies any accepted multirotor.
 
 Each loop: u = Kp e_p + Ki e_i + Kd e_d with e_p = r - s, e_i the clamped integral of
 e_p (anti-windup: frozen while the mixer saturates, and accumulated only while |e_p| is
@@ -70,7 +73,7 @@ class CascadePID:
         label: str = "pid",
     ):
         """Args:
-        params: the vehicle (mass, inertia, arm length, rotor limits).
+        params: the vehicle (mass, inertia tensor; its mixer: allocation B, rotor limits).
         design: loop designs and limits; default the committed static design.
         dt: control period, s.
         axis_gains: (Kp, Ki, Kd) of the roll, pitch, yaw and z loops, shape=(4, 3), in
@@ -103,13 +106,11 @@ class CascadePID:
         self._lp_gains = tuple(1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted)
         self._xy_tt = xy.tracking_time()
         self._axis_tt = np.array([d.tracking_time() for d in loops])
-        self._scale = np.array(
-            [
-                params.inertia[0] / params.arm_length,
-                params.inertia[1] / params.arm_length,
-                params.inertia[2],
-            ]
-        )
+        # tau = J a; on a diagonal J elementwise (the same numbers, fewer operations).
+        tensor = np.asarray(params.inertia_tensor, dtype=float)
+        self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
+        self._inertia = np.diag(tensor).copy() if self._diagonal else tensor
+        self._inertia_inv = None if self._diagonal else np.linalg.inv(tensor)
         self.reset()
 
     def reset(self) -> None:
@@ -270,33 +271,40 @@ class CascadePID:
     def applied_accelerations(
         self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]
     ) -> np.ndarray:
-        """Rotor thrusts (4,) N -> the per-axis accelerations they deliver on the nominal
-        model (roll, pitch, yaw rad/s^2 in the Euler-rate approximation, vertical m/s^2
-        in the world frame), shape=(4,): the inverse of `commands_to_inputs` after the mixer."""
+        """Actuator thrusts (N,) N -> the per-axis accelerations they deliver on the nominal
+        model (roll, pitch, yaw rad/s^2 in the Euler-rate approximation, J^-1 tau; vertical
+        m/s^2 in the world frame), shape=(4,): the inverse of `commands_to_inputs` after
+        the mixer."""
         p = self.params
         achieved = self.mixer.inputs(thrusts)
         euler = obs["euler"]
         tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
         applied = np.empty(4)
-        applied[:3] = achieved[1:] / self._scale
+        if self._diagonal:
+            applied[:3] = achieved[1:] / self._inertia
+        else:
+            applied[:3] = self._inertia_inv @ achieved[1:]
         applied[3] = achieved[0] * tilt_cos / p.mass - p.gravity
         return applied
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Per-axis accelerations (4,) -> (u1, u2, u3, u4) with gravity and tilt compensation."""
+        """Per-axis accelerations (4,) -> the wrench (T N, tau_x, tau_y, tau_z N m) with
+        gravity and tilt compensation: T = m (g + a_z) / cos(phi) cos(theta), tau = J a."""
         p = self.params
         euler = obs["euler"]
         a_z = min(max(commands[3], -self.design.max_vertical_accel), self.design.max_vertical_accel)
         tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
         u = np.empty(4)
         u[0] = p.mass * (p.gravity + a_z) / tilt_cos
-        u[1:] = self._scale * commands[:3]
+        if self._diagonal:
+            u[1:] = self._inertia * commands[:3]
+        else:
+            u[1:] = self._inertia @ commands[:3]
         if self.two_dof:
             # Attitude first: leave the rotors the headroom the roll and pitch torques need
             # (near full thrust, the mixer would otherwise squeeze them out and the tilt
             # run away); back-calculation sees the lower thrust as the applied command.
-            spread = max(abs(u[1]), abs(u[2])) / 2.0  # Eq. 2: f = u1/4 -+ u2/2, -+ u3/2
-            u[0] = min(u[0], 4.0 * (p.thrust_max - spread))
+            u[0] = min(u[0], self.mixer.max_total_thrust((u[1], u[2])))
         return u
 
     def act(

@@ -1,11 +1,18 @@
-"""The paper's Eq. 1, exactly as printed, in numpy, batched over N vehicles, RK4.
+"""The paper's Eq. 1, as printed, in wrench form, in numpy, batched over N vehicles.
 
-    phi''   = theta' psi' (Jy - Jz) / Jx + (l / Jx) u2
-    theta'' = phi' psi' (Jz - Jx) / Jy + (l / Jy) u3
-    psi''   = phi' theta' (Jx - Jy) / Jz + (1 / Jz) u4
-    z''     = (u1 / m) cos(phi) cos(theta) - g
-    x''     = (u1 / m) (cos(phi) sin(theta) cos(psi) + sin(phi) sin(psi))
-    y''     = (u1 / m) (cos(phi) sin(theta) sin(psi) - sin(phi) cos(psi))
+    phi''   = theta' psi' (Jy - Jz) / Jx + tau_x / Jx
+    theta'' = phi' psi' (Jz - Jx) / Jy + tau_y / Jy
+    psi''   = phi' theta' (Jx - Jy) / Jz + tau_z / Jz
+    z''     = (T / m) cos(phi) cos(theta) - g
+    x''     = (T / m) (cos(phi) sin(theta) cos(psi) + sin(phi) sin(psi))
+    y''     = (T / m) (cos(phi) sin(theta) sin(psi) - sin(phi) cos(psi))
+
+with (T, tau) = B f from the model's allocation (the paper's u1 and l u2, l u3, u4 on
+the reference "+" vehicle) and Jx, Jy, Jz the diagonal of the inertia tensor (the paper's
+principal moments). Eq. 1 describes the centre of mass; for a vehicle whose centre of
+mass is off the body origin the conversion to and from `QuadState` (the body origin's
+position and velocity) adds the offset exactly. Integrated with RK4, or with
+semi-implicit Euler (velocities first) when the MJCF asks for MuJoCo's Euler.
 
 It treats the Euler-angle rates as body rates: exact at level attitude, an
 approximation that grows with tilt (`mjpid validate` measures how fast). The z'' line
@@ -23,14 +30,14 @@ import numpy as np
 
 from mjpid.mixer import Mixer
 from mjpid.params import QuadrotorParams
-from mjpid.state import QuadState, euler_rates_from_body_rates
+from mjpid.state import QuadState, euler_rates_from_body_rates, quat_to_matrix
 
 POS, VEL, EULER, EULER_RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 STATE_SIZE = 12
 
 
 class Eq1Model:
-    """Eq. 1 of the paper with rotor thrusts as inputs (through the Eq. 2 mixer)."""
+    """Eq. 1 of the paper with actuator thrusts as inputs (through the allocation B)."""
 
     name = "eq1"
 
@@ -38,6 +45,8 @@ class Eq1Model:
         self.params = params
         self.mixer = Mixer(params)
         self.timestep = params.timestep
+        self._com = np.asarray(params.com, dtype=float)
+        self._offset = bool(np.any(self._com != 0.0))
 
     def from_state(self, state: QuadState) -> np.ndarray:
         """Native state (N, 12) from a `QuadState`."""
@@ -47,20 +56,34 @@ class Eq1Model:
         x[:, VEL] = state.velocity
         x[:, EULER] = euler
         x[:, EULER_RATE] = euler_rates_from_body_rates(euler, state.body_rates)
+        if self._offset:  # body origin -> centre of mass: p_c = p + R c, v_c = v + R (w x c)
+            rot = quat_to_matrix(state.quaternion)
+            x[:, POS] += rot @ self._com
+            x[:, VEL] += np.einsum("nij,nj->ni", rot, np.cross(state.body_rates, self._com))
         return x
 
     def to_state(self, x: np.ndarray) -> QuadState:
         """`QuadState` from the native state (N, 12)."""
-        return QuadState.from_euler(x[:, POS], x[:, VEL], x[:, EULER], x[:, EULER_RATE])
+        state = QuadState.from_euler(x[:, POS], x[:, VEL], x[:, EULER], x[:, EULER_RATE])
+        if not self._offset:
+            return state
+        rot = quat_to_matrix(state.quaternion)
+        return QuadState(
+            position=state.position - rot @ self._com,
+            velocity=state.velocity
+            - np.einsum("nij,nj->ni", rot, np.cross(state.body_rates, self._com)),
+            quaternion=state.quaternion,
+            body_rates=state.body_rates,
+        )
 
     def derivative(
         self, x: np.ndarray, inputs: np.ndarray, accel: np.ndarray | None = None
     ) -> np.ndarray:
-        """dx/dt, shape=(N, 12), for inputs (u1, u2, u3, u4), shape=(N, 4), plus an external
+        """dx/dt, shape=(N, 12), for the wrench (T, tau_x, tau_y, tau_z), shape=(N, 4), plus an external
         world-frame acceleration `accel` (force / m), m/s^2, shape=(N, 3)."""
         p = self.params
         jx, jy, jz = p.inertia
-        m, g, l = p.mass, p.gravity, p.arm_length
+        m, g = p.mass, p.gravity
         phi, theta, psi = x[:, 6], x[:, 7], x[:, 8]
         dphi, dtheta, dpsi = x[:, 9], x[:, 10], x[:, 11]
         u1, u2, u3, u4 = inputs[:, 0], inputs[:, 1], inputs[:, 2], inputs[:, 3]
@@ -76,8 +99,8 @@ class Eq1Model:
         if accel is not None:
             dx[:, VEL] += accel
         dx[:, EULER] = x[:, EULER_RATE]
-        dx[:, 9] = dtheta * dpsi * (jy - jz) / jx + l / jx * u2
-        dx[:, 10] = dphi * dpsi * (jz - jx) / jy + l / jy * u3
+        dx[:, 9] = dtheta * dpsi * (jy - jz) / jx + u2 / jx
+        dx[:, 10] = dphi * dpsi * (jz - jx) / jy + u3 / jy
         dx[:, 11] = dphi * dtheta * (jx - jy) / jz + u4 / jz
         return dx
 
@@ -88,7 +111,7 @@ class Eq1Model:
         n_steps: int = 1,
         force: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4),
+        """Advance `n_steps` steps of `timestep` s with actuator thrusts held, N, (N, n_rotors),
         and an external world-frame force at the centre of mass held, N, (N, 3).
 
         Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
@@ -97,6 +120,16 @@ class Eq1Model:
         u = self.mixer.inputs(f)
         acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
+        if self.params.integrator == "EULER":
+            for _ in range(n_steps):
+                dx = self.derivative(x, u, acc)
+                new = np.empty_like(x)
+                new[:, VEL] = x[:, VEL] + h * dx[:, VEL]
+                new[:, EULER_RATE] = x[:, EULER_RATE] + h * dx[:, EULER_RATE]
+                new[:, POS] = x[:, POS] + h * new[:, VEL]
+                new[:, EULER] = x[:, EULER] + h * new[:, EULER_RATE]
+                x = new
+            return x
         for _ in range(n_steps):
             k1 = self.derivative(x, u, acc)
             k2 = self.derivative(x + 0.5 * h * k1, u, acc)

@@ -1,15 +1,21 @@
-"""Full Newton-Euler rigid-body quadrotor in numpy, batched over N vehicles.
+"""Full Newton-Euler rigid-body multirotor in numpy, batched over N vehicles.
 
-    p' = v                                   world frame
-    v' = R e3 u1 / m - g e3                  thrust along body z
-    q' = q * (0, omega) / 2                  omega in the body frame
-    omega' = J^-1 (tau - omega x J omega)    tau = (l u2, l u3, u4)
+    tau, T = B f                                 the model's allocation (about the COM)
+    omega' = J^-1 (tau - omega x J omega)        full inertia tensor J, body frame
+    a_c = R e3 T / m - g e3                      the centre of mass, world frame
+    v'  = a_c - R (omega' x c + omega x (omega x c))
+    p'  = v,   q' = q * (0, omega) / 2
 
-Integrated with classic RK4 on the 13-vector (quaternion as a plain 4-vector,
-q' = q * (0, omega) / 2, renormalised after each step), the form MuJoCo 4's RK4 takes
-for a free joint; the same ODE and the same integrator, so the two agree to round-off.
-(Lie-group RK4, with stage orientations from the exponential map, differs from it by
-about 1e-9 rad per step at 5 rad/s.)
+with p, v the body origin's position and velocity (the free joint's, as MuJoCo's qpos
+and qvel hold them) and c the centre of mass in the body frame: p = p_c - R c.
+
+Integrated as the MJCF asks (`QuadrotorParams.integrator`), so the two agree to
+round-off: classic RK4 on the 13-vector (quaternion as a plain 4-vector, renormalised
+after each step), the form MuJoCo's RK4 takes for a free joint (Lie-group RK4, with
+stage orientations from the exponential map, differs from it by about 1e-9 rad per step
+at 5 rad/s); or MuJoCo's semi-implicit Euler: velocities first, then the position with
+the new velocity and the quaternion rotated by the new angular velocity over the step
+(MuJoCo's mju_quatIntegrate).
 
 Native state x, shape=(N, 13), MuJoCo's free-joint layout: position (3), quaternion
 w, x, y, z (3:7), world linear velocity (7:10), body angular velocity (10:13).
@@ -28,7 +34,7 @@ STATE_SIZE = 13
 
 
 class RigidBodyModel:
-    """Newton-Euler quadrotor with rotor thrusts as inputs (through the Eq. 2 mixer)."""
+    """Newton-Euler multirotor with actuator thrusts as inputs (through the allocation B)."""
 
     name = "rigid_body"
 
@@ -36,7 +42,13 @@ class RigidBodyModel:
         self.params = params
         self.mixer = Mixer(params)
         self.timestep = params.timestep
-        self._inertia = np.asarray(params.inertia, dtype=float)
+        tensor = np.asarray(params.inertia_tensor, dtype=float)
+        self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
+        self._inertia = np.diag(tensor).copy()
+        self._tensor = tensor
+        self._tensor_inv = np.linalg.inv(tensor)
+        self._com = np.asarray(params.com, dtype=float)
+        self._offset = bool(np.any(self._com != 0.0))
 
     def from_state(self, state: QuadState) -> np.ndarray:
         """Native state (N, 13) from a `QuadState`."""
@@ -59,14 +71,14 @@ class RigidBodyModel:
     def derivative(
         self, x: np.ndarray, wrench: np.ndarray, accel: np.ndarray | None = None
     ) -> np.ndarray:
-        """dx/dt, shape=(N, 13), for a body-frame wrench (F_z N, tau_x, tau_y, tau_z N m), (N, 4),
-        plus an external world-frame acceleration `accel` (force / m), m/s^2, (N, 3).
+        """dx/dt, shape=(N, 13), for a body-frame wrench (T N, tau_x, tau_y, tau_z N m about
+        the centre of mass), (N, 4), plus an external world-frame acceleration of the centre
+        of mass `accel` (force / m), m/s^2, (N, 3).
 
         Written out by component: for a handful of vehicles numpy's per-call overhead,
         not arithmetic, is the cost.
         """
         p = self.params
-        jx, jy, jz = self._inertia
         w, qx, qy, qz = x[:, 3], x[:, 4], x[:, 5], x[:, 6]
         wx, wy, wz = x[:, 10], x[:, 11], x[:, 12]
         dx = np.empty_like(x)
@@ -76,19 +88,33 @@ class RigidBodyModel:
         dx[:, 4] = 0.5 * (w * wx + qy * wz - qz * wy)
         dx[:, 5] = 0.5 * (w * wy - qx * wz + qz * wx)
         dx[:, 6] = 0.5 * (w * wz + qx * wy - qy * wx)
-        # v' = R e3 u1 / m - g e3, R from the normalised quaternion (stage quaternions drift
+        # v' = R e3 T / m - g e3, R from the normalised quaternion (stage quaternions drift
         # off the unit sphere): the third column of R(q) / |q|^2.
         a = wrench[:, 0] / p.mass
-        s = 2.0 * a / (w * w + qx * qx + qy * qy + qz * qz)
+        norm2 = w * w + qx * qx + qy * qy + qz * qz
+        s = 2.0 * a / norm2
         dx[:, 7] = s * (qx * qz + w * qy)
         dx[:, 8] = s * (qy * qz - w * qx)
         dx[:, 9] = a - s * (qx * qx + qy * qy) - p.gravity
         if accel is not None:
             dx[:, VEL] += accel
         # omega' = J^-1 (tau - omega x J omega)
-        dx[:, 10] = (wrench[:, 1] - (jz - jy) * wy * wz) / jx
-        dx[:, 11] = (wrench[:, 2] - (jx - jz) * wz * wx) / jy
-        dx[:, 12] = (wrench[:, 3] - (jy - jx) * wx * wy) / jz
+        if self._diagonal:
+            jx, jy, jz = self._inertia
+            dx[:, 10] = (wrench[:, 1] - (jz - jy) * wy * wz) / jx
+            dx[:, 11] = (wrench[:, 2] - (jx - jz) * wz * wx) / jy
+            dx[:, 12] = (wrench[:, 3] - (jy - jx) * wx * wy) / jz
+        else:
+            omega = x[:, OMEGA]
+            gyro = np.cross(omega, omega @ self._tensor.T)
+            dx[:, OMEGA] = (wrench[:, 1:] - gyro) @ self._tensor_inv.T
+        if self._offset:
+            # The origin's acceleration: a_c - R (omega' x c + omega x (omega x c)).
+            omega = x[:, OMEGA]
+            c = self._com
+            rel = np.cross(dx[:, OMEGA], c) + np.cross(omega, np.cross(omega, c))
+            rot = _rotation(x[:, QUAT], norm2)
+            dx[:, VEL] -= np.einsum("nij,nj->ni", rot, rel)
         return dx
 
     def step(
@@ -98,16 +124,26 @@ class RigidBodyModel:
         n_steps: int = 1,
         force: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Advance `n_steps` RK4 steps of `timestep` s with rotor thrusts held, N, (N, 4),
-        and an external world-frame force at the centre of mass held, N, (N, 3) (as
-        MuJoCo's xfrc_applied).
+        """Advance `n_steps` steps of `timestep` s (the model's integrator) with actuator
+        thrusts held, N, (N, n_rotors), and an external world-frame force at the centre
+        of mass held, N, (N, 3) (as MuJoCo's xfrc_applied).
 
         Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
         """
         f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
-        wrench = self.mixer.body_wrench(self.mixer.inputs(f))
+        wrench = self.mixer.inputs(f)
         acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
+        if self.params.integrator == "EULER":
+            for _ in range(n_steps):
+                dx = self.derivative(x, wrench, acc)
+                new = np.empty_like(x)
+                new[:, VEL] = x[:, VEL] + h * dx[:, VEL]
+                new[:, OMEGA] = x[:, OMEGA] + h * dx[:, OMEGA]
+                new[:, POS] = x[:, POS] + h * new[:, VEL]
+                new[:, QUAT] = quat_integrate(x[:, QUAT], new[:, OMEGA], h)
+                x = new
+            return x
         for _ in range(n_steps):
             k1 = self.derivative(x, wrench, acc)
             k2 = self.derivative(x + 0.5 * h * k1, wrench, acc)
@@ -116,3 +152,42 @@ class RigidBodyModel:
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             x[:, QUAT] /= np.linalg.norm(x[:, QUAT], axis=1, keepdims=True)
         return x
+
+
+def _rotation(quat: np.ndarray, norm2: np.ndarray) -> np.ndarray:
+    """R(q / |q|), shape=(N, 3, 3), for quaternions (N, 4) with squared norms norm2 (N,)."""
+    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    s = 2.0 / norm2
+    rot = np.empty((len(quat), 3, 3))
+    rot[:, 0, 0] = 1.0 - s * (y * y + z * z)
+    rot[:, 0, 1] = s * (x * y - w * z)
+    rot[:, 0, 2] = s * (x * z + w * y)
+    rot[:, 1, 0] = s * (x * y + w * z)
+    rot[:, 1, 1] = 1.0 - s * (x * x + z * z)
+    rot[:, 1, 2] = s * (y * z - w * x)
+    rot[:, 2, 0] = s * (x * z - w * y)
+    rot[:, 2, 1] = s * (y * z + w * x)
+    rot[:, 2, 2] = 1.0 - s * (x * x + y * y)
+    return rot
+
+
+def quat_integrate(quat: np.ndarray, omega: np.ndarray, h: float) -> np.ndarray:
+    """MuJoCo's mju_quatIntegrate, batched: normalise q, then q * (cos(a/2), n sin(a/2))
+    with a = h |omega| and n = omega / |omega| (body-frame rates), shape=(N, 4)."""
+    q = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    speed = np.linalg.norm(omega, axis=1)
+    angle = h * speed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        axis = np.where(speed[:, None] > 0.0, omega / speed[:, None], 0.0)
+    half = 0.5 * angle
+    r = np.empty_like(q)
+    r[:, 0] = np.cos(half)
+    r[:, 1:] = axis * np.sin(half)[:, None]
+    aw, ax, ay, az = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    bw, bx, by, bz = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
+    out = np.empty_like(q)
+    out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out

@@ -137,19 +137,20 @@ class TrackingTask(base.Task):
 
     def before_step(self, action, physics):
         action = np.asarray(action, dtype=float)
-        if action.shape != (4,) or not np.all(np.isfinite(action)):
+        n = physics.params.n_rotors
+        if action.shape != (n,) or not np.all(np.isfinite(action)):
             # A controller that emits NaN ends the episode; the rotors get nothing.
             self.termination = "non_finite"
-            action = np.zeros(4)
+            action = np.zeros(n)
         physics.set_control(action)
 
     def action_spec(self, physics):
         p = physics.params
         return specs.BoundedArray(
-            shape=(4,),
+            shape=(p.n_rotors,),
             dtype=float,
-            minimum=np.full(4, p.thrust_min),
-            maximum=np.full(4, p.thrust_max),
+            minimum=np.array(p.thrust_min),
+            maximum=np.array(p.thrust_max),
             name="rotor_thrusts",
         )
 

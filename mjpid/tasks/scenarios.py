@@ -663,7 +663,7 @@ class PlantRuntime:
         return mass_properties(self.params, active, self.inertia_scale)
 
     def _efficiency_at(self, t: float) -> np.ndarray:
-        eff = np.ones(4)
+        eff = np.ones(self.params.n_rotors)
         for f in self.faults:
             if f.at <= t:
                 for r in f.rotors:
