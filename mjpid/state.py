@@ -151,9 +151,10 @@ class QuadState:
     """
 
     position: np.ndarray
-    """Centre-of-mass position in the world frame, m, shape=(N, 3)."""
+    """Body-origin position (the free joint's; the centre of mass when the model puts it
+    there) in the world frame, m, shape=(N, 3)."""
     velocity: np.ndarray
-    """Centre-of-mass velocity in the world frame, m/s, shape=(N, 3)."""
+    """Body-origin velocity in the world frame, m/s, shape=(N, 3)."""
     quaternion: np.ndarray
     """Attitude body -> world, unit quaternion (w, x, y, z), shape=(N, 4)."""
     body_rates: np.ndarray

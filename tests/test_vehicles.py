@@ -221,3 +221,15 @@ def test_bundled_vehicles_fly_the_whole_square(path):
         episode.trajectory.position - episode.trajectory.reference_position, axis=1
     )
     assert np.sqrt(np.mean(err**2)) < 0.6  # m; the reference vehicle: 0.41
+
+
+def test_payload_mass_properties_start_from_the_vehicles_own(tmp_path):
+    # A scenario's payloads add to the vehicle's own centre of mass and full tensor.
+    from mjpid.tasks import scenarios as sc
+
+    p = load_model(_offset_model(tmp_path))[1]
+    props = sc.mass_properties(p, [], 1.0)
+    np.testing.assert_allclose(props.com, p.com, atol=1e-15)
+    np.testing.assert_allclose(
+        np.sort(props.inertia), np.linalg.eigvalsh(p.inertia_tensor), rtol=1e-12
+    )

@@ -9,11 +9,12 @@
   per axis (roll, pitch, yaw, z) the six numbers (e_p, e_i, e_d, s, s_dot, previous u),
   each divided by the learning code's scale (`AgentConfig`: state_scale for e_p and s,
   integral_scale for e_i, rate_scale for e_d and s_dot, command_scale for u).
-- `RotorThrustEnv` ("mjpid/RotorThrust-v0"): end to end, no PID. Action, shape=(4,) in
-  [-1, 1]: rotor thrusts mapped linearly onto [thrust_min, thrust_max] (-1: off, +1:
-  full). Observation, shape=(15,), SI units, world frame unless said: position error
-  r - p (m, 3), velocity error r_dot - v (m/s, 3), velocity (m/s, 3), roll and pitch (rad,
-  2), yaw error (rad, wrapped, 1), body rates p, q, r (rad/s, body frame, 3).
+- `RotorThrustEnv` ("mjpid/RotorThrust-v0"): end to end, no PID. Action, shape=(N,) in
+  [-1, 1], one per rotor (4 on the bundled scene): rotor thrusts mapped linearly onto
+  [thrust_min, thrust_max] (-1: off, +1: full). Observation, shape=(15,), SI units,
+  world frame unless said: position error r - p (m, 3), velocity error r_dot - v (m/s,
+  3), velocity (m/s, 3), roll and pitch (rad, 2), yaw error (rad, wrapped, 1), body rates
+  p, q, r (rad/s, body frame, 3).
 
 Both: reward = the task's tracking reward (in [0, 1], `TrackingTask.get_reward`), one
 step = one control period (10 ms by default); `terminated` when the task ends the
@@ -126,11 +127,11 @@ class GainTuningCore:
 class RotorThrustCore:
     """Observation and action mapping of RotorThrust-v0 (no controller in the loop)."""
 
-    action_size = 4
     observation_size = 15
 
     def __init__(self, params: QuadrotorParams, dt: float):
         self.params = params
+        self.action_size = params.n_rotors  # one thrust per actuator
         self._lo, self._hi = params.thrust_min, params.thrust_max
         self._nan_gains = np.full((4, 3), np.nan)  # an end-to-end policy has no PID gains
 
@@ -152,7 +153,7 @@ class RotorThrustCore:
         return x.astype(np.float32)
 
     def thrusts(self, action: np.ndarray) -> np.ndarray:
-        """Rotor thrusts, N, shape=(4,), for an action of shape (4,) in [-1, 1]."""
+        """Rotor thrusts, N, shape=(N,), for an action of shape (N,) in [-1, 1] (N rotors)."""
         a = np.asarray(action, dtype=float)
         return self._lo + 0.5 * (a + 1.0) * (self._hi - self._lo)
 
@@ -194,7 +195,7 @@ class _TrackingEnv(gymnasium.Env):
         """Args:
         task, backend: as `mjpid.tasks.load` (e.g. "square", "mujoco").
         scenario: a scenario preset, passed to `load` when given; recorded in `info`.
-        model: MJCF scene file; default the bundled one.
+        model: MJCF scene, or a vehicle alone (flown in the arena); default the bundled scene.
         render_mode: None or "rgb_array" (frames from `mjpid.render.FrameRenderer`).
         time_limit: episode length, s; default the task's.
         random_init: perturb each episode's initial position and attitude.
@@ -327,7 +328,7 @@ class GainTuningEnv(_TrackingEnv):
 
 
 class RotorThrustEnv(_TrackingEnv):
-    """mjpid/RotorThrust-v0: the agent commands the four rotor thrusts directly."""
+    """mjpid/RotorThrust-v0: the agent commands the rotor thrusts directly."""
 
     def _make_core(self):
         return RotorThrustCore(self.params, self.dt)

@@ -491,8 +491,10 @@ def mass_properties(
     J = sum_k [J_k + m_k (|r_k|^2 I - r_k r_k^T)], r_k = c_k - c; then its principal axes.
     """
     m0 = params.mass
-    j0 = np.diag(np.asarray(params.inertia, float) * inertia_scale)
-    parts = [(m0, j0, np.zeros(3))]
+    # The vehicle's own inertia tensor at its own centre of mass (body frame; the
+    # reference vehicle's: diagonal, at the origin).
+    j0 = np.asarray(params.inertia_tensor, float) * inertia_scale
+    parts = [(m0, j0, np.asarray(params.com, float))]
     for p in payloads:
         frac = p.mass_fraction if p.inertia_fraction is None else p.inertia_fraction
         parts.append(
