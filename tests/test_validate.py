@@ -1,7 +1,7 @@
 """The validation checks as regression tests, with the bounds measured on the reference model.
 
 Measured (mjpid validate, seed 0, this repository's model): mixer round trip 1.8e-15,
-actuator wrench 4.4e-15, hover drift 0, MuJoCo vs rigid body 1.1e-13 m / 3.0e-14 rad.
+actuator wrench 4.4e-15, hover drift 0, MuJoCo vs rigid body 1.1e-13 m / 2.9e-14 rad.
 """
 
 from __future__ import annotations
@@ -84,7 +84,9 @@ def test_eq1_error_grows_with_tilt_as_measured(reference):
 
 def test_second_model_validates_unchanged(heavy_model_path):
     config = ValidationConfig(samples=100, hover_seconds=1.0, tilts_deg=(5.0, 20.0))
-    r = run_validation(heavy_model_path, config)
+    # Open loop only: the closed-loop flights (the reference model's, in the CLI test) add
+    # a 100 s square and a step on three backends and nothing this test checks.
+    r = run_validation(heavy_model_path, config, closed_loop=False)
     assert r["params"]["mass_kg"] == 1.2
     assert r["actuator_wrench"]["max_err"] < 1e-12
     assert r["mujoco_vs_rigid_body"]["max_pos_err_m"] < 1e-10
@@ -128,7 +130,7 @@ def test_cli_validate_writes_the_documented_keys_and_passes(tmp_path):
     assert r["actuator_wrench"]["max_err"] < 1e-12
     assert r["hover"]["max_drift_m"] < 1e-12
     rb = r["mujoco_vs_rigid_body"]
-    assert rb["seconds"] == 2.0 and rb["max_pos_err_m"] < 1e-6 and rb["max_att_err_rad"] < 1e-6
+    assert rb["seconds"] == 2.0 and rb["max_pos_err_m"] < 1e-9 and rb["max_att_err_rad"] < 1e-9
     for case in r["mujoco_vs_eq1"]["cases"]:
         assert set(case) >= {"tilt_amplitude_deg", "max_pos_err_m", "max_att_err_rad"}
     assert plot.stat().st_size > 10_000
