@@ -13,15 +13,15 @@ import mujoco
 import numpy as np
 import pytest
 
+from mjpid.apps.validate import ValidationConfig, check_mixer, check_rigid_body, run_validation
 from mjpid.control import CascadePID
 from mjpid.errors import ModelError
 from mjpid.eval.rollout import run_episode
-from mjpid.sim.mixer import Mixer
-from mjpid.sim.vehicle import load_model, load_scene
 from mjpid.paths import DEFAULT_SCENE, MODELS_DIR
+from mjpid.sim.mixer import Mixer
 from mjpid.sim.state import QuadState
+from mjpid.sim.vehicle import load_model, load_scene
 from mjpid.tasks import load
-from mjpid.apps.validate import ValidationConfig, check_mixer, check_rigid_body, run_validation
 
 from .mjcf_factory import write_quadrotor
 

@@ -41,12 +41,12 @@ from gymnasium import spaces
 
 from mjpid.control import CascadeDesign, CascadePID, ControlOutput
 from mjpid.errors import ConfigError
-from mjpid.learning.bounds import gain_multiplier
-from mjpid.learning.config import AgentConfig
 from mjpid.eval.metrics import episode_metrics
 from mjpid.eval.rollout import EpisodeRecorder
-from mjpid.sim.vehicle import QuadrotorParams
+from mjpid.learning.bounds import gain_multiplier
+from mjpid.learning.config import AgentConfig
 from mjpid.paths import DEFAULT_SCENE
+from mjpid.sim.vehicle import QuadrotorParams
 from mjpid.tasks import load
 
 RENDER_MODES = ("rgb_array",)
@@ -197,7 +197,7 @@ class _TrackingEnv(gymnasium.Env):
         task, backend: as `mjpid.tasks.load` (e.g. "square", "mujoco").
         scenario: a scenario preset, passed to `load` when given; recorded in `info`.
         model: MJCF scene, or a vehicle alone (flown in the arena); default the bundled scene.
-        render_mode: None or "rgb_array" (frames from `mjpid.apps.render.FrameRenderer`).
+        render_mode: None or "rgb_array" (frames from `mjpid.viz.frames.FrameRenderer`).
         time_limit: episode length, s; default the task's.
         random_init: perturb each episode's initial position and attitude.
         width, height, camera: frame size (px) and scene camera for rendering.

@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjpid.sim.integrate import rk4, semi_implicit_euler
 from mjpid.sim.mixer import Mixer
-from mjpid.sim.vehicle import QuadrotorParams
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_matrix
+from mjpid.sim.vehicle import QuadrotorParams
 
 POS, VEL, EULER, EULER_RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 STATE_SIZE = 12
@@ -120,20 +121,17 @@ class Eq1Model:
         u = self.mixer.inputs(f)
         acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
+
+        def derivative(state):
+            return self.derivative(state, u, acc)
+
         if self.params.integrator == "EULER":
-            for _ in range(n_steps):
-                dx = self.derivative(x, u, acc)
-                new = np.empty_like(x)
-                new[:, VEL] = x[:, VEL] + h * dx[:, VEL]
-                new[:, EULER_RATE] = x[:, EULER_RATE] + h * dx[:, EULER_RATE]
-                new[:, POS] = x[:, POS] + h * new[:, VEL]
-                new[:, EULER] = x[:, EULER] + h * new[:, EULER_RATE]
-                x = new
-            return x
-        for _ in range(n_steps):
-            k1 = self.derivative(x, u, acc)
-            k2 = self.derivative(x + 0.5 * h * k1, u, acc)
-            k3 = self.derivative(x + 0.5 * h * k2, u, acc)
-            k4 = self.derivative(x + h * k3, u, acc)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+
+            def advance_positions(old, new, h):
+                new[:, POS] = old[:, POS] + h * new[:, VEL]
+                new[:, EULER] = old[:, EULER] + h * new[:, EULER_RATE]
+
+            return semi_implicit_euler(
+                derivative, x, h, n_steps, [VEL, EULER_RATE], advance_positions
+            )
+        return rk4(derivative, x, h, n_steps)

@@ -27,14 +27,13 @@ import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
 
+from mjpid.errors import ConfigError, ModelError
+from mjpid.paths import DEFAULT_SCENE
+from mjpid.sim import BACKENDS
 from mjpid.sim.eq1 import Eq1Model
 from mjpid.sim.rigid_body import RigidBodyModel
-from mjpid.errors import ConfigError, ModelError
-from mjpid.sim.vehicle import QuadrotorParams, inspect_model, load_scene, scene_spec
-from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
-
-BACKENDS = ("mujoco", "eq1", "rigid_body")
+from mjpid.sim.vehicle import QuadrotorParams, inspect_model, load_scene, scene_spec
 
 # MuJoCo warnings that mean the state is no longer meaningful.
 _DIVERGENCE_WARNINGS = tuple(

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjpid.sim.integrate import rk4, semi_implicit_euler
 from mjpid.sim.mixer import Mixer
 from mjpid.sim.state import QuadState
 from mjpid.sim.vehicle import QuadrotorParams
@@ -134,24 +135,22 @@ class RigidBodyModel:
         wrench = self.mixer.inputs(f)
         acc = None if force is None else np.asarray(force, float) / self.params.mass
         h = self.timestep
+
+        def derivative(state):
+            return self.derivative(state, wrench, acc)
+
         if self.params.integrator == "EULER":
-            for _ in range(n_steps):
-                dx = self.derivative(x, wrench, acc)
-                new = np.empty_like(x)
-                new[:, VEL] = x[:, VEL] + h * dx[:, VEL]
-                new[:, OMEGA] = x[:, OMEGA] + h * dx[:, OMEGA]
-                new[:, POS] = x[:, POS] + h * new[:, VEL]
-                new[:, QUAT] = quat_integrate(x[:, QUAT], new[:, OMEGA], h)
-                x = new
-            return x
-        for _ in range(n_steps):
-            k1 = self.derivative(x, wrench, acc)
-            k2 = self.derivative(x + 0.5 * h * k1, wrench, acc)
-            k3 = self.derivative(x + 0.5 * h * k2, wrench, acc)
-            k4 = self.derivative(x + h * k3, wrench, acc)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            x[:, QUAT] /= np.linalg.norm(x[:, QUAT], axis=1, keepdims=True)
-        return x
+
+            def advance_positions(old, new, h):
+                new[:, POS] = old[:, POS] + h * new[:, VEL]
+                new[:, QUAT] = quat_integrate(old[:, QUAT], new[:, OMEGA], h)
+
+            return semi_implicit_euler(derivative, x, h, n_steps, [VEL, OMEGA], advance_positions)
+
+        def normalise(state):
+            state[:, QUAT] /= np.linalg.norm(state[:, QUAT], axis=1, keepdims=True)
+
+        return rk4(derivative, x, h, n_steps, after_step=normalise)
 
 
 def _rotation(quat: np.ndarray, norm2: np.ndarray) -> np.ndarray:
