@@ -1,5 +1,8 @@
 """A3C (the paper's Algorithm 1): W worker processes, global nets in shared memory.
 
+This is the `mp` engine (one machine); `mjpid.learning.ray_engine` runs the same workers
+(`A3CWorker`, `apply_gradients`) as Ray actors.
+
 Each worker has its own environment and seed and a local copy of the nets. It syncs
 the local copy from the global nets, flies L control steps, computes the L-step losses
 on its local copy, copies the gradients into the global nets' .grad (explicitly, every
@@ -57,14 +60,76 @@ def make_shared_optimizer(nets: AgentNets, config) -> SharedAdam:
 
 def push_gradients(global_nets: AgentNets, local_nets: AgentNets) -> None:
     """Copy the local gradients into the global parameters' .grad (a fresh tensor each time)."""
-    for g, l in zip(global_nets.parameters(), local_nets.parameters(), strict=True):
-        g.grad = torch.zeros_like(g) if l.grad is None else l.grad.detach().clone()
+    set_gradients(global_nets, [p.grad for p in local_nets.parameters()])
+
+
+def set_gradients(global_nets: AgentNets, grads) -> None:
+    """Gradients in parameter order (None: zeros) become the global parameters' .grad."""
+    for g, grad in zip(global_nets.parameters(), grads, strict=True):
+        g.grad = torch.zeros_like(g) if grad is None else grad.detach().clone()
+
+
+def apply_gradients(global_nets: AgentNets, optimizer, grads) -> None:
+    """One global update from a worker: its (clipped) gradients in parameter order
+    (`set_gradients`), an optimiser step, the .grad cleared. Both engines' parameter
+    servers call this."""
+    set_gradients(global_nets, grads)
+    optimizer.step()
+    for g in global_nets.parameters():
+        g.grad = None
 
 
 @torch.no_grad()
 def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
     for l, g in zip(local_nets.parameters(), global_nets.parameters(), strict=True):
         l.copy_(g)
+
+
+class A3CWorker:
+    """One A3C worker: its own environment, seed, local nets and agent (both engines).
+
+    `exchange(local)` is the engine's half of an update: called with the local nets
+    holding this rollout's clipped gradients, it applies them to the global nets and
+    copies the fresh global weights into `local` (Algorithm 1: synchronise before the
+    next rollout). The worker's seeds depend on its index and on the episode count when
+    it started (`first_episode`), so a resumed or restarted worker flies new draws.
+    """
+
+    def __init__(self, index: int, config, design, first_episode: int):
+        torch.set_num_threads(1)
+        torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
+        self.config = config
+        self.env = make_env(config, seed=config.seed + index + 1000 * first_episode)
+        self.local = AgentNets.for_config(config.agent)
+        self.agent = AdaptivePID(
+            self.env.physics.params,
+            self.local,
+            config.agent,
+            self.env.control_timestep(),
+            design=design,
+            seed=config.seed + index + 1000 * first_episode,
+        )
+
+    def episode(
+        self,
+        exchange: Callable[[AgentNets], None],
+        should_stop: Callable[[], bool] | None = None,
+    ) -> dict:
+        """Fly one learning episode, an update every L steps; its `episode_summary`."""
+        local, agent = self.local, self.agent
+
+        def update(flush: bool):
+            terms = agent.next_losses(flush)
+            if terms is None:
+                return None
+            local.zero_grad(set_to_none=True)
+            terms.total.backward()
+            torch.nn.utils.clip_grad_norm_(local.parameters(), self.config.agent.grad_clip)
+            exchange(local)
+            return terms
+
+        episode, stats = learning_episode(self.env, agent, update, should_stop=should_stop)
+        return episode_summary(episode, self.env, stats)
 
 
 @contextlib.contextmanager
@@ -122,43 +187,23 @@ def worker_main(
             raise Stopped
 
     try:
-        torch.set_num_threads(1)
-        torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
-        env = make_env(config, seed=config.seed + index + 1000 * first_episode)
-        local = AgentNets.for_config(config.agent)
-        pull_weights(local, global_nets)
+        worker = A3CWorker(index, config, design, first_episode)
+        pull_weights(worker.local, global_nets)
         optimizer = make_shared_optimizer(global_nets, config).adopt(optimizer_state)
-        agent = AdaptivePID(
-            env.physics.params,
-            local,
-            config.agent,
-            env.control_timestep(),
-            design=design,
-            seed=config.seed + index + 1000 * first_episode,
-        )
 
-        def update(flush: bool):
-            terms = agent.next_losses(flush)
-            if terms is None:
-                return None
-            local.zero_grad(set_to_none=True)
-            terms.total.backward()
-            torch.nn.utils.clip_grad_norm_(local.parameters(), config.agent.grad_clip)
-            push_gradients(global_nets, local)
+        def exchange(local: AgentNets) -> None:
+            grads = [p.grad for p in local.parameters()]
             with holding(lock, stopping):
-                optimizer.step()
-            for p in global_nets.parameters():
-                p.grad = None
-            pull_weights(local, global_nets)  # Algorithm 1: synchronise before the next rollout
-            return terms
+                apply_gradients(global_nets, optimizer, grads)
+            pull_weights(local, global_nets)
 
         while not stopped():
             with holding(lock, stopping):
                 if claimed.value >= config.episodes:
                     break
                 claimed.value += 1
-            episode, stats = learning_episode(env, agent, update, should_stop=stopped)
-            messages.put(("episode", index, episode_summary(episode, env, stats)))
+            summary = worker.episode(exchange, should_stop=stopped)
+            messages.put(("episode", index, summary))
         messages.put(("done", index, None))
     except Stopped:
         messages.put(("done", index, None))
