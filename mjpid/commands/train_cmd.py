@@ -1,5 +1,5 @@
 """`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
---seed S --out DIR [--config FILE] [--resume]`."""
+--seed S --out DIR [--config FILE] [--resume] [--engine mp|ray [--address ADDR]]`."""
 
 from __future__ import annotations
 
@@ -79,13 +79,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(flags may change --episodes and --checkpoint-every)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument(
+        "--engine",
+        choices=("mp", "ray"),
+        default="mp",
+        help="where A3C's workers run: processes of this machine (mp), or Ray actors placed "
+        "by Ray's scheduler, one CPU each (ray; needs mjpid[ray]) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="Ray cluster to join (host:port of `ray start --head`, or 'auto'); "
+        "default: a local Ray instance (with --engine ray)",
+    )
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=3,
+        help="--engine ray: lost worker actors replaced (from the current global weights) "
+        "before the run stops (default: %(default)s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from mjpid.io import check_output_dir
     from mjpid.learning.config import TrainConfig, worker_warning
+    from mjpid.learning.ray_engine import check_engine
     from mjpid.learning.train import Interrupted, config_from_args, saved_config, train
 
+    check_engine(args.engine, args.address)  # before anything is read: Ray may be missing
     if args.config:
         base = TrainConfig.load(args.config)
     elif args.resume:  # the flags need not be repeated; ones that disagree are refused
@@ -112,13 +134,21 @@ def run(args: argparse.Namespace) -> int:
         identifier_prior=args.identifier_prior,
     )
     check_output_dir(args.out)
-    warning = worker_warning(config)
+    check_engine(args.engine, args.address, config.algo)
+    warning = worker_warning(config) if args.engine == "mp" else None  # Ray places workers
     if warning:
         print(f"mjpid train: warning: {warning}", file=sys.stderr, flush=True)
     command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         state = train(
-            config, args.out, resume=args.resume, progress=not args.quiet, command=command
+            config,
+            args.out,
+            resume=args.resume,
+            progress=not args.quiet,
+            command=command,
+            engine=args.engine,
+            address=args.address,
+            max_restarts=args.max_restarts,
         )
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)

@@ -16,11 +16,13 @@ folder that a fresh start or --resume begins again from episode 0.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import platform
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -31,9 +33,16 @@ from mjpid.learning.a2c import train_a2c
 from mjpid.learning.a3c import make_shared_optimizer, train_a3c
 from mjpid.learning.agent import make_optimizer
 from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint
-from mjpid.learning.config import TrainConfig
+from mjpid.learning.config import TrainConfig, usable_cpus
 from mjpid.learning.episodes import Stopped
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.ray_engine import (
+    DEFAULT_MAX_RESTARTS,
+    check_engine,
+    map_tasks,
+    session,
+    train_ray,
+)
 from mjpid.learning.run import Progress, RunFolder, RunState, make_env
 
 #: Config fields a resumed run may change (the rest must match the checkpoint).
@@ -211,26 +220,58 @@ def train(
     resume: bool = False,
     progress: bool = True,
     command: str = "",
+    engine: str = "mp",
+    address: str | None = None,
+    max_restarts: int = DEFAULT_MAX_RESTARTS,
 ) -> RunState:
     """Train; returns the final state. Raises `Interrupted` on Ctrl-C, SIGTERM or SIGHUP
-    (after saving)."""
-    with _StopSignals() as stop:
-        run, state, notes = prepare(config, out, resume=resume, command=command)
-        try:
-            for note in notes:
-                print(f"mjpid train: {note}", file=sys.stderr)
-            _run(run, state, config, progress=progress, should_stop=stop)
-        except (KeyboardInterrupt, Stopped):
-            signum = stop.received or signal.SIGINT
-            raise Interrupted(
-                signum, state.episodes, run.checkpoint_path, state.episodes > 0
-            ) from None
-        finally:
-            run.unlock()
+    (after saving).
+
+    engine: "mp" (A3C workers as processes of this machine) or "ray" (A3C workers as Ray
+    actors: `mjpid.learning.ray_engine`, connected to `address`, None for a local Ray
+    instance or the connection already open; a lost worker is replaced up to
+    `max_restarts` times). A2C runs in this process either way; "ray" refuses it.
+    """
+    check_engine(engine, address, config.algo)
+    if max_restarts < 0:
+        raise ConfigError(f"--max-restarts must be >= 0, got {max_restarts}")
+    run, state, notes = prepare(config, out, resume=resume, command=command)
+    cpus = max(usable_cpus(), config.workers)
+    try:
+        # Ray first: ray.init installs a SIGTERM handler; the stop signals' go over it.
+        with session(engine, address, num_cpus=cpus), _StopSignals() as stop:
+            try:
+                for note in notes:
+                    print(f"mjpid train: {note}", file=sys.stderr)
+                _run(
+                    run,
+                    state,
+                    config,
+                    progress=progress,
+                    should_stop=stop,
+                    trainer=_trainer(config, engine, max_restarts),
+                )
+            except (KeyboardInterrupt, Stopped):
+                signum = stop.received or signal.SIGINT
+                raise Interrupted(
+                    signum, state.episodes, run.checkpoint_path, state.episodes > 0
+                ) from None
+    finally:
+        run.unlock()
     return state
 
 
-def _run(run: RunFolder, state: RunState, config: TrainConfig, *, progress, should_stop) -> None:
+def _trainer(config: TrainConfig, engine: str, max_restarts: int):
+    if config.algo == "a2c":
+        return train_a2c
+    if engine == "ray":
+        return functools.partial(train_ray, max_restarts=max_restarts)
+    return train_a3c
+
+
+def _run(
+    run: RunFolder, state: RunState, config: TrainConfig, *, progress, should_stop, trainer
+) -> None:
     """The trainer, with logging, and a checkpoint however it ends (once an episode is
     done: a run that never finished one leaves a folder that starts again from zero)."""
     session_start = time.perf_counter()
@@ -256,12 +297,59 @@ def _run(run: RunFolder, state: RunState, config: TrainConfig, *, progress, shou
     def checkpoint() -> None:
         run.save(state, session_start)
 
-    trainer = train_a3c if config.algo == "a3c" else train_a2c
     try:
         trainer(state, log=log, checkpoint=checkpoint, should_stop=should_stop)
     finally:  # keep what was learned; an error or interruption still propagates
         if state.episodes > 0:
             checkpoint()
+
+
+@dataclasses.dataclass(frozen=True)
+class RunJob:
+    """One run of a sweep: train `config` into `folder`."""
+
+    config: TrainConfig
+    folder: Path
+    resume: bool = False
+    command: str = ""
+    progress: bool = False
+    """Show the progress line (the run's process prints it on stderr)."""
+
+
+def _train_job(job: RunJob) -> dict:
+    """Train one sweep run (A3C on this node's processes); its training figures."""
+    started = time.perf_counter()
+    state = train(
+        job.config, job.folder, resume=job.resume, progress=job.progress, command=job.command
+    )
+    return {
+        "episodes": state.episodes,
+        "updates": state.updates,
+        "session_wall_s": time.perf_counter() - started,
+    }
+
+
+def train_runs(
+    jobs: list[RunJob],
+    *,
+    engine: str = "mp",
+    on_done: Callable[[int, dict], None] | None = None,
+) -> list[dict]:
+    """Train every job: one after another in this process (engine "mp"; A3C runs use the
+    `mp` engine), or all at once as Ray tasks (engine "ray", Ray connected: `session`),
+    each holding a CPU per worker. Returns each run's figures (episodes, updates,
+    session_wall_s) in job order; on_done(k, figures) as each run ends. The runs are
+    independent, so A2C runs come out bit for bit the same either way."""
+    if engine != "ray":
+        results = []
+        for k, job in enumerate(jobs):
+            results.append(_train_job(job))
+            if on_done is not None:
+                on_done(k, results[-1])
+        return results
+    cpus = [job.config.workers if job.config.algo == "a3c" else 1 for job in jobs]
+    # No retries: a run whose process died mid-way holds a checkpoint; resume it instead.
+    return map_tasks(_train_job, jobs, cpus=cpus, retries=0, on_result=on_done)
 
 
 def config_from_args(base: TrainConfig, **overrides) -> TrainConfig:

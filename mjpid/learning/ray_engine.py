@@ -1,0 +1,344 @@
+"""The Ray engine (`--engine ray`): A3C workers as Ray actors, independent runs as Ray tasks.
+
+A3C (`train_ray`): the driver is the parameter server. It holds the global nets and the
+Adam (`RunState.nets`, `.optimizer`, as the `mp` engine's main process does); each of
+the W workers is a Ray actor (one CPU, placed by Ray's scheduler, so W may exceed one
+machine's cores on a cluster) holding an `A3CWorker`: its own environment, seed and
+local nets, flying in a thread of the actor. Per update the worker sends its clipped
+gradient (one flat float64 vector) and waits; the driver, waiting on every worker at
+once (`ray.wait`), applies each gradient as it arrives (`apply_gradients`, the same
+step as the `mp` engine) and sends the fresh weights (one flat vector) back to that
+worker only. Before each episode a worker asks the driver for one (the episode budget
+is counted in one place) and hands in the summary of the episode it finished, which the
+driver logs and checkpoints exactly as the `mp` engine does.
+
+A worker actor that dies (killed, node lost) or sends nothing for `STALL_S` is
+replaced by a new actor built from the current global weights, up to `max_restarts`
+times in a run (the episode it was flying is flown again); past that the run stops with
+one line. A worker that raises stops the run with its traceback.
+
+Sweeps (`map_tasks`): independent jobs as Ray tasks (torch on one thread each), results
+in job order. Files are read and written at the paths the driver names, so on a cluster
+the run and output folders (and any files a controller spec names) must be on a file
+system every node mounts at the same path.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import signal
+import sys
+import threading
+import time
+import traceback
+import uuid
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import torch
+
+from mjpid.errors import ConfigError, MjpidError, TrainingError
+
+ENGINES = ("mp", "ray")
+RAY_INSTALL = "pip install 'mjpid[ray]'"
+#: Longest wait of the driver between looks at Ctrl-C and at stalled workers, s.
+POLL_S = 0.5
+#: A worker that sends nothing for this long (start-up included) is taken for lost, s.
+STALL_S = 120.0
+DEFAULT_MAX_RESTARTS = 3
+#: Prefix of the worker actors' names (then the run's token, the index, the generation).
+ACTOR_PREFIX = "mjpid-a3c-"
+
+
+def require_ray():
+    """The `ray` module, or `ConfigError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            f"--engine ray needs Ray, which is not installed; install it with: {RAY_INSTALL}"
+        ) from None
+    return ray
+
+
+def check_engine(engine: str, address: str | None, algo: str | None = None) -> None:
+    """Refuse (one line) an unknown engine, --address without --engine ray, and A2C on Ray."""
+    if engine not in ENGINES:
+        raise ConfigError(f"unknown engine '{engine}'; choose from: {', '.join(ENGINES)}")
+    if address is not None and engine != "ray":
+        raise ConfigError("--address names a Ray cluster: it needs --engine ray")
+    if engine == "ray" and algo == "a2c":
+        raise ConfigError(
+            "--engine ray runs A3C workers as Ray actors; A2C steps its environments in one "
+            "process (use the default engine, or sweep A2C runs as Ray tasks)"
+        )
+    if engine == "ray":
+        require_ray()
+
+
+@contextlib.contextmanager
+def connected(address: str | None = None, num_cpus: int | None = None) -> Iterator:
+    """Ray, connected for the block. An existing connection is used and left open; else
+    `ray.init(address)` (None: a new local instance with `num_cpus` CPUs, default the
+    machine's), shut down at the end. Ray's own SIGTERM handler is not kept: the
+    trainers handle the stop signals."""
+    ray = require_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main else None
+    try:
+        ray.init(
+            address=address,
+            num_cpus=num_cpus if address is None else None,
+            include_dashboard=False,
+            logging_level="warning",
+        )
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"cannot start or reach {where}: {first}") from None
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def session(engine: str, address: str | None = None, num_cpus: int | None = None):
+    """`connected(...)` for the Ray engine, nothing for `mp`."""
+    return connected(address, num_cpus) if engine == "ray" else contextlib.nullcontext()
+
+
+# ------------------------------------------------------------------------------------
+# A3C
+def flat_weights(nets) -> np.ndarray:
+    """Every parameter in order, one flat vector (float64, 8 bytes a parameter)."""
+    return torch.nn.utils.parameters_to_vector(nets.parameters()).detach().numpy().copy()
+
+
+def flat_gradients(nets) -> np.ndarray:
+    """Every parameter's .grad in order (zeros where None), one flat vector."""
+    parts = [
+        torch.zeros_like(p).reshape(-1) if p.grad is None else p.grad.detach().reshape(-1)
+        for p in nets.parameters()
+    ]
+    return torch.cat(parts).numpy().copy()
+
+
+def unflatten(nets, flat: np.ndarray) -> list[torch.Tensor]:
+    """A flat vector cut into tensors shaped like `nets`' parameters."""
+    vector = torch.tensor(np.asarray(flat))  # a copy: Ray hands in read-only arrays
+    out, at = [], 0
+    for p in nets.parameters():
+        out.append(vector[at : at + p.numel()].view_as(p))
+        at += p.numel()
+    if at != vector.numel():
+        raise TrainingError(f"a worker sent {vector.numel()} values for {at} parameters")
+    return out
+
+
+@torch.no_grad()
+def load_flat(nets, flat: np.ndarray) -> None:
+    for p, value in zip(nets.parameters(), unflatten(nets, flat), strict=True):
+        p.copy_(value)
+
+
+class WorkerActor:
+    """One A3C worker in a Ray actor. Its episodes run in a thread that talks to the
+    driver through two queues: every message it posts ("claim", summary of the last
+    episode or None), ("gradient", flat vector), ("done", None), ("error", traceback) is
+    returned by the driver's next `start()` / `reply()` call, and the driver's answer
+    (claim granted or not, fresh weights) comes in with the call after it."""
+
+    def __init__(self, index: int, config, design, first_episode: int, weights: np.ndarray):
+        from mjpid.learning.a3c import A3CWorker
+
+        self._inbox: queue.Queue = queue.Queue()
+        self._outbox: queue.Queue = queue.Queue()
+        self._worker = A3CWorker(index, config, design, first_episode)
+        load_flat(self._worker.local, weights)
+        self._thread = threading.Thread(target=self._main, name=f"mjpid-a3c-{index}", daemon=True)
+        self._thread.start()
+
+    def start(self):
+        """The worker's first message."""
+        return self._outbox.get()
+
+    def reply(self, answer):
+        """Answer the last message; the next one."""
+        self._inbox.put(answer)
+        return self._outbox.get()
+
+    def _ask(self, message):
+        self._outbox.put(message)
+        return self._inbox.get()
+
+    def _exchange(self, local) -> None:
+        load_flat(local, self._ask(("gradient", flat_gradients(local))))
+
+    def _main(self) -> None:
+        try:
+            summary = None
+            while self._ask(("claim", summary)):
+                summary = self._worker.episode(self._exchange)
+            self._outbox.put(("done", None))
+        except BaseException:  # the driver stops the run with it
+            self._outbox.put(("error", traceback.format_exc()))
+
+
+def train_ray(
+    state, *, log, checkpoint, should_stop, max_restarts: int = DEFAULT_MAX_RESTARTS
+) -> None:
+    """Run W worker actors until the run's episode budget is spent (see module docstring).
+    Ray must be connected (`connected`)."""
+    import ray
+    from ray.exceptions import RayActorError
+
+    from mjpid.learning.a3c import apply_gradients
+    from mjpid.learning.episodes import Stopped
+
+    config = state.config
+    cpus = ray.cluster_resources().get("CPU", 0)
+    if cpus < config.workers:
+        raise ConfigError(
+            f"the Ray cluster has {cpus:g} CPU(s) and each of the {config.workers} workers "
+            "needs one; add nodes or ask for fewer --workers"
+        )
+    remote = ray.remote(num_cpus=1, max_restarts=0)(WorkerActor)
+    token = uuid.uuid4().hex[:8]
+    n = config.workers
+    actors: list = [None] * n
+    generation = [0] * n
+    holds = [False] * n  # worker i flies a claimed episode
+    heard = [0.0] * n  # when worker i last answered (time.monotonic)
+    pending: dict = {}  # the call in flight of each running worker -> its index
+    claimed = state.episodes
+    restarts = 0
+
+    def spawn(i: int) -> None:
+        name = f"{ACTOR_PREFIX}{token}-w{i}-g{generation[i]}"
+        actors[i] = remote.options(name=name).remote(
+            i, config, state.design, state.episodes, flat_weights(state.nets)
+        )
+        pending[actors[i].start.remote()] = i
+        heard[i] = time.monotonic()
+
+    def replace(i: int, why: str) -> None:
+        nonlocal restarts, claimed
+        for ref in [r for r, j in pending.items() if j == i]:
+            del pending[ref]
+        ray.kill(actors[i])
+        restarts += 1
+        if restarts > max_restarts:
+            raise TrainingError(
+                f"A3C worker {i} was lost ({why}) and the run has used its {max_restarts} "
+                "restart(s) (--max-restarts); the run stopped"
+            )
+        if holds[i]:  # its episode is flown again
+            claimed -= 1
+            holds[i] = False
+        generation[i] += 1
+        print(
+            f"mjpid train: A3C worker {i} lost ({why}); restarted from the current global "
+            f"weights (restart {restarts} of {max_restarts})",
+            file=sys.stderr,
+            flush=True,
+        )
+        spawn(i)
+
+    try:
+        for i in range(n):
+            spawn(i)
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+            if should_stop():
+                raise Stopped
+            if not ready:
+                now = time.monotonic()
+                for i in sorted({j for j in pending.values() if now - heard[j] > STALL_S}):
+                    replace(i, f"no message for {STALL_S:.0f} s")
+                continue
+            i = pending.pop(ready[0])
+            try:
+                kind, payload = ray.get(ready[0])
+            except RayActorError as exc:
+                replace(i, type(exc).__name__)
+                continue
+            heard[i] = time.monotonic()
+            if kind == "gradient":
+                apply_gradients(state.nets, state.optimizer, unflatten(state.nets, payload))
+                state.updates += 1
+                pending[actors[i].reply.remote(flat_weights(state.nets))] = i
+            elif kind == "claim":
+                if payload is not None:
+                    holds[i] = False
+                    state.episodes += 1
+                    log(i, payload)
+                    if state.episodes - state.last_checkpoint >= config.checkpoint_every:
+                        checkpoint()
+                grant = claimed < config.episodes
+                if grant:
+                    claimed += 1
+                    holds[i] = True
+                pending[actors[i].reply.remote(grant)] = i
+            elif kind == "error":
+                raise TrainingError(f"A3C worker {i} failed:\n{payload.rstrip()}")
+            # "done": the worker's thread ended; nothing more to wait for
+    finally:
+        for actor in actors:
+            if actor is not None:
+                ray.kill(actor)
+
+
+# ------------------------------------------------------------------------------------
+# Sweeps
+def _one_thread_call(fn: Callable, job):
+    """fn(job) with torch on one thread (a task holds one CPU; as the `mp` sweeps)."""
+    torch.set_num_threads(1)
+    return fn(job)
+
+
+def map_tasks(
+    fn: Callable,
+    jobs: list,
+    *,
+    cpus: list[int] | None = None,
+    retries: int = 3,
+    on_result: Callable[[int, object], None] | None = None,
+) -> list:
+    """fn(job) for every job as a Ray task (cpus[k] CPUs for job k, default 1; `retries`
+    times again if its worker process dies), results in job order; on_result(k, result)
+    as each arrives. Ray must be connected. A task that raises an mjpid error raises it
+    here (one line); other errors carry the task's traceback."""
+    import ray
+    from ray.exceptions import RayTaskError
+
+    remote = ray.remote(_one_thread_call)
+    cpus = [1] * len(jobs) if cpus is None else cpus
+    pending = {
+        remote.options(num_cpus=c, max_retries=retries).remote(fn, job): k
+        for k, (job, c) in enumerate(zip(jobs, cpus, strict=True))
+    }
+    results: list = [None] * len(jobs)
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+            for ref in ready:
+                k = pending.pop(ref)
+                try:
+                    results[k] = ray.get(ref)
+                except RayTaskError as exc:
+                    if isinstance(exc.cause, MjpidError):
+                        raise exc.cause from None
+                    raise
+                if on_result is not None:
+                    on_result(k, results[k])
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+    return results
