@@ -4,13 +4,15 @@ the static PID it starts from.
 
     python train/reproduce_paper.py                 # the default below: about 25 min
     python train/reproduce_paper.py --episodes 6 --seeds 0 --out runs/quick   # ~3 min
+    python train/reproduce_paper.py --engine ray [--address ADDR]  # the runs as Ray tasks
 
 What it does, top to bottom:
 
 1. Static PID baseline: one 100 s episode of the square on MuJoCo and on Eq. 1.
 2. For each objective (paper, tracking) and seed: train A3C (train/configs/a3c.json) and
    A2C (train/configs/a2c.json) with the same episode budget, each into its own run
-   folder (config.json, metrics.jsonl, checkpoint.pt).
+   folder (config.json, metrics.jsonl, checkpoint.pt): one after another, or with
+   `--engine ray` all at once as Ray tasks (A2C runs come out bit for bit the same).
 3. Evaluate every checkpoint with frozen weights on the square (deterministic start),
    on MuJoCo and on Eq. 1 (the same checkpoint, the analytic model), and a static PID
    that holds the learned controller's mean gains fixed (does the adaptation itself
@@ -28,22 +30,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from mjpid.control import CascadePID
+from mjpid.errors import MjpidError
 from mjpid.evaluation import evaluate, save_evaluation
 from mjpid.io import format_table, write_json
 from mjpid.learning.config import TrainConfig
-from mjpid.learning.train import config_from_args, train
+from mjpid.learning.ray_engine import check_engine, session
+from mjpid.learning.train import RunJob, config_from_args, train_runs
 
 HERE = Path(__file__).resolve().parent
 BACKENDS = ("mujoco", "eq1")
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description="A3C-PID vs A2C-PID vs static PID on the square")
     p.add_argument("--episodes", type=int, default=30, help="episodes per run (default: 30)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -53,7 +58,14 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--algos", nargs="+", default=["a3c", "a2c"], choices=["a3c", "a2c"])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
     p.add_argument("--resume", action="store_true", help="continue runs already in OUT")
-    return p.parse_args()
+    p.add_argument(
+        "--engine",
+        choices=["mp", "ray"],
+        default="mp",
+        help="train the runs one after another (mp) or as Ray tasks (ray) (default: mp)",
+    )
+    p.add_argument("--address", help="Ray cluster to join (with --engine ray; default: local)")
+    return p.parse_args(argv)
 
 
 def evaluate_into(folder: Path, controller, label: str) -> dict:
@@ -79,8 +91,19 @@ def held_gains_controller(run: Path):
     return build, gains
 
 
-def main() -> None:
-    args = parse_args()
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        check_engine(args.engine, args.address)
+        with session(args.engine, args.address):
+            _main(args)
+    except MjpidError as exc:
+        print(f"train/reproduce_paper.py: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _main(args) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows, summary = [], {"episodes": args.episodes, "seeds": args.seeds, "runs": []}
@@ -90,6 +113,7 @@ def main() -> None:
     write_json(args.out / "static_pid" / "config.json", {"controller": "pid"})
     summary["static_pid"] = {b: static[b]["rmse_m"] | static[b]["rmse_rad"] for b in BACKENDS}
 
+    planned = []  # (name, run folder, config, job or None when it is trained already)
     for objective in args.objectives:
         for seed in args.seeds:
             for algo in args.algos:
@@ -99,67 +123,75 @@ def main() -> None:
                 config = config_from_args(
                     base, episodes=args.episodes, seed=seed, objective=objective
                 )
-                print(
-                    f"{name}: training {config.episodes} episodes with {config.workers} worker(s)"
-                )
-                started = time.perf_counter()
                 resume = args.resume and (run / "checkpoint.pt").exists()
                 done = (
                     resume
                     and json.loads((run / "config.json").read_text())["train"]["episodes"]
                     >= args.episodes
                 )
-                state = None
+                job = None
                 if not done:
-                    state = train(
-                        config,
-                        run,
-                        resume=resume,
-                        progress=True,
-                        command=f"train/reproduce_paper.py ({name})",
-                    )
-                wall = time.perf_counter() - started
-                learned = evaluate_into(run, str(run), name)
-                held, gains = held_gains_controller(run)
-                held_result, held_episode = evaluate("square", held, "mujoco", seed=0)
-                save_evaluation(run, "square_mujoco_held_gains", held_result, held_episode)
-                lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
-                sim = sum(m["charts/sim_seconds"] for m in lines)
-                entry = {
-                    "name": name,
-                    "algo": algo,
-                    "objective": objective,
-                    "seed": seed,
-                    "workers": config.workers,
-                    "episodes": len(lines),
-                    "updates": lines[-1]["charts/updates_total"],
-                    "train_wall_s": lines[-1]["charts/elapsed_s"],
-                    "train_realtime_factor": sim / lines[-1]["charts/elapsed_s"],
-                    "train_realtime_factor_per_worker": float(
-                        np.mean([m["charts/realtime_factor"] for m in lines])
-                    ),
-                    "session_wall_s": wall,
-                    "rmse": {b: learned[b]["rmse_m"] | learned[b]["rmse_rad"] for b in BACKENDS},
-                    "held_gains_rmse": held_result["rmse_m"] | held_result["rmse_rad"],
-                    "mean_gains": gains.tolist(),
-                    "terminations": {b: learned[b]["termination"] for b in BACKENDS},
-                }
-                summary["runs"].append(entry)
-                rows.append(
-                    [
-                        name,
-                        learned["mujoco"]["rmse_m"]["x"],
-                        learned["mujoco"]["rmse_m"]["y"],
-                        learned["mujoco"]["rmse_m"]["z"],
-                        learned["mujoco"]["rmse_m"]["xyz"],
-                        learned["eq1"]["rmse_m"]["xyz"],
-                        held_result["rmse_m"]["xyz"],
-                        entry["train_realtime_factor"],
-                        entry["train_realtime_factor_per_worker"],
-                    ]
-                )
-                write_json(args.out / "summary.json", summary)
-                del state
+                    command = f"train/reproduce_paper.py ({name})"
+                    job = RunJob(config, run, resume, command, progress=args.engine == "mp")
+                planned.append((name, run, config, job))
+    jobs = [job for *_, job in planned if job is not None]
+    names = [name for name, *_, job in planned if job is not None]
+    print(f"training {len(jobs)} run(s) ({'as Ray tasks' if args.engine == 'ray' else 'in turn'})")
+    for name, job in zip(names, jobs, strict=True):
+        print(f"  {name}: {job.config.episodes} episodes with {job.config.workers} worker(s)")
+    figures = train_runs(
+        jobs,
+        engine=args.engine,
+        on_done=lambda k, f: print(
+            f"  {names[k]}: trained ({f['updates']} updates, {f['session_wall_s']:.0f} s)",
+            flush=True,
+        ),
+    )
+    walls = {name: f["session_wall_s"] for name, f in zip(names, figures, strict=True)}
+
+    for name, run, config, _ in planned:
+        algo, objective, seed = config.algo, config.agent.objective, config.seed
+        wall = walls.get(name, 0.0)
+        learned = evaluate_into(run, str(run), name)
+        held, gains = held_gains_controller(run)
+        held_result, held_episode = evaluate("square", held, "mujoco", seed=0)
+        save_evaluation(run, "square_mujoco_held_gains", held_result, held_episode)
+        lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        sim = sum(m["charts/sim_seconds"] for m in lines)
+        entry = {
+            "name": name,
+            "algo": algo,
+            "objective": objective,
+            "seed": seed,
+            "workers": config.workers,
+            "episodes": len(lines),
+            "updates": lines[-1]["charts/updates_total"],
+            "train_wall_s": lines[-1]["charts/elapsed_s"],
+            "train_realtime_factor": sim / lines[-1]["charts/elapsed_s"],
+            "train_realtime_factor_per_worker": float(
+                np.mean([m["charts/realtime_factor"] for m in lines])
+            ),
+            "session_wall_s": wall,
+            "rmse": {b: learned[b]["rmse_m"] | learned[b]["rmse_rad"] for b in BACKENDS},
+            "held_gains_rmse": held_result["rmse_m"] | held_result["rmse_rad"],
+            "mean_gains": gains.tolist(),
+            "terminations": {b: learned[b]["termination"] for b in BACKENDS},
+        }
+        summary["runs"].append(entry)
+        rows.append(
+            [
+                name,
+                learned["mujoco"]["rmse_m"]["x"],
+                learned["mujoco"]["rmse_m"]["y"],
+                learned["mujoco"]["rmse_m"]["z"],
+                learned["mujoco"]["rmse_m"]["xyz"],
+                learned["eq1"]["rmse_m"]["xyz"],
+                held_result["rmse_m"]["xyz"],
+                entry["train_realtime_factor"],
+                entry["train_realtime_factor_per_worker"],
+            ]
+        )
+        write_json(args.out / "summary.json", summary)
 
     s = static["mujoco"]["rmse_m"]
     rows.insert(
@@ -194,4 +226,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

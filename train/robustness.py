@@ -81,6 +81,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         default=os.cpu_count() or 1,
         help="matrix processes (default: the machine's cores, %(default)s)",
     )
+    p.add_argument(
+        "--engine",
+        choices=["mp", "ray"],
+        default="mp",
+        help="the training runs one after another and the matrix in processes (mp), or both "
+        "as Ray tasks (ray; needs mjpid[ray]) (default: %(default)s)",
+    )
+    p.add_argument("--address", help="Ray cluster to join (with --engine ray; default: local)")
     return p.parse_args(argv)
 
 
@@ -187,42 +195,52 @@ def run_name(algo: str, variant: str, seed: int) -> str:
 
 # ------------------------------------------------------------------------------------
 # Stages
-def train_all(plan: dict, out: Path) -> list[dict]:
-    """Stage (i): every variant x algorithm x seed; their run folders and training cost."""
-    from mjpid.learning.train import train
+def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
+    """Stage (i): every variant x algorithm x seed (in turn, or as Ray tasks); their run
+    folders and training cost."""
+    from mjpid.learning.train import RunJob, train_runs
     from mjpid.report import load_run
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
-    runs = []
-    for variant in plan["variants"]:
-        for algo in plan["algos"]:
-            for seed in range(plan["seeds"]):
-                name = run_name(algo, variant, seed)
-                folder = out / "runs" / name
-                config = train_config(plan, variant, algo, seed)
-                started = time.perf_counter()
-                train(config, folder, progress=False, command=f"train/robustness.py ({name})")
-                wall = time.perf_counter() - started
-                last = load_run(folder).metrics[-1]
-                runs.append(
-                    {
-                        "name": name,
-                        "variant": variant,
-                        "algo": algo,
-                        "seed": seed,
-                        "workers": config.workers,
-                        "path": str(folder),
-                        "episodes": int(last["episode"]),
-                        "env_steps": round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP),
-                        "train_wall_s": float(last["charts/elapsed_s"]),
-                        "session_wall_s": wall,
-                    }
-                )  # fmt: skip
-                print(
-                    f"  {name}: {runs[-1]['episodes']} episodes, {runs[-1]['env_steps']} "
-                    f"steps, {wall:.0f} s",
-                    flush=True,
-                )
+    planned = [
+        (variant, algo, seed)
+        for variant in plan["variants"]
+        for algo in plan["algos"]
+        for seed in range(plan["seeds"])
+    ]
+    jobs = [
+        RunJob(
+            train_config(plan, variant, algo, seed),
+            out / "runs" / run_name(algo, variant, seed),
+            command=f"train/robustness.py ({run_name(algo, variant, seed)})",
+        )
+        for variant, algo, seed in planned
+    ]
+    runs: list[dict | None] = [None] * len(jobs)
+
+    def done(k: int, figures: dict) -> None:
+        variant, algo, seed = planned[k]
+        job = jobs[k]
+        last = load_run(job.folder).metrics[-1]
+        runs[k] = {
+            "name": run_name(algo, variant, seed),
+            "variant": variant,
+            "algo": algo,
+            "seed": seed,
+            "workers": job.config.workers,
+            "path": str(job.folder),
+            "episodes": int(last["episode"]),
+            "env_steps": round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP),
+            "train_wall_s": float(last["charts/elapsed_s"]),
+            "session_wall_s": figures["session_wall_s"],
+        }  # fmt: skip
+        print(
+            f"  {runs[k]['name']}: {runs[k]['episodes']} episodes, {runs[k]['env_steps']} "
+            f"steps, {figures['session_wall_s']:.0f} s",
+            flush=True,
+        )
+
+    train_runs(jobs, engine=engine, on_done=done)
     return runs
 
 
@@ -231,7 +249,9 @@ def learned_specs(runs: list[dict], online: bool) -> list[str]:
     return specs + ([f"online:{r['path']}" for r in runs] if online else [])
 
 
-def matrix_all(plan: dict, runs: list[dict], out: Path, workers: int) -> dict[str, dict]:
+def matrix_all(
+    plan: dict, runs: list[dict], out: Path, workers: int, engine: str = "mp"
+) -> dict[str, dict]:
     """Stage (ii): per backend the main matrix and one per oracle; backend -> loaded
     matrix.json data ("main", and "oracles": scenario -> data)."""
     from mjpid.commands.matrix_cmd import run_matrices
@@ -242,6 +262,7 @@ def matrix_all(plan: dict, runs: list[dict], out: Path, workers: int) -> dict[st
         "seconds": plan["eval_seconds"],
         "workers": workers,
         "progress": True,
+        "engine": engine,
     }
     data: dict[str, dict] = {}
     for backend, options in plan["backends"].items():
@@ -534,10 +555,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args, command: str) -> int:
-    from mjpid.io import check_output_dir, write_json
+    from mjpid.learning.ray_engine import check_engine, session
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    check_engine(args.engine, args.address)
+    with session(args.engine, args.address):
+        return _study(args, command)
+
+
+def _study(args, command: str) -> int:
+    from mjpid.io import check_output_dir, write_json
+
     plan = load_plan(args.config, quick=args.quick, seeds=args.seeds, episodes=args.episodes)
     missing = check_buildable(plan)
     if missing and not args.skip_missing:
@@ -552,12 +581,12 @@ def _main(args, command: str) -> int:
 
     n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
     print(f"(i) training {n} runs", flush=True)
-    runs = train_all(plan, out)
+    runs = train_all(plan, out, args.engine)
     times["train_s"] = time.perf_counter() - t0
 
     print("(ii) the matrix", flush=True)
     t1 = time.perf_counter()
-    data = matrix_all(plan, runs, out, args.workers)
+    data = matrix_all(plan, runs, out, args.workers, args.engine)
     times["matrix_s"] = time.perf_counter() - t1
 
     print("(iii) the report", flush=True)

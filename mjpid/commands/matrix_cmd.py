@@ -1,7 +1,8 @@
 """`mjpid matrix --controllers pid[,pid_band,RUN,online:RUN...] --scenarios all|NAME,...
 --tasks square,figure_eight --seeds N --out DIR [--backend B[,B...]] [--workers W]
-[--seconds S]`: every controller x task x scenario x seed, in parallel over the
-machine's cores.
+[--seconds S] [--engine mp|ray [--address ADDR]]`: every controller x task x scenario x
+seed, in parallel over the machine's cores (mp) or as Ray tasks (ray; on a cluster the
+files the controller specs name must be at the same path on every node).
 
 Controllers are `make_controller` specs (names, checkpoints, `sb3:PATH`, ...), and
 `online:RUN`: checkpoint RUN learning online during each episode (labelled "RUN
@@ -69,6 +70,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=os.cpu_count() or 1,
         help="parallel processes (default: the machine's cores, %(default)s)",
     )
+    parser.add_argument(
+        "--engine",
+        choices=("mp", "ray"),
+        default="mp",
+        help="run the episodes in processes of this machine (mp) or as Ray tasks, one CPU "
+        "each (ray; needs mjpid[ray]; --workers is then Ray's to choose) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="Ray cluster to join (with --engine ray; default: a local Ray instance)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -82,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     from mjpid.io import check_output_dir
+    from mjpid.learning.ray_engine import check_engine
+
+    check_engine(args.engine, args.address)
 
     backends = _split(args.backend)
     controllers, scenarios, tasks = _plan_all(
@@ -98,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         seconds=args.seconds,
         workers=args.workers,
         progress=True,
+        engine=args.engine,
+        address=args.address,
     )
     for backend, summary in summaries.items():
         if len(summaries) > 1:
@@ -125,11 +143,24 @@ def matrix_folder(out: str | Path, backend: str, backends: list[str]) -> Path:
     return Path(out) if len(backends) == 1 else Path(out) / backend
 
 
-def run_matrices(*, backends: list[str], out: str | Path, **kwargs) -> dict[str, str]:
-    """`run_matrix` once per backend, into `matrix_folder`; backend -> markdown summary."""
-    return {
-        b: run_matrix(backend=b, out=matrix_folder(out, b, backends), **kwargs) for b in backends
-    }
+def run_matrices(
+    *,
+    backends: list[str],
+    out: str | Path,
+    engine: str = "mp",
+    address: str | None = None,
+    **kwargs,
+) -> dict[str, str]:
+    """`run_matrix` once per backend, into `matrix_folder`; backend -> markdown summary.
+    engine "ray": the episodes as Ray tasks, Ray connected to `address` (None: the open
+    connection, or a local instance) for all the backends."""
+    from mjpid.learning.ray_engine import session
+
+    with session(engine, address):
+        return {
+            b: run_matrix(backend=b, out=matrix_folder(out, b, backends), engine=engine, **kwargs)
+            for b in backends
+        }
 
 
 # ------------------------------------------------------------------------------------
@@ -263,9 +294,11 @@ def run_matrix(
     seconds: float | None = None,
     workers: int = 1,
     progress: bool = False,
+    engine: str = "mp",
 ) -> str:
     """Fly every combination, write matrix.json, matrix.md, matrix.png into `out`; returns
-    the markdown table."""
+    the markdown table. engine "mp": a pool of `workers` processes; "ray": Ray tasks (Ray
+    connected), the same episodes, the same rows."""
     import multiprocessing
 
     from mjpid.io import write_json
@@ -291,18 +324,27 @@ def run_matrix(
     ]
     t0 = time.perf_counter()
     rows = []
-    # spawn: MuJoCo and torch state must not be forked mid-flight.
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_one_thread) as pool:
-        for i, row in enumerate(pool.imap_unordered(_run_job, jobs), 1):
-            rows.append(row)
-            if progress:
-                print(
-                    f"\r[{i}/{len(jobs)}] {time.perf_counter() - t0:.0f} s",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
+
+    def arrived(row: dict) -> None:
+        rows.append(row)
+        if progress:
+            print(
+                f"\r[{len(rows)}/{len(jobs)}] {time.perf_counter() - t0:.0f} s",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    if engine == "ray":
+        from mjpid.learning.ray_engine import map_tasks
+
+        map_tasks(_run_job, jobs, on_result=lambda k, row: arrived(row))
+    else:
+        # spawn: MuJoCo and torch state must not be forked mid-flight.
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(processes=min(workers, len(jobs)), initializer=_one_thread) as pool:
+            for row in pool.imap_unordered(_run_job, jobs):
+                arrived(row)
     if progress:
         print(file=sys.stderr)
     key = {(j["task"], j["scenario"], j["controller"], j["seed"]): n for n, j in enumerate(jobs)}
