@@ -133,12 +133,14 @@ def flat_gradients(nets) -> np.ndarray:
 def unflatten(nets, flat: np.ndarray) -> list[torch.Tensor]:
     """A flat vector cut into tensors shaped like `nets`' parameters."""
     vector = torch.tensor(np.asarray(flat))  # a copy: Ray hands in read-only arrays
+    params = list(nets.parameters())
+    total = sum(p.numel() for p in params)
+    if vector.shape != (total,):
+        raise TrainingError(f"a worker sent {vector.numel()} values for {total} parameters")
     out, at = [], 0
-    for p in nets.parameters():
+    for p in params:
         out.append(vector[at : at + p.numel()].view_as(p))
         at += p.numel()
-    if at != vector.numel():
-        raise TrainingError(f"a worker sent {vector.numel()} values for {at} parameters")
     return out
 
 

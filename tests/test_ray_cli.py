@@ -1,0 +1,121 @@
+"""The Ray engine without starting Ray: the one-line errors of --engine / --address (and
+the install hint where Ray is missing), and the worker actor's message protocol driven
+in-process against the `mp` engine's update."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from mjpid import cli
+from mjpid.control import CascadeDesign
+from mjpid.learning import ray_engine
+from mjpid.learning.a3c import A3CWorker, apply_gradients, make_shared_optimizer, pull_weights
+from mjpid.learning.config import TrainConfig
+from mjpid.learning.nets import AgentNets
+
+
+def _one_line_error(capsys, argv) -> str:
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["train", "--engine", "ray", "--out", "r"], "pip install 'mjpid[ray]'"),
+        (["matrix", "--engine", "ray", "--out", "m"], "pip install 'mjpid[ray]'"),
+    ],
+)
+def test_engine_ray_without_ray_says_how_to_install_it(capsys, monkeypatch, tmp_path, argv, needle):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    monkeypatch.chdir(tmp_path)
+    err = _one_line_error(capsys, argv)
+    assert err.startswith(f"mjpid {argv[0]}: error: --engine ray needs Ray") and needle in err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["train", "--address", "10.0.0.1:6379", "--out", "r"], "--address names a Ray cluster"),
+        (["matrix", "--address", "auto", "--out", "m"], "--address names a Ray cluster"),
+        (["train", "--engine", "ray", "--algo", "a2c", "--out", "r"], "A2C steps its environments"),
+        (["train", "--engine", "ray", "--max-restarts", "-1", "--out", "r"], "--max-restarts"),
+    ],
+)
+def test_bad_engine_arguments_are_one_line_errors(capsys, monkeypatch, tmp_path, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    err = _one_line_error(capsys, argv)
+    assert needle in err
+    assert not (tmp_path / "r" / "checkpoint.pt").exists()
+
+
+def test_flat_gradients_and_weights_round_trip_in_parameter_order():
+    torch.manual_seed(0)
+    nets = AgentNets((4,))
+    for k, p in enumerate(nets.parameters()):
+        p.grad = None if k == 1 else torch.randn_like(p)
+    flat = ray_engine.flat_gradients(nets)
+    assert flat.dtype == np.float64 and flat.size == sum(p.numel() for p in nets.parameters())
+    for k, (p, g) in enumerate(
+        zip(nets.parameters(), ray_engine.unflatten(nets, flat), strict=True)
+    ):
+        assert torch.equal(g, torch.zeros_like(p) if k == 1 else p.grad)
+    other = AgentNets((4,))
+    ray_engine.load_flat(other, ray_engine.flat_weights(nets))
+    for a, b in zip(nets.parameters(), other.parameters(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(Exception, match="sent 3 values"):
+        ray_engine.unflatten(nets, np.zeros(3))
+
+
+def test_worker_actor_protocol_gives_the_mp_engines_update_bit_for_bit():
+    """One worker's episode through the actor's messages (claim, gradient ... claim),
+    applied by a driver as `train_ray` does, against the same worker flown with the `mp`
+    engine's exchange: the same global weights and optimiser steps, bit for bit."""
+    config = TrainConfig(algo="a3c", workers=1, episodes=1, episode_seconds=1.0, seed=5)
+    design = CascadeDesign.load()
+
+    def fresh():
+        torch.manual_seed(1)
+        nets = AgentNets.for_config(config.agent)
+        return nets, make_shared_optimizer(nets, config)
+
+    # mp: the worker's local nets exchange with the global ones in-process.
+    mp_nets, mp_opt = fresh()
+    worker = A3CWorker(0, config, design, first_episode=0)
+    pull_weights(worker.local, mp_nets)
+
+    def exchange(local):
+        apply_gradients(mp_nets, mp_opt, [p.grad for p in local.parameters()])
+        pull_weights(local, mp_nets)
+
+    mp_summary = worker.episode(exchange)
+
+    # ray: the actor class driven by hand, as the driver does.
+    nets, opt = fresh()
+    actor = ray_engine.WorkerActor(0, config, design, 0, ray_engine.flat_weights(nets))
+    kinds = []
+    message = actor.start()
+    while True:
+        kind, payload = message
+        kinds.append(kind)
+        if kind == "gradient":
+            apply_gradients(nets, opt, ray_engine.unflatten(nets, payload))
+            message = actor.reply(ray_engine.flat_weights(nets))
+        elif kind == "claim":
+            summary = payload
+            message = actor.reply(payload is None)  # one episode
+        else:
+            break
+    assert kinds == ["claim", "gradient", "gradient", "claim", "done"]  # 100 steps, L = 50
+    for a, b in zip(mp_nets.parameters(), nets.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert mp_opt.steps() == opt.steps() == [2] * len(opt.steps())
+    assert summary["losses/total"] == mp_summary["losses/total"]
