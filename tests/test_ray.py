@@ -1,0 +1,228 @@
+"""The Ray engine end to end on a local Ray instance (2 CPUs, started once for the module
+and shut down after it): A3C workers as actors learn, checkpoint, fly, stop on Ctrl-C,
+resume and outlive a killed actor; sweeps as Ray tasks give the runs one by one would."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from mjpid.errors import TrainingError
+from mjpid.learning.checkpoint import load_checkpoint
+from mjpid.learning.config import TrainConfig
+from mjpid.learning.ray_engine import ACTOR_PREFIX
+from mjpid.learning.train import RunJob, config_from_args, saved_config, train, train_runs
+
+ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'mjpid[ray]')")
+
+pytestmark = pytest.mark.slow
+
+TIMING_KEYS = ("charts/wall_s", "charts/realtime_factor", "charts/elapsed_s")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """The address of a local Ray instance with 2 CPUs (this process is its driver)."""
+    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
+    try:
+        yield context.address_info["address"]
+    finally:
+        ray.shutdown()
+
+
+def a3c(**kw) -> TrainConfig:
+    data = {"algo": "a3c", "workers": 2, "episodes": 8, "episode_seconds": 5.0, "seed": 0}
+    data.update(kw)
+    return TrainConfig.from_dict({**data, "agent": {"objective": "paper"}})
+
+
+def metrics(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def _wait_for(predicate, timeout: float):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.2)
+    return None
+
+
+def _mjpid(*args, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "mjpid.cli", *args], capture_output=True, text=True, **kw
+    )
+
+
+def _worker_actors() -> list[str]:
+    return [
+        a["name"] for a in ray.util.list_named_actors(all_namespaces=True)
+        if a["name"].startswith(ACTOR_PREFIX)
+    ]  # fmt: skip
+
+
+def test_two_worker_actors_lower_the_loss_and_count_every_update(cluster, tmp_path):
+    run = tmp_path / "run"
+    state = train(a3c(), run, progress=False, engine="ray")
+    lines = metrics(run)
+    assert [m["episode"] for m in lines] == list(range(1, 9))
+    assert {m["worker"] for m in lines} == {0, 1}
+    first = sum(m["losses/total"] for m in lines[:2]) / 2
+    last = sum(m["losses/total"] for m in lines[-2:]) / 2
+    assert last < 0.5 * first, (first, last)  # as the mp engine's test
+    assert state.updates == lines[-1]["charts/updates_total"] == 80  # 8 x 500 steps / L = 50
+    payload = load_checkpoint(run)
+    assert payload["progress"]["episodes"] == 8 and payload["progress"]["updates"] == 80
+    assert _wait_for(lambda: not _worker_actors(), 10), _worker_actors()  # all killed
+
+
+def test_ctrl_c_saves_a_checkpoint_that_eval_flies_and_resume_continues(cluster, tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjpid.cli", "train", "--engine", "ray", "--address", cluster,
+         "--workers", "2", "--episodes", "400", "--seconds", "2", "--out", str(run), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        started = _wait_for(
+            lambda: (run / "metrics.jsonl").exists() and len(metrics(run)) >= 2, 120
+        )
+        assert started, "no episode in 120 s"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "--resume" in err
+    done = load_checkpoint(run)["progress"]["episodes"]
+    assert done >= 2 and done == len(metrics(run))
+    flown = _mjpid("eval", "--controller", str(run), "--task", "square", "--seconds", "2")
+    assert flown.returncode == 0, flown.stderr
+    assert "rmse" in flown.stdout.lower()
+    # Resume on Ray (in this process, the connection already open): the count goes on.
+    more = config_from_args(saved_config(run), episodes=done + 2)
+    train(more, run, resume=True, progress=False, engine="ray")
+    assert [m["episode"] for m in metrics(run)] == list(range(1, done + 3))
+    assert load_checkpoint(run)["progress"]["episodes"] == done + 2
+
+
+def _train_and_kill_one_worker(run: Path, max_restarts: int):
+    """Train in a thread; once an episode is logged, ray.kill one worker actor. Returns
+    (state or the exception raised, names of the actors killed)."""
+    out: dict = {}
+
+    def target():
+        try:
+            config = a3c(episodes=8, episode_seconds=3.0)
+            out["result"] = train(
+                config, run, progress=False, engine="ray", max_restarts=max_restarts
+            )
+        except Exception as exc:
+            out["result"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    try:
+        assert _wait_for(lambda: (run / "metrics.jsonl").exists(), 120), "no episode in 120 s"
+        names = _wait_for(_worker_actors, 10)
+        assert names, "no worker actor to kill"
+        victim = sorted(names)[0]
+        ray.kill(ray.get_actor(victim, namespace=_namespace_of(victim)))
+    finally:
+        thread.join(timeout=180)
+    assert not thread.is_alive(), "the run hung after a worker actor was killed"
+    return out["result"], victim
+
+
+def _namespace_of(name: str) -> str:
+    for actor in ray.util.list_named_actors(all_namespaces=True):
+        if actor["name"] == name:
+            return actor["namespace"]
+    raise AssertionError(f"no actor {name}")
+
+
+def test_a_killed_worker_actor_is_replaced_and_the_run_completes(cluster, tmp_path, capfd):
+    state, victim = _train_and_kill_one_worker(tmp_path / "run", max_restarts=1)
+    assert not isinstance(state, BaseException), state
+    err = capfd.readouterr().err
+    worker = victim.rsplit("-w", 1)[1].split("-")[0]
+    assert f"A3C worker {worker} lost (" in err and "restart 1 of 1" in err
+    lines = metrics(tmp_path / "run")
+    assert [m["episode"] for m in lines] == list(range(1, 9))  # the lost episode flown again
+    assert state.episodes == 8 and load_checkpoint(tmp_path / "run")["progress"]["episodes"] == 8
+
+
+def test_a_killed_worker_actor_past_the_restart_budget_ends_the_run_in_one_line(cluster, tmp_path):
+    result, _ = _train_and_kill_one_worker(tmp_path / "run", max_restarts=0)
+    assert isinstance(result, TrainingError), result
+    assert "restart(s) (--max-restarts)" in str(result) and "\n" not in str(result)
+    assert load_checkpoint(tmp_path / "run")["progress"]["episodes"] >= 1  # what it learned is kept
+
+
+def _stripped(run: Path) -> list[dict]:
+    return [{k: v for k, v in m.items() if k not in TIMING_KEYS} for m in metrics(run)]
+
+
+def test_a_sweep_on_ray_gives_the_runs_one_by_one_would(cluster, tmp_path):
+    a2c = [
+        TrainConfig(algo="a2c", workers=w, episodes=2, episode_seconds=2.0, seed=s)
+        for w, s in ((1, 3), (2, 4))
+    ]
+    configs = [*a2c, a3c(episodes=2, episode_seconds=2.0)]
+    one_by_one = [RunJob(c, tmp_path / "seq" / f"r{k}") for k, c in enumerate(configs)]
+    swept = [RunJob(c, tmp_path / "ray" / f"r{k}") for k, c in enumerate(configs)]
+    seen = []
+    for job in one_by_one:
+        train(job.config, job.folder, progress=False)
+    figures = train_runs(swept, engine="ray", on_done=lambda k, f: seen.append(k))
+    assert sorted(seen) == [0, 1, 2]
+    for k, (a, b) in enumerate(zip(one_by_one, swept, strict=True)):
+        ca, cb = load_checkpoint(a.folder), load_checkpoint(b.folder)
+        assert figures[k]["episodes"] == ca["progress"]["episodes"] == cb["progress"]["episodes"]
+        assert figures[k]["updates"] == ca["progress"]["updates"] == cb["progress"]["updates"]
+        if a.config.algo == "a2c":  # bit for bit: weights, optimiser moments, every metric
+            for name, value in ca["nets"].items():
+                assert torch.equal(value, cb["nets"][name]), name
+            assert _stripped(a.folder) == _stripped(b.folder)
+            moments = [s["exp_avg_sq"] for s in ca["optimizer"]["state"].values()]
+            others = [s["exp_avg_sq"] for s in cb["optimizer"]["state"].values()]
+            assert all(torch.equal(x, y) for x, y in zip(moments, others, strict=True))
+    assert not torch.equal(
+        load_checkpoint(swept[0].folder)["nets"]["actor.mlp.out.weight"],
+        load_checkpoint(swept[1].folder)["nets"]["actor.mlp.out.weight"],
+    )  # the runs differ from each other: the comparison can fail
+
+
+def test_matrix_on_ray_flies_the_same_episodes_as_the_process_pool(cluster, tmp_path):
+    from mjpid.commands.matrix_cmd import run_matrices
+
+    common = {
+        "controllers": ["pid", "pid_dob"],
+        "scenarios": ["payload_60_step"],
+        "tasks": ["hover"],
+        "seeds": 2,
+        "seconds": 3.0,
+        "backends": ["mujoco"],
+    }
+    run_matrices(out=tmp_path / "mp", workers=2, **common)
+    run_matrices(out=tmp_path / "ray", engine="ray", **common)
+
+    def runs(folder):
+        data = json.loads((folder / "matrix.json").read_text())
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in data["runs"]], data["cells"]
+
+    (mp_runs, mp_cells), (ray_runs, ray_cells) = runs(tmp_path / "mp"), runs(tmp_path / "ray")
+    assert len(mp_runs) == 4 and mp_runs == ray_runs
+    assert [c["cost_mean_m"] for c in mp_cells] == [c["cost_mean_m"] for c in ray_cells]
+    assert os.path.exists(tmp_path / "ray" / "matrix.png")
