@@ -11,11 +11,16 @@ per wall-clock second (100 Hz control, 1 ms physics).
   and the adaptive PID with its learning update (amortised over the rollout);
 - gym_gain_tuning: the static PID's flight through `mjpid/GainTuning-v0` (action 0: the
   same flight) against the dm_env loop, repetitions interleaved, and their ratio;
-- training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C.
+- training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C;
+- ray (full bench only, where Ray is installed; a local Ray instance): A3C with 2 worker
+  actors beside the `mp` engine's 2 workers (per-worker ratio), and the parameter
+  server's update rate with no environment work (`bench_parameter_server`), the bytes of
+  one update's messages and the worker count at which one parameter server saturates.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import statistics
 import tempfile
@@ -189,7 +194,9 @@ def bench_controllers(seconds: float, reps: int) -> dict:
     }
 
 
-def bench_training(algo: str, workers: int, episodes: int, seconds: float) -> dict:
+def bench_training(
+    algo: str, workers: int, episodes: int, seconds: float, engine: str = "mp"
+) -> dict:
     """Train for real (temporary folder) and read the per-episode rates from its log.
 
     per_worker: mean over episodes of simulated / wall seconds of that episode (measured
@@ -206,7 +213,7 @@ def bench_training(algo: str, workers: int, episodes: int, seconds: float) -> di
     )
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        train(config, Path(tmp) / "run", progress=False)
+        train(config, Path(tmp) / "run", progress=False, engine=engine)
         wall = time.perf_counter() - t0
         lines = [
             json.loads(x) for x in (Path(tmp) / "run" / "metrics.jsonl").read_text().splitlines()
@@ -229,6 +236,95 @@ def bench_training(algo: str, workers: int, episodes: int, seconds: float) -> di
     }
 
 
+class _EchoWorker:
+    """A worker actor with no environment: answers every weights message at once with
+    the same gradient, so the driver's loop is all that is timed."""
+
+    def __init__(self, gradient):
+        self.gradient = gradient
+
+    def reply(self, weights):
+        return self.gradient
+
+
+def bench_parameter_server(workers: int, seconds: float) -> dict:
+    """The parameter server's update rate with no environment work, updates/s: in process
+    (`apply_gradients` on a flat gradient and the flat weights out, as `train_ray` does
+    per update), and through Ray with `workers` echo actors (ray.wait, ray.get, apply,
+    weights back: the driver loop of `train_ray`). Ray must be connected."""
+    import ray
+
+    from mjpid.learning.a3c import apply_gradients, make_shared_optimizer
+    from mjpid.learning.ray_engine import flat_gradients, flat_weights, unflatten
+
+    config = TrainConfig(algo="a3c", workers=workers)
+    nets = AgentNets.for_config(config.agent)
+    optimizer = make_shared_optimizer(nets, config)
+    for p in nets.parameters():
+        p.grad = torch.randn_like(p) * 1e-3
+    gradient = flat_gradients(nets)
+
+    def update(flat) -> np.ndarray:
+        apply_gradients(nets, optimizer, unflatten(nets, flat))
+        return flat_weights(nets)
+
+    t0, done = time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds / 4:
+        update(gradient)
+        done += 1
+    in_process = done / (time.perf_counter() - t0)
+
+    actors = [ray.remote(num_cpus=1)(_EchoWorker).remote(gradient) for _ in range(workers)]
+    try:
+        pending = {a.reply.remote(None): a for a in actors}
+        ray.get(list(pending))  # the actors are up
+        pending = {a.reply.remote(None): a for a in actors}
+        t0, done = time.perf_counter(), 0
+        while time.perf_counter() - t0 < seconds:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            actor = pending.pop(ready[0])
+            weights = update(ray.get(ready[0]))
+            pending[actor.reply.remote(weights)] = actor
+            done += 1
+        through_ray = done / (time.perf_counter() - t0)
+    finally:
+        for a in actors:
+            ray.kill(a)
+    return {
+        "in_process_updates_per_s": in_process,
+        "ray_updates_per_s": through_ray,
+        "echo_workers": workers,
+        "gradient_bytes": gradient.nbytes,
+        "weights_bytes": flat_weights(nets).nbytes,
+    }
+
+
+def bench_ray(seconds: float, episodes: int, mp_a3c2: dict) -> dict:
+    """The Ray engine on a local instance: A3C with 2 worker actors (as `bench_training`),
+    its per-worker rate against the `mp` engine's (`mp_a3c2`, measured just before), the
+    parameter server's rate, and the worker count at which it would saturate: its Ray
+    update rate over one worker's update rate in training (per-worker real-time factor x
+    control steps per second / L)."""
+    from mjpid.learning.ray_engine import connected
+
+    with connected(None, num_cpus=2):
+        ray2 = bench_training("a3c", 2, episodes, seconds, engine="ray")
+        ps = bench_parameter_server(2, 3.0)
+    per_worker_updates = (
+        ray2["per_worker_realtime_factor"] / CONTROL_DT / AgentConfig().rollout_length
+    )
+    return {
+        "workers_2_per_worker_realtime_factor": ray2["per_worker_realtime_factor"],
+        "workers_2_realtime_factor": ray2["aggregate_realtime_factor"],
+        "workers_2_end_to_end_realtime_factor": ray2["end_to_end_realtime_factor"],
+        "per_worker_ratio_to_mp": ray2["per_worker_realtime_factor"]
+        / mp_a3c2["per_worker_realtime_factor"],
+        "parameter_server": ps,
+        "per_worker_updates_per_s": per_worker_updates,
+        "saturation_workers": ps["ray_updates_per_s"] / per_worker_updates,
+    }
+
+
 def run_bench(quick: bool = False) -> dict:
     torch.set_num_threads(1)
     reps = 3 if quick else 5
@@ -246,6 +342,9 @@ def run_bench(quick: bool = False) -> dict:
     a3c1 = bench_training("a3c", 1, 2 if quick else 4, 5.0 if quick else 25.0)
     a3c2 = bench_training("a3c", 2, 4 if quick else 8, 5.0 if quick else 25.0)
     a2c = bench_training("a2c", 1, 2 if quick else 4, 5.0 if quick else 25.0)
+    ray = None
+    if not quick and importlib.util.find_spec("ray") is not None:
+        ray = bench_ray(25.0, 8, a3c2)
     physics_rtf = physics["realtime_factor"]
     return {
         "quick": quick,
@@ -269,6 +368,7 @@ def run_bench(quick: bool = False) -> dict:
             "realtime_factor": a2c["per_worker_realtime_factor"],
             "end_to_end_realtime_factor": a2c["end_to_end_realtime_factor"],
         },
+        "train_ray": ray,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -341,6 +441,29 @@ def render_bench(r: dict) -> str:
         ],
         ["train A2C, 1 environment", "", f"{a2c['realtime_factor']:.1f}x", ""],
     ]
+    ray = r.get("train_ray")
+    if ray is not None:
+        ps = ray["parameter_server"]
+        rows += [
+            [
+                "train A3C on Ray, 2 worker actors (aggregate)",
+                f"{ray['workers_2_per_worker_realtime_factor']:.1f}x per worker",
+                f"{ray['workers_2_realtime_factor']:.1f}x",
+                f"{ray['per_worker_ratio_to_mp']:.2f} of mp per worker",
+            ],
+            [
+                f"Ray parameter server, {ps['echo_workers']} echo workers, no env",
+                f"{ps['ray_updates_per_s']:,.0f} updates/s",
+                f"in process {ps['in_process_updates_per_s']:,.0f}/s",
+                f"saturates at ~{ray['saturation_workers']:.0f} workers",
+            ],
+            [
+                "Ray, one update's messages",
+                f"{ps['gradient_bytes']:,} + {ps['weights_bytes']:,} B",
+                f"{ray['per_worker_updates_per_s']:.0f} updates/s per worker",
+                "",
+            ],
+        ]
     return (
         format_table(rows, ["what", "rate", "real-time factor", "ratio"])
         + f"\n({r['wall_s']:.0f} s, median of repetitions)"
