@@ -119,3 +119,17 @@ def test_worker_actor_protocol_gives_the_mp_engines_update_bit_for_bit():
         assert torch.equal(a, b)
     assert mp_opt.steps() == opt.steps() == [2] * len(opt.steps())
     assert summary["losses/total"] == mp_summary["losses/total"]
+
+
+def test_a_worker_actor_that_raises_sends_its_traceback():
+    config = TrainConfig(algo="a3c", workers=1, episodes=1, episode_seconds=1.0, seed=5)
+    nets = AgentNets.for_config(config.agent)
+    actor = ray_engine.WorkerActor(
+        0, config, CascadeDesign.load(), 0, ray_engine.flat_weights(nets)
+    )
+    assert actor.start() == ("claim", None)
+    kind, _ = actor.reply(True)
+    assert kind == "gradient"
+    kind, payload = actor.reply(np.zeros(3))  # weights that do not fit: the worker raises
+    assert kind == "error"
+    assert "Traceback" in payload and "sent 3 values for" in payload
