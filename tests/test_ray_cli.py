@@ -133,3 +133,14 @@ def test_a_worker_actor_that_raises_sends_its_traceback():
     kind, payload = actor.reply(np.zeros(3))  # weights that do not fit: the worker raises
     assert kind == "error"
     assert "Traceback" in payload and "sent 3 values for" in payload
+
+
+def test_a_cluster_address_nothing_answers_at_is_refused_before_the_folder_is_made(
+    capsys, monkeypatch, tmp_path
+):
+    pytest.importorskip("ray", reason="ray is not installed (pip install 'mjpid[ray]')")
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--engine", "ray", "--address", "127.0.0.1:1", "--out", "r"]
+    err = _one_line_error(capsys, argv)
+    assert "no Ray cluster answers at 127.0.0.1:1" in err and "ray start --head" in err
+    assert not (tmp_path / "r").exists()

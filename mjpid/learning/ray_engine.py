@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import signal
+import socket
 import sys
 import threading
 import time
@@ -47,6 +48,8 @@ POLL_S = 0.5
 #: A worker that sends nothing for this long (start-up included) is taken for lost, s.
 STALL_S = 120.0
 DEFAULT_MAX_RESTARTS = 3
+#: Longest wait for a cluster's address to accept a connection, s.
+PROBE_S = 10.0
 #: Prefix of the worker actors' names (then the run's token, the index, the generation).
 ACTOR_PREFIX = "mjpid-a3c-"
 
@@ -63,7 +66,8 @@ def require_ray():
 
 
 def check_engine(engine: str, address: str | None, algo: str | None = None) -> None:
-    """Refuse (one line) an unknown engine, --address without --engine ray, and A2C on Ray."""
+    """Refuse (one line) an unknown engine, --address without --engine ray, A2C on Ray,
+    a missing Ray and a cluster address nothing answers at."""
     if engine not in ENGINES:
         raise ConfigError(f"unknown engine '{engine}'; choose from: {', '.join(ENGINES)}")
     if address is not None and engine != "ray":
@@ -75,6 +79,8 @@ def check_engine(engine: str, address: str | None, algo: str | None = None) -> N
         )
     if engine == "ray":
         require_ray()
+        if address is not None:
+            _probe(address)  # before any folder is made
 
 
 @contextlib.contextmanager
@@ -87,6 +93,8 @@ def connected(address: str | None = None, num_cpus: int | None = None) -> Iterat
     if ray.is_initialized():
         yield ray
         return
+    if address is not None:
+        _probe(address)
     main = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGTERM) if main else None
     try:
@@ -107,6 +115,22 @@ def connected(address: str | None = None, num_cpus: int | None = None) -> Iterat
         yield ray
     finally:
         ray.shutdown()
+
+
+def _probe(address: str) -> None:
+    """Refuse (one line) a host:port nothing listens on: ray.init would retry it for
+    minutes. 'auto' and addresses without a port are left to Ray (they fail fast)."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=PROBE_S).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise ConfigError(
+            f"no Ray cluster answers at {address} ({why}); start one with `ray start --head` "
+            "and pass the address it prints"
+        ) from None
 
 
 def session(engine: str, address: str | None = None, num_cpus: int | None = None):
