@@ -5,6 +5,8 @@ with the baselines over the held-out scenarios on MuJoCo and on Eq. 1, and repor
     python train/robustness.py --out runs/robustness --skip-missing   # without the
         controllers or variants this checkout cannot build yet (listed in the report)
     python train/robustness.py --quick --out /tmp/r                   # a smoke test, ~2 min
+    python train/robustness.py --out runs/robustness --engine ray [--address ADDR]
+        # the training runs and the matrix episodes as Ray tasks (docs/ray.md)
 
 Everything it trains and flies is data, `train/configs/robustness.json` (`--config`):
 
