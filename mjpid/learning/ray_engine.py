@@ -15,7 +15,8 @@ driver logs and checkpoints exactly as the `mp` engine does.
 A worker actor that dies (killed, node lost) or sends nothing for `STALL_S` is
 replaced by a new actor built from the current global weights, up to `max_restarts`
 times in a run (the episode it was flying is flown again); past that the run stops with
-one line. A worker that raises stops the run with its traceback.
+one line. A worker that raises, or whose actor fails to start, stops the run with its
+traceback.
 
 Sweeps (`map_tasks`): independent jobs as Ray tasks (torch on one thread each), results
 in job order. Files are read and written at the paths the driver names, so on a cluster
@@ -293,7 +294,11 @@ def train_ray(
             try:
                 kind, payload = ray.get(ready[0])
             except RayActorError as exc:
-                replace(i, type(exc).__name__)
+                if exc.actor_init_failed:  # a bug or a bad config: a new actor fails alike
+                    raise TrainingError(
+                        f"A3C worker {i} failed to start:\n{exc.error_msg.rstrip()}"
+                    ) from None
+                replace(i, _why(exc))
                 continue
             heard[i] = time.monotonic()
             if kind == "gradient":
@@ -319,6 +324,13 @@ def train_ray(
         for actor in actors:
             if actor is not None:
                 ray.kill(actor)
+
+
+def _why(exc) -> str:
+    """One line on why an actor died: the error's type and Ray's last line of detail."""
+    lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+    detail = lines[-1][:160] if lines else ""
+    return f"{type(exc).__name__}: {detail}" if detail else type(exc).__name__
 
 
 # ------------------------------------------------------------------------------------
