@@ -135,7 +135,9 @@ def run(args: argparse.Namespace) -> int:
     )
     check_output_dir(args.out)
     check_engine(args.engine, args.address, config.algo)
-    warning = worker_warning(config) if args.engine == "mp" else None  # Ray places workers
+    # A cluster's scheduler places Ray workers; a local instance shares this machine's cores.
+    on_this_machine = args.engine == "mp" or args.address is None
+    warning = worker_warning(config) if on_this_machine else None
     if warning:
         print(f"mjpid train: warning: {warning}", file=sys.stderr, flush=True)
     command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
