@@ -226,3 +226,15 @@ def test_matrix_on_ray_flies_the_same_episodes_as_the_process_pool(cluster, tmp_
     assert len(mp_runs) == 4 and mp_runs == ray_runs
     assert [c["cost_mean_m"] for c in mp_cells] == [c["cost_mean_m"] for c in ray_cells]
     assert os.path.exists(tmp_path / "ray" / "matrix.png")
+
+
+def test_work_the_cluster_cannot_place_is_refused_in_one_line_not_left_waiting(cluster, tmp_path):
+    from mjpid.errors import ConfigError
+    from mjpid.learning.ray_engine import map_tasks
+
+    with pytest.raises(ConfigError, match="3 workers needs one") as refused:
+        train(a3c(workers=3, episodes=3), tmp_path / "run", progress=False, engine="ray")
+    assert "the Ray cluster has 2 CPU(s)" in str(refused.value)
+    with pytest.raises(ConfigError, match="a job needs 3 CPUs and the Ray cluster has 2"):
+        map_tasks(abs, [-1, -2], cpus=[1, 3])
+    assert map_tasks(abs, [-1, -2]) == [1, 2]  # and what fits runs, results in job order

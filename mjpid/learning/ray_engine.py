@@ -358,6 +358,12 @@ def map_tasks(
 
     remote = ray.remote(_one_thread_call)
     cpus = [1] * len(jobs) if cpus is None else cpus
+    have = ray.cluster_resources().get("CPU", 0)
+    if cpus and max(cpus) > have:  # Ray would keep such a task waiting for ever
+        raise ConfigError(
+            f"a job needs {max(cpus)} CPUs and the Ray cluster has {have:g}; add nodes "
+            "(or, locally, more cores)"
+        )
     pending = {
         remote.options(num_cpus=c, max_retries=retries).remote(fn, job): k
         for k, (job, c) in enumerate(zip(jobs, cpus, strict=True))

@@ -8,6 +8,9 @@ DIR/checkpoint.pt  nets, optimiser, progress; written atomically every N episode
                    at least one episode is done)
 DIR/.lock          held (flock) by the one train writing the folder
 
+A3C runs on the `mp` engine (mjpid.learning.a3c) or on Ray (mjpid.learning.ray_engine);
+`train_runs` trains a sweep of runs in turn or as Ray tasks.
+
 On resume the log is cut back to the checkpoint's episodes, so episodes are 1..N, each
 once, however the last run ended. A run that ended before its first checkpoint leaves a
 folder that a fresh start or --resume begins again from episode 0.
