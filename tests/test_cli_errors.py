@@ -316,3 +316,27 @@ def test_the_sweep_covers_every_command():
         declared = {o for a in sub.choices[command]._actions for o in a.option_strings}
         writers = {"--json", "--plot", "--trajectory", "--out"} & declared
         assert writers == {o for o, _, _ in options}, command
+
+
+def test_building_the_command_line_imports_no_mujoco_torch_or_ray():
+    # MuJoCo picks its GL backend once, on import: `mjpid render` must choose it first.
+    code = (
+        "import sys; from mjpid import cli; cli.build_parser(); "
+        "print(sorted(m for m in ('mujoco', 'dm_control', 'torch', 'ray') if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_help_lists_the_registries_choices():
+    from mjpid.apps.controllers import CONTROLLER_NAMES
+    from mjpid.tasks import task_names
+    from mjpid.tasks.scenarios import scenario_names
+
+    text = " ".join(
+        cli.build_parser()._subparsers._group_actions[0].choices["eval"].format_help().split()
+    )
+    assert "{" not in text.replace("{egl,osmesa}", "")  # every placeholder was filled
+    for name in (*CONTROLLER_NAMES, *task_names(), *scenario_names()):
+        assert name in text

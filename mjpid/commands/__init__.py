@@ -1,7 +1,8 @@
 """CLI subcommands: each module has add_arguments(parser) and run(args) -> exit code.
 
 Heavy imports (torch, matplotlib) happen inside run(), so --help is fast; the choices in the
-help come from the registries that define them (tasks, scenarios, backends, controllers).
+help come from the registries that define them (tasks, scenarios, backends, controllers),
+looked up only when the help is printed (`RegistryHelpFormatter`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,46 @@ def one_of(names) -> str:
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
 
 
+def _task_names() -> str:
+    from mjpid.tasks import task_names
+
+    return one_of(task_names())
+
+
+def _scenario_names() -> str:
+    from mjpid.tasks.scenarios import scenario_names
+
+    return ", ".join(scenario_names())
+
+
+def _controller_names() -> str:
+    from mjpid.apps.controllers import CONTROLLER_NAMES
+
+    return ", ".join(CONTROLLER_NAMES)
+
+
+#: Placeholders in help strings, filled from the registries only when help is printed:
+#: building the parser must not import MuJoCo, which picks its GL backend once, on import
+#: (`mjpid render` chooses it first).
+REGISTRY_PLACEHOLDERS = {
+    "{tasks}": _task_names,
+    "{scenarios}": _scenario_names,
+    "{controllers}": _controller_names,
+    "{backends}": lambda: one_of(BACKENDS),
+}
+
+
+class RegistryHelpFormatter(argparse.HelpFormatter):
+    """Fills `REGISTRY_PLACEHOLDERS` in help strings as the help is printed."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = super()._get_help_string(action)
+        for key, names in REGISTRY_PLACEHOLDERS.items():
+            if text and key in text:
+                text = text.replace(key, names())
+        return text
+
+
 def parse_seed(text: str) -> int:
     """argparse type of --seed: an integer in [0, SEED_MAX] (what numpy's seeding takes)."""
     try:
@@ -32,23 +73,18 @@ def parse_seed(text: str) -> int:
 
 def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = "") -> None:
     """The options of every command that flies one episode (eval, render)."""
-    from mjpid.apps.controllers import CONTROLLER_NAMES
-    from mjpid.tasks import task_names
-
-    parser.add_argument(
-        "--task", default="square", help=f"{one_of(task_names())} (default: %(default)s)"
-    )
+    parser.add_argument("--task", default="square", help="{tasks} (default: %(default)s)")
     parser.add_argument(
         "--controller",
         default="pid",
-        help=f"a named controller ({', '.join(CONTROLLER_NAMES)}; 'pid' is the 2-DOF static PID), "
+        help="a named controller ({controllers}; 'pid' is the 2-DOF static PID), "
         "gains:FILE.json, a checkpoint (file or run folder) or sb3:PATH (a Stable-Baselines3 "
         "model) (default: %(default)s)",
     )
     parser.add_argument(
         "--backend",
         default="mujoco",
-        help=f"{one_of(BACKENDS)}{backend_help} (default: %(default)s)",
+        help=f"{{backends}}{backend_help} (default: %(default)s)",
     )
     parser.add_argument(
         "--seed",
@@ -70,13 +106,11 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
 
 def add_scenario_argument(parser: argparse.ArgumentParser, default: str | None = "nominal") -> None:
     """--scenario: a preset, presets joined by '+', or a JSON file (docs/scenarios.md)."""
-    from mjpid.tasks.scenarios import scenario_names
-
     parser.add_argument(
         "--scenario",
         default=default,
         metavar="NAME|FILE.json",
-        help=f"plant, wind and sensor effects: a preset ({', '.join(scenario_names())}), "
+        help="plant, wind and sensor effects: a preset ({scenarios}), "
         "presets joined by '+', or a JSON file (docs/scenarios.md)"
         + (" (default: %(default)s)" if default else ""),
     )

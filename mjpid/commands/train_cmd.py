@@ -1,5 +1,5 @@
 """`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
---seed S --out DIR [--config FILE] [--resume]`."""
+--seed S --out DIR [--config FILE] [--resume] [--engine mp|ray [--address ADDR]]`."""
 
 from __future__ import annotations
 
@@ -8,24 +8,41 @@ import shlex
 import sys
 
 from mjpid.commands import add_scenario_argument, parse_seed
+from mjpid.learning.bounds import DEFAULT_BOUNDS, WIDE_BOUNDS
+from mjpid.learning.config import (
+    ALGOS,
+    ENGINES,
+    FEEDFORWARDS,
+    IDENTIFIER_PRIORS,
+    OBJECTIVES,
+    TUNER_INPUT_SETS,
+    AgentConfig,
+    TrainConfig,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=("a3c", "a2c"), help="training algorithm (default: a3c)")
     parser.add_argument(
-        "--workers", type=int, help="A3C worker processes / A2C lockstep environments (default: 2)"
+        "--algo", choices=ALGOS, help=f"training algorithm (default: {TrainConfig.algo})"
     )
     parser.add_argument(
-        "--episodes", type=int, help="total episodes over all workers (default: 10)"
+        "--workers",
+        type=int,
+        help=f"A3C worker processes / A2C lockstep environments (default: {TrainConfig.workers})",
     )
-    parser.add_argument("--task", help="task to train on (default: square)")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        help=f"total episodes over all workers (default: {TrainConfig.episodes})",
+    )
+    parser.add_argument("--task", help=f"task to train on: {{tasks}} (default: {TrainConfig.task})")
     parser.add_argument(
         "--seconds",
         type=float,
         dest="episode_seconds",
         help="episode length, s (default: the task's)",
     )
-    parser.add_argument("--backend", help="plant: mujoco, eq1 or rigid_body (default: mujoco)")
+    parser.add_argument("--backend", help=f"plant: {{backends}} (default: {TrainConfig.backend})")
     parser.add_argument(
         "--model",
         help="plant MJCF: a scene, or a vehicle alone, flown in the arena (default: the "
@@ -34,8 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_argument(parser, default=None)
     parser.add_argument(
         "--objective",
-        choices=("paper", "tracking", "return"),
-        help="learning objective (default: tracking)",
+        choices=OBJECTIVES,
+        help=f"learning objective (default: {AgentConfig.objective})",
     )
     parser.add_argument(
         "--gain-bounds",
@@ -43,34 +60,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         metavar=("LO", "HI"),
         help="each tuned gain stays within K^s x (LO, HI), 0 < LO < 1 < HI "
-        "(default: 0.5 1.5; the wide variant is 0.25 3)",
+        f"(default: {' '.join(f'{v:g}' for v in DEFAULT_BOUNDS)}; the wide variant is "
+        f"{' '.join(f'{v:g}' for v in WIDE_BOUNDS)})",
     )
     parser.add_argument(
         "--tuner-inputs",
-        choices=("paper", "plant"),
+        choices=TUNER_INPUT_SETS,
         help="the tuner's inputs: the paper's 7, or plus the identifier residual and the "
-        "feed-forward per axis (default: paper)",
+        f"feed-forward per axis (default: {AgentConfig.tuner_inputs})",
     )
     parser.add_argument(
         "--feedforward",
-        choices=("none", "identifier"),
-        help="identifier-driven disturbance feed-forward (default: none)",
+        choices=FEEDFORWARDS,
+        help=f"identifier-driven disturbance feed-forward (default: {AgentConfig.feedforward})",
     )
     parser.add_argument(
         "--identifier-prior",
-        choices=("none", "nominal"),
+        choices=IDENTIFIER_PRIORS,
         help="identification net: learned from scratch, or a correction to the nominal "
-        "plant (default: none)",
+        f"plant (default: {AgentConfig.identifier_prior})",
     )
-    parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
+    parser.add_argument("--seed", type=parse_seed, help=f"base seed (default: {TrainConfig.seed})")
     parser.add_argument(
         "--rollout",
         type=int,
         dest="rollout_length",
-        help="control steps per update, L (default: 50)",
+        help=f"control steps per update, L (default: {AgentConfig.rollout_length})",
     )
     parser.add_argument(
-        "--checkpoint-every", type=int, help="episodes between checkpoints (default: 5)"
+        "--checkpoint-every",
+        type=int,
+        help=f"episodes between checkpoints (default: {TrainConfig.checkpoint_every})",
     )
     parser.add_argument(
         "--config", metavar="FILE", help="JSON config (TrainConfig fields); flags override it"
@@ -83,13 +103,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(flags may change --episodes and --checkpoint-every)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="mp",
+        help="where A3C's workers run: processes of this machine (mp), or Ray actors placed "
+        "by Ray's scheduler, one CPU each (ray; needs mjpid[ray]) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="Ray cluster to join (host:port of `ray start --head`, or 'auto'); "
+        "default: a local Ray instance (with --engine ray)",
+    )
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=3,
+        help="--engine ray: lost worker actors replaced (from the current global weights) "
+        "before the run stops (default: %(default)s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from mjpid.files import check_output_dir
     from mjpid.learning.config import TrainConfig, worker_warning
+    from mjpid.learning.ray_engine import check_engine
     from mjpid.learning.train import Interrupted, config_from_args, saved_config, train
 
+    check_engine(args.engine, args.address)  # before anything is read: Ray may be missing
     if args.config:
         base = TrainConfig.load(args.config)
     elif args.resume:  # the flags need not be repeated; ones that disagree are refused
@@ -116,13 +158,23 @@ def run(args: argparse.Namespace) -> int:
         identifier_prior=args.identifier_prior,
     )
     check_output_dir(args.out)
-    warning = worker_warning(config)
+    check_engine(args.engine, args.address, config.algo)
+    # A cluster's scheduler places Ray workers; a local instance shares this machine's cores.
+    on_this_machine = args.engine == "mp" or args.address is None
+    warning = worker_warning(config) if on_this_machine else None
     if warning:
         print(f"mjpid train: warning: {warning}", file=sys.stderr, flush=True)
     command = "mjpid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         state = train(
-            config, args.out, resume=args.resume, progress=not args.quiet, command=command
+            config,
+            args.out,
+            resume=args.resume,
+            progress=not args.quiet,
+            command=command,
+            engine=args.engine,
+            address=args.address,
+            max_restarts=args.max_restarts,
         )
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)

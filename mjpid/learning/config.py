@@ -26,6 +26,8 @@ TUNER_INPUT_SETS = ("paper", "plant")
 FEEDFORWARDS = ("none", "identifier")
 IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
+#: Where A3C's workers run (`mjpid train --engine`): this machine's processes, or Ray actors.
+ENGINES = ("mp", "ray")
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
 
