@@ -233,3 +233,29 @@ def test_payload_mass_properties_start_from_the_vehicles_own(tmp_path):
     np.testing.assert_allclose(
         np.sort(props.inertia), np.linalg.eigvalsh(p.inertia_tensor), rtol=1e-12
     )
+
+
+def test_eval_of_a_run_flies_the_vehicle_it_was_trained_on(tmp_path, capsys):
+    import json
+    import shutil
+
+    from mjpid import cli
+    from mjpid.apps.controllers import vehicle_for
+
+    vehicle = tmp_path / "hexarotor.xml"
+    shutil.copy(MODELS_DIR / "hexarotor.xml", vehicle)
+    run = tmp_path / "run"
+    train = ["train", "--algo", "a2c", "--workers", "1", "--episodes", "1", "--seconds", "0.3"]
+    assert cli.main([*train, "--model", str(vehicle), "--out", str(run), "--quiet"]) == 0
+    assert vehicle_for(str(run)) == vehicle  # the run's own vehicle, not the bundled scene
+    assert vehicle_for("pid") == DEFAULT_SCENE
+    assert vehicle_for(str(run), model=DEFAULT_SCENE) == DEFAULT_SCENE  # --model wins
+    out = tmp_path / "eval.json"
+    flight = ["eval", "--task", "hover", "--controller", str(run), "--seconds", "0.3"]
+    assert cli.main([*flight, "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["model"] == str(vehicle)
+    vehicle.unlink()
+    capsys.readouterr()
+    assert cli.main(flight) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"was trained on {vehicle}, which is not there" in err

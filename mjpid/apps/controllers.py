@@ -7,7 +7,8 @@ from pathlib import Path
 
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.control.gains import BAND_PID_CONFIG
-from mjpid.errors import ConfigError
+from mjpid.errors import ConfigError, ModelError
+from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.vehicle import QuadrotorParams
 
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
@@ -64,6 +65,29 @@ def make_controller(
     raise ConfigError(
         f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, gains:FILE.json or sb3:PATH"
     )
+
+
+def vehicle_for(spec: str, model: str | Path | None = None) -> Path:
+    """The MJCF to fly controller `spec` on: `model` when given; for a checkpoint, the
+    vehicle it was trained on (its config's `model`, when the run named one), so that
+    `eval RUN` flies the run's own vehicle; else the bundled scene. `ModelError` (one
+    line) when the run's vehicle file is gone."""
+    if model is not None:
+        return Path(model)
+    path = Path(spec)
+    if spec in CONTROLLER_NAMES or ":" in spec or not (path.is_dir() or path.exists()):
+        return DEFAULT_SCENE
+    from mjpid.learning.checkpoint import load_checkpoint
+
+    trained_on = load_checkpoint(path)["config"].model
+    if not trained_on:
+        return DEFAULT_SCENE
+    if not Path(trained_on).is_file():
+        raise ModelError(
+            f"{spec} was trained on {trained_on}, which is not there (from this folder); "
+            "give the vehicle with --model"
+        )
+    return Path(trained_on)
 
 
 def untrained_identifier_feedforward(params: QuadrotorParams, dt: float):

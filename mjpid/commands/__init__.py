@@ -94,9 +94,9 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
     )
     parser.add_argument(
         "--model",
-        default=str(DEFAULT_SCENE),
         help="multirotor MJCF: a scene, or a vehicle alone, which is flown in the arena "
-        "(floor, light, cameras) (default: %(default)s)",
+        "(floor, light, cameras) (default: for a checkpoint the vehicle it was trained on, "
+        f"else {DEFAULT_SCENE})",
     )
     parser.add_argument(
         "--random-init", action="store_true", help="perturb the initial position and attitude"

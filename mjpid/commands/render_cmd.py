@@ -151,6 +151,8 @@ def _render(args: argparse.Namespace) -> int:
             raise errors.RenderError(f"cannot switch this process to MUJOCO_GL={gl}")
         return _run_in_fresh_process(args, gl)
 
+    from mjpid.apps.controllers import vehicle_for  # imports MuJoCo: after the GL choice
+
     result = render.render_rollout(
         args.out,
         args.task,
@@ -162,7 +164,7 @@ def _render(args: argparse.Namespace) -> int:
         height=args.height,
         camera=args.camera,
         seed=args.seed,
-        model_path=args.model,
+        model_path=vehicle_for(args.controller, args.model),
         random_init=args.random_init,
         speed=args.speed,
         scenario=args.scenario,
@@ -194,7 +196,8 @@ def _run_in_fresh_process(args: argparse.Namespace, gl: str) -> int:
         *("--seconds", repr(args.seconds), "--camera", args.camera),
         *("--width", str(args.width), "--height", str(args.height), "--fps", repr(args.fps)),
         *("--speed", repr(args.speed)),
-        *("--seed", str(args.seed), "--model", str(args.model), "--scenario", args.scenario),
+        *("--seed", str(args.seed), "--scenario", args.scenario),
+        *(("--model", str(args.model)) if args.model is not None else ()),
         *(("--random-init",) if args.random_init else ()),
         *("--gl", gl, "--out", str(args.out)),
     ]
