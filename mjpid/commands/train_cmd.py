@@ -58,6 +58,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="identification net: learned from scratch, or a correction to the nominal "
         "plant (default: none)",
     )
+    parser.add_argument(
+        "--outer-agents",
+        action="store_true",
+        default=None,
+        help="six SISO agents: x and y tune the outer loop's position gains too "
+        "(default: four, the outer loop static)",
+    )
     parser.add_argument("--seed", type=parse_seed, help="base seed (default: 0)")
     parser.add_argument(
         "--rollout",
@@ -110,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         tuner_inputs=args.tuner_inputs,
         feedforward=args.feedforward,
         identifier_prior=args.identifier_prior,
+        outer_agents=args.outer_agents,
     )
     check_output_dir(args.out)
     warning = worker_warning(config)

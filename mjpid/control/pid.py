@@ -36,6 +36,11 @@ bumpless: when a loop's Ki changes, its integral is rescaled so that Ki e_i (the
 integral's share of the command) is continuous (a no-op while the gains are constant).
 `apply_gains(..., feedforward=f)` adds a per-axis feed-forward acceleration to the PID
 outputs (the disturbance observer's, `mjpid.control.dob`); anti-windup sees the total.
+
+The x/y outer loop's gains are static unless `axis_errors(obs, xy_gains=...)` is given
+per-axis (Kp, Ki, Kd) of x and y (the six-agent adaptive PID, issue 12), with the same
+bumpless Ki rule and an optional world-frame feed-forward acceleration
+(`xy_feedforward`, m/s^2); what the outer loop did is kept in `last_outer`.
 """
 
 from __future__ import annotations
@@ -88,6 +93,10 @@ class CascadePID:
         if self.static_gains.shape != (4, 3):
             raise ConfigError(f"axis_gains must have shape (4, 3), got {self.static_gains.shape}")
         self._xy_gains = self.design.xy.gains()
+        self.static_xy_gains = np.tile(self._xy_gains, (2, 1))
+        """(Kp, Ki, Kd) of the x and y loops, shape=(2, 3) (both K^s_xy)."""
+        row = tuple(float(v) for v in self._xy_gains)
+        self._static_xy_rows = [row, row]
         self._xy_limit = self.design.xy.integral_limit
         self._xy_band = self.design.xy.integral_band
         loops = self.design.axis_loops()
@@ -118,21 +127,39 @@ class CascadePID:
         self._saturated = False
         self._ref_lp: list[float] | None = None  # LP(r) of x, y, roll, pitch, z (2-DOF form)
         self._last_ki: np.ndarray | None = None  # Ki of the previous step (bumpless changes)
+        self._last_xy_ki: tuple[float, float] | None = None  # ... of the x and y loops
+        self.last_outer: tuple[np.ndarray, np.ndarray] | None = None
+        """The x/y loops' last step: (errors (2, 3): e_p, e_i, e_d of x and y, m, m s,
+        m/s; commands (2,): the world-frame accelerations asked for, m/s^2, feed-forward
+        included, before the tilt limit)."""
         self.last_applied: np.ndarray | None = None
         """What the mixer delivered in the last step as per-axis accelerations (roll,
         pitch, yaw rad/s^2, z m/s^2; nominal model), shape=(4,); set in the 2-DOF form."""
 
     # --------------------------------------------------------------------------------
     def axis_errors(
-        self, obs: Mapping[str, np.ndarray]
+        self,
+        obs: Mapping[str, np.ndarray],
+        xy_gains: np.ndarray | None = None,
+        xy_feedforward: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run the outer loop; return per-axis (references (4,), measurements (4,), errors (4, 3)).
 
         Updates the integrators (unless the previous step saturated). The outer loop is
         scalar Python: at one vehicle, numpy's per-call cost would dominate.
+        xy_gains: (Kp, Ki, Kd) of the x and y loops this step, shape=(2, 3); default the
+        static ones. A change of a loop's Ki rescales its integral (bumpless, as in
+        `apply_gains`). xy_feedforward: world-frame accelerations (x, y), m/s^2, added to
+        the x/y loops' outputs, shape=(2,).
         """
+        gains = self._outer_gains(xy_gains)
+        ff = (
+            (0.0, 0.0)
+            if xy_feedforward is None
+            else (float(xy_feedforward[0]), float(xy_feedforward[1]))
+        )
         if self.two_dof:
-            return self._axis_errors_2dof(obs)
+            return self._axis_errors_2dof(obs, gains, ff)
         g, dt = self.params.gravity, self.dt
         pos, vel = obs["position"], obs["velocity"]
         euler, rates = obs["euler"], obs["euler_rates"]
@@ -140,15 +167,19 @@ class CascadePID:
         integrate = not self._saturated
 
         # Outer loop: horizontal position -> desired world acceleration.
-        kp, ki, kd = self._xy_gains
         acc = [0.0, 0.0]
+        outer = np.empty((2, 3))
         for i in (0, 1):
+            kp, ki, kd = gains[i]
             e = float(ref_pos[i] - pos[i])
             if integrate and abs(e) < self._xy_band:
                 self._xy_integral[i] = min(
                     max(self._xy_integral[i] + e * dt, -self._xy_limit), self._xy_limit
                 )
-            acc[i] = kp * e + ki * self._xy_integral[i] + kd * float(ref_vel[i] - vel[i])
+            e_d = float(ref_vel[i] - vel[i])
+            acc[i] = kp * e + ki * self._xy_integral[i] + kd * e_d + ff[i]
+            outer[i] = (e, self._xy_integral[i], e_d)
+        self.last_outer = (outer, np.array(acc))
         # Desired tilt: thrust direction along (a_x, a_y, g), expressed in the yaw frame.
         psi = float(euler[2])
         c, s = math.cos(psi), math.sin(psi)
@@ -176,8 +207,27 @@ class CascadePID:
         errors[3, 2] = ref_vel[2] - vel[2]
         return references, measurements, errors
 
+    def _outer_gains(self, xy_gains: np.ndarray | None) -> list[tuple[float, float, float]]:
+        """(Kp, Ki, Kd) of x and y for this step as floats; a Ki change rescales that
+        loop's integral so that Ki e_i is continuous (clamped to its limit, as inside)."""
+        if xy_gains is None:
+            gains = self._static_xy_rows
+        else:
+            gains = [tuple(float(v) for v in row) for row in xy_gains]
+            if len(gains) != 2 or any(len(row) != 3 for row in gains):
+                raise ConfigError(f"xy_gains must have shape (2, 3), got {np.shape(xy_gains)}")
+        last = self._last_xy_ki
+        if last is not None:
+            for i in (0, 1):
+                ki = gains[i][1]
+                if ki != last[i] and ki > 0:
+                    scaled = self._xy_integral[i] * last[i] / ki
+                    self._xy_integral[i] = min(max(scaled, -self._xy_limit), self._xy_limit)
+        self._last_xy_ki = (gains[0][1], gains[1][1])
+        return gains
+
     def _axis_errors_2dof(
-        self, obs: Mapping[str, np.ndarray]
+        self, obs: Mapping[str, np.ndarray], gains, ff: tuple[float, float]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`axis_errors` of the 2-DOF form: weighted errors; the x/y integrators are
         updated here (their limit, the tilt, is known here), the inner ones in
@@ -210,10 +260,14 @@ class CascadePID:
             weighted(1, float(ref_pos[1]), float(pos[1]), float(ref_vel[1])),
         ]
 
-        kp, ki, kd = self._xy_gains
         acc = [0.0, 0.0]
+        outer = np.empty((2, 3))
         for i in (0, 1):
-            acc[i] = kp * e_w[i] + ki * self._xy_integral[i] + kd * float(ref_vel[i] - vel[i])
+            kp, ki, kd = gains[i]
+            e_d = float(ref_vel[i] - vel[i])
+            acc[i] = kp * e_w[i] + ki * self._xy_integral[i] + kd * e_d + ff[i]
+            outer[i] = (e_w[i], self._xy_integral[i], e_d)
+        self.last_outer = (outer, np.array(acc))
         psi = float(euler[2])
         c, s = math.cos(psi), math.sin(psi)
         a_fwd = c * acc[0] + s * acc[1]
@@ -226,8 +280,9 @@ class CascadePID:
         fwd = g * math.tan(theta_d)
         left = -g / math.cos(theta_d) * math.tan(phi_d)
         applied = (c * fwd - s * left, s * fwd + c * left)
-        if ki > 0:
-            for i in (0, 1):
+        for i in (0, 1):
+            ki = gains[i][1]
+            if ki > 0:
                 back = (applied[i] - acc[i]) / (ki * self._xy_tt)
                 stepped = self._xy_integral[i] + dt * (e_w[i] + back)
                 self._xy_integral[i] = min(max(stepped, -self._xy_limit), self._xy_limit)

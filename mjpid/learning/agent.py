@@ -2,6 +2,13 @@
 loops' gains set each step by the self-tuning nets, plus the bookkeeping that turns
 control steps into training transitions.
 
+With `AgentConfig.outer_agents` there are six SISO agents: x and y (after roll, pitch,
+yaw, z) tune the outer loop's position gains, from the same kind of delayed inputs
+(their u is the world-frame acceleration command, m/s^2, s the position, m). The tuner
+runs before the outer loop (its inputs are from t-1), so both loops fly the gains of the
+same step. The `ControlOutput` stays the inner four axes' (its gains (4, 3)); the
+outer loop's gains of the last step are `last_outer_gains`.
+
 One `AdaptivePID` drives E environments at once (E = 1: a plain `Controller`; E = W for
 A2C's lockstep environments), with one batched forward pass of the tuner nets per
 step. Rollouts run without autograd; an update recomputes the gains with gradients on
@@ -56,20 +63,24 @@ _NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 class _Slot:
     """One environment's delayed inputs for the tuner, and its pending step records.
 
-    hist (4, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
-    ref_prev (4,): the axis references of the step before (the value net's reference rate).
+    hist (A, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
+    ref_prev (A,): the axis references of the step before (the value net's reference rate).
     Records live in preallocated arrays (steps first), grown if a trainer lags.
     """
 
     def __init__(
-        self, capacity: int, fields: dict[str, tuple[int, ...]], residual: ResidualFilter | None
+        self,
+        capacity: int,
+        fields: dict[str, tuple[int, ...]],
+        residual: ResidualFilter | None,
+        axes: int,
     ):
         self.hist: np.ndarray | None = None
         self.ref_prev: np.ndarray | None = None
         self.residual = residual  # the identifier's residual (plant inputs, feed-forward)
         self.n = 0
         self.terminal = False
-        self.buf = {k: np.empty((capacity, 4, *shape)) for k, shape in fields.items()}
+        self.buf = {k: np.empty((capacity, axes, *shape)) for k, shape in fields.items()}
 
     def append(self, **values) -> None:
         if self.n == len(self.buf["u"]):
@@ -107,7 +118,7 @@ class AdaptivePID:
     ):
         """Args:
         params: the vehicle.
-        nets: the four axes' networks (shared with a trainer, or loaded from a checkpoint).
+        nets: the axes' networks (shared with a trainer, or loaded from a checkpoint).
         config: objective, scales, gain range, rollout length.
         dt: control period, s.
         n_envs: environments driven at once.
@@ -122,23 +133,34 @@ class AdaptivePID:
         self.config = config
         self.dt = dt
         self.label = label
+        self.axes = config.n_axes
+        if getattr(nets, "axes", self.axes) != self.axes:
+            raise TrainingError(
+                f"nets for {nets.axes} axes, but the config asks for {self.axes} agents "
+                "(outer_agents); build them with AgentNets.for_config"
+            )
+        self._outer = config.outer_agents
         self.cascades = [CascadePID(params, design, dt) for _ in range(n_envs)]
         self.design = self.cascades[0].design
-        self.static_gains = torch.tensor(self.cascades[0].static_gains, dtype=DTYPE)
+        static = self.cascades[0].static_gains
+        if self._outer:  # x, y after the inner four
+            static = np.concatenate([static, self.cascades[0].static_xy_gains])
+        self.static_gains = torch.tensor(static, dtype=DTYPE)
         self.scales = Scales.from_config(config, dt)
-        self._static_np = self.cascades[0].static_gains
+        self._static_np = static
+        self.last_outer_gains: np.ndarray | None = None
+        """outer_agents: (Kp, Ki, Kd) of x and y flown in the last step, shape=(2, 3)."""
+        command, state = (
+            np.array(config.axis_scales("command")),
+            np.array(config.axis_scales("state")),
+        )
+        integral, rate = (
+            np.array(config.axis_scales("integral")),
+            np.array(config.axis_scales("rate")),
+        )
         self._input_scale = np.stack(
-            [
-                np.array(config.command_scale),
-                np.array(config.command_scale),
-                np.array(config.state_scale),
-                np.array(config.state_scale),
-                np.array(config.state_scale),
-                np.array(config.integral_scale),
-                np.array(config.rate_scale),
-            ],
-            axis=1,
-        )  # (4, 7)
+            [command, command, state, state, state, integral, rate], axis=1
+        )  # (A, 7)
         self.record = record or optimizer is not None
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
@@ -153,27 +175,15 @@ class AdaptivePID:
         self._log_std = None if nets.log_std is None else nets.log_std.detach().numpy()
         self._rng = np.random.default_rng(0 if seed is None else seed)
         self._value_scale = np.stack(
-            [
-                np.array(config.state_scale),
-                np.array(config.integral_scale),
-                np.array(config.rate_scale),
-                np.array(config.rate_scale),
-                np.array(config.rate_scale),
-                np.array(config.command_scale),
-            ],
-            axis=1,
-        )  # (4, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
+            [state, integral, rate, rate, rate, command], axis=1
+        )  # (A, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
         # The identifier's residual is tracked when the tuner sees it or it drives the
         # feed-forward (`mjpid.learning.disturbance`).
         self._plant = config.tuner_inputs == "plant"
         self._feedforward = config.feedforward == "identifier"
         self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
         self._nominal = config.identifier_prior == "nominal"
-        self._sysid_scales = {
-            "command": np.array(config.command_scale),
-            "state": np.array(config.state_scale),
-            "rate": np.array(config.rate_scale),
-        }
+        self._sysid_scales = {"command": command, "state": state, "rate": rate}
         self.slots = [self._new_slot() for _ in range(n_envs)]
 
     def _new_slot(self) -> _Slot:
@@ -181,9 +191,13 @@ class AdaptivePID:
         if self._plant or self._feedforward:
             c = self.config
             residual = ResidualFilter(
-                c.command_scale, self.dt, c.residual_tau, c.feedforward_tau, c.feedforward_limit
+                c.axis_scales("command"),
+                self.dt,
+                c.residual_tau,
+                c.feedforward_tau,
+                c.feedforward_limit,
             )
-        return _Slot(self.config.rollout_length + 2, self._fields, residual)
+        return _Slot(self.config.rollout_length + 2, self._fields, residual, self.axes)
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -203,31 +217,40 @@ class AdaptivePID:
     ) -> list:
         """One control step for each environment; `active` masks environments that ended."""
         idx = [i for i in range(len(observations)) if active is None or active[i]]
-        prepared = [self._prepare(i, observations[i]) for i in idx]
-        if len(prepared) == 1:
-            x = prepared[0][0][:, None, :]
+        observed = [self._observe(i, observations[i]) for i in idx]
+        if len(observed) == 1:
+            x = observed[0][0][:, None, :]
         else:
-            x = np.stack([p[0] for p in prepared], axis=1)  # (4, E, 7)
-        f = mlp_apply_numpy(self._tuner_layers, x)  # (4, E, 3) pre-tanh
+            x = np.stack([p[0] for p in observed], axis=1)  # (A, E, 7)
+        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, E, 3) pre-tanh
         if self._sample:
             f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
         adjust = np.tanh(f)
         outputs: list[ControlOutput | None] = [None] * len(observations)
         for j, i in enumerate(idx):
-            x_i, refs, meas, errors, rate, value_input = prepared[j]
+            x_i, meas = observed[j]
             gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
             slot = self.slots[i]
             u_prev = slot.hist[:, 0].copy() if self._policy else None
-            ff = slot.residual.feedforward() if self._feedforward else None
-            out = self.cascades[i].apply_gains(
-                observations[i], gains, refs, meas, errors, feedforward=ff
+            ff = self._feedforward_of(slot)
+            refs, errors, rate, value_input, outer_u = self._errors(i, observations[i], gains, ff)
+            out = self.cascades[
+                i
+            ].apply_gains(
+                observations[i],
+                gains[:4],
+                refs[:4],
+                meas[:4],
+                errors[:4],  # a view: a bumpless rescale of e_i shows in errors
+                feedforward=None if ff is None else ff[:4],
             )
             outputs[i] = out
+            u = out.commands if outer_u is None else np.concatenate([out.commands, outer_u])
             if slot.residual is not None:  # predict s(t+1) from the applied u(t)
                 slot.residual.predict(
                     identifier_mean(
                         self._sysid_layers,
-                        out.commands,
+                        u,
                         meas,
                         slot.hist[:, 2],
                         self._sysid_scales,
@@ -242,35 +265,82 @@ class AdaptivePID:
                 slot.append(
                     tuner_input=x_i,
                     errors=errors,
-                    u=out.commands,
+                    u=u,
                     s=meas,
                     s_prev=slot.hist[:, 2],
                     rate=rate,
                     reference=refs,
                     **policy,
                 )
-            _shift_history(slot.hist, out.commands, meas, errors)
+            _shift_history(slot.hist, u, meas, errors)
             slot.ref_prev = refs
         return outputs
 
     def _tuner(self, x: np.ndarray) -> np.ndarray:
-        """f_st's mean on normalised inputs (4, E, n) -> tanh outputs (4, E, 3), no autograd."""
+        """f_st's mean on normalised inputs (A, E, n) -> tanh outputs (A, E, 3), no autograd."""
         return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
 
-    def _prepare(self, i: int, obs):
-        """Errors from the cascade's outer loop, the tuner's (delayed) input and the value
-        net's input (at t, before the gains act) for env i."""
+    def _observe(self, i: int, obs) -> tuple[np.ndarray, np.ndarray]:
+        """The tuner's (delayed) input (A, n) at t for env i and the measured s(t) (A,);
+        steps the residual filter. Needs nothing of this step's outer loop."""
         slot = self.slots[i]
-        refs, meas, errors = self.cascades[i].axis_errors(obs)
+        euler, pos = obs["euler"], obs["position"]
+        axes = [euler[0], euler[1], float(euler[2]), pos[2]]
+        if self._outer:
+            axes += [pos[0], pos[1]]
+        meas = np.array(axes)
         if slot.hist is None:  # first step: no past commands or errors, past states = now
-            slot.hist = np.zeros((4, 7))
+            slot.hist = np.zeros((self.axes, 7))
             slot.hist[:, 2] = slot.hist[:, 3] = meas
+        x = slot.hist / self._input_scale
+        if slot.residual is not None:
+            slot.residual.observe(meas)
+        if self._plant:
+            ff = self._feedforward_of(slot)
+            if ff is None:
+                ff = np.zeros(self.axes)
+            plant = np.stack([slot.residual.residual, ff / self._sysid_scales["command"]], 1)
+            x = np.concatenate([x, plant], axis=1)
+        return x, meas
+
+    def _feedforward_of(self, slot: _Slot) -> np.ndarray | None:
+        """The feed-forward per axis (A,), or None without one. x and y get none: their
+        nominal model (the commanded world acceleration) leaves out the attitude loop's
+        lag, and an untrained nominal identifier's x/y feed-forward crashed the nominal
+        square at 37.7 s (measured); their residual is still tracked (plant inputs)."""
+        if not self._feedforward:
+            return None
+        ff = slot.residual.feedforward()
+        if self._outer:
+            ff[4:] = 0.0
+        return ff
+
+    def _errors(self, i: int, obs, gains: np.ndarray, ff: np.ndarray | None):
+        """Run env i's outer loop (with the x/y agents' gains and feed-forward when there
+        are outer agents) -> per-axis references (A,), errors (A, 3), rates (A,), the value
+        net's input (A, 6) or None, and the x/y commands (2,) or None."""
+        slot = self.slots[i]
+        cascade = self.cascades[i]
+        if self._outer:
+            self.last_outer_gains = gains[4:]
+            refs, _, errors = cascade.axis_errors(obs, gains[4:], None if ff is None else ff[4:])
+            outer_errors, outer_u = cascade.last_outer
+            ref_pos = obs["reference_position"]
+            refs = np.concatenate([refs, [ref_pos[0], ref_pos[1]]])
+            errors = np.concatenate([errors, outer_errors])
+        else:
+            refs, _, errors = cascade.axis_errors(obs)
+            outer_u = None
+        if slot.ref_prev is None:
             slot.ref_prev = refs
-        rates = obs["euler_rates"]
-        rate = np.array([rates[0], rates[1], rates[2], obs["velocity"][2]])
+        rates, vel = obs["euler_rates"], obs["velocity"]
+        axes = [rates[0], rates[1], rates[2], vel[2]]
+        if self._outer:
+            axes += [vel[0], vel[1]]
+        rate = np.array(axes)
         value_input = None
         if self._policy:
-            value_input = np.empty((4, VALUE_INPUTS))
+            value_input = np.empty((self.axes, VALUE_INPUTS))
             value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
             value_input[:, 3] = rate
             ref_step = refs - slot.ref_prev
@@ -278,14 +348,7 @@ class AdaptivePID:
             value_input[:, 4] = ref_step / self.dt
             value_input[:, 5] = slot.hist[:, 0]
             value_input /= self._value_scale
-        x = slot.hist / self._input_scale
-        if slot.residual is not None:
-            slot.residual.observe(meas)
-        if self._plant:
-            ff = slot.residual.feedforward() if self._feedforward else np.zeros(4)
-            plant = np.stack([slot.residual.residual, ff / self._sysid_scales["command"]], 1)
-            x = np.concatenate([x, plant], axis=1)
-        return x, refs, meas, errors, rate, value_input
+        return refs, errors, rate, value_input, outer_u
 
     def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:
         """Record the episode's last observation (not acted on) so its transition counts.
@@ -295,18 +358,20 @@ class AdaptivePID:
         slot = self.slots[i]
         if not self.record or slot.n == 0:
             return
-        x, refs, meas, errors, rate, value_input = self._prepare(i, observation)
+        x, meas = self._observe(i, observation)
         gains = self._static_np * gain_multiplier(
             self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
         )
+        ff = self._feedforward_of(slot)
+        refs, errors, rate, value_input, _ = self._errors(i, observation, gains, ff)
         u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
-        if self._feedforward:
-            u = u + slot.residual.feedforward()
+        if ff is not None:
+            u = u + ff
         policy = {}
         if self._policy:  # the action is not applied: only the state (the bootstrap) is used
             policy = {
                 "u_prev": slot.hist[:, 0],
-                "action": np.zeros((4, 3)),
+                "action": np.zeros((self.axes, 3)),
                 "value_input": value_input,
             }
         slot.append(
@@ -358,7 +423,7 @@ class AdaptivePID:
         if not boot:
             return None
 
-        def axes_first(parts):  # [(T, 4, ...)] -> tensor (4, B, ...)
+        def axes_first(parts):  # [(T, A, ...)] -> tensor (A, B, ...)
             return torch.from_numpy(np.ascontiguousarray(np.swapaxes(np.concatenate(parts), 0, 1)))
 
         n = sum(len(b) for b in boot)
@@ -382,7 +447,7 @@ class AdaptivePID:
             reference_next=axes_first(nxt["reference"]),
             u_next=axes_first(nxt["u"]),
             bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
-            noise=torch.randn((4, n), generator=self.generator, dtype=DTYPE),
+            noise=torch.randn((self.axes, n), generator=self.generator, dtype=DTYPE),
             segments=tuple(len(b) for b in boot),
             **policy,
         )

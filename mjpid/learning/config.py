@@ -3,7 +3,9 @@ one dataclass, one docstring per field, defaults that are documented choices).
 
 Units: the per-axis tuples follow `mjpid.control.AXES` = (roll, pitch, yaw, z); angles
 rad, positions m, rates per second, PID commands are accelerations (rad/s^2 for the
-attitude axes, m/s^2 for z).
+attitude axes, m/s^2 for z). With `outer_agents` the agents' axes are `LEARNING_AXES`
+(those four, then x and y: the outer loop's world-frame position loops), and x and y
+take their normalisation from `outer_scales`.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ TUNER_INPUT_SETS = ("paper", "plant")
 FEEDFORWARDS = ("none", "identifier")
 IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
+#: The agents' axes with outer_agents: the inner four, then the x/y outer loop.
+LEARNING_AXES = ("roll", "pitch", "yaw", "z", "x", "y")
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
 
@@ -181,6 +185,35 @@ class AgentConfig:
     """Normalisation of the integral errors e_i (rad s, ..., m s): the clamp limits."""
     command_scale: tuple[float, float, float, float] = (30.0, 30.0, 10.0, 5.0)
     """Normalisation of the PID outputs u (rad/s^2, ..., m/s^2)."""
+    outer_agents: bool = False
+    """False: the paper's four SISO agents (roll, pitch, yaw, z) and a static x/y outer
+    loop. True: six, x and y (`LEARNING_AXES`) with their own tuner, identifier and
+    critic (the same nets and objective) tuning the outer loop's gains within
+    gain_bounds; their u is the loop's world-frame acceleration command (m/s^2), s the
+    position (m). The feed-forward stays on the inner four: x and y get none (their
+    nominal model leaves out the attitude loop's lag; see `AdaptivePID`)."""
+    outer_scales: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 5.0)
+    """With outer_agents: the x and y agents' normalisation of states and e_p (m), rates
+    and e_d (m/s), e_i (m s; the x/y integral limit) and commands (m/s^2)."""
+
+    @property
+    def n_axes(self) -> int:
+        """How many SISO agents: 4, or 6 with outer_agents."""
+        return len(self.axes)
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """The agents' axis names, in the nets' order."""
+        return LEARNING_AXES if self.outer_agents else LEARNING_AXES[:4]
+
+    def axis_scales(self, name: str) -> tuple[float, ...]:
+        """One normalisation ("state", "rate", "integral" or "command") per agent axis:
+        the `<name>_scale` field, then (outer_agents) x's and y's from outer_scales."""
+        values = getattr(self, f"{name}_scale")
+        if not self.outer_agents:
+            return values
+        outer = self.outer_scales[("state", "rate", "integral", "command").index(name)]
+        return (*values, outer, outer)
 
     def __post_init__(self):
         _check_types(self, "agent.")
@@ -216,7 +249,13 @@ class AgentConfig:
         lo, hi = self.sigma_bounds
         if not 0.0 < lo < hi:
             raise ConfigError(f"sigma_bounds must satisfy 0 < min < max, got {self.sigma_bounds}")
-        for name in ("state_scale", "rate_scale", "integral_scale", "command_scale"):
+        for name in (
+            "state_scale",
+            "rate_scale",
+            "integral_scale",
+            "command_scale",
+            "outer_scales",
+        ):
             values = getattr(self, name)
             if len(values) != 4 or any(v <= 0 for v in values):
                 raise ConfigError(f"{name} needs four positive numbers, got {values}")

@@ -34,10 +34,10 @@ from mjpid.learning.nets import mlp_apply_numpy
 def identifier_mean(
     layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float, nominal: bool = False
 ):
-    """mu(t) of the identification net (numpy, no autograd), shape=(4,).
+    """mu(t) of the identification net (numpy, no autograd), shape=(A,).
 
     layers: `numpy_layers` of the actor; u, s, s_prev: u(t), s(t), s(t-1), raw units,
-    shape=(4,); scales: "command", "state", "rate" (4,) arrays of the config. The same
+    shape=(A,); scales: "command", "state", "rate" (A,) arrays of the config. The same
     features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`
     (nominal: identifier_prior "nominal", the mean adds dt^2 u).
     """
@@ -53,7 +53,8 @@ class ResidualFilter:
     def __init__(
         self, command_scale, dt: float, residual_tau: float, feedforward_tau: float, limit: float
     ):
-        """command_scale: c per axis (4,); dt: control period, s; residual_tau,
+        """command_scale: c per axis (A,: 4, or 6 with the x/y agents, whose deficit is a
+        world-frame acceleration, m/s^2); dt: control period, s; residual_tau,
         feedforward_tau: time constants, s; limit: largest feed-forward in units of c."""
         self.command = np.asarray(command_scale, dtype=float)
         self.prediction = dt * dt * self.command
@@ -62,8 +63,8 @@ class ResidualFilter:
         self.alpha_feedforward = 1.0 - math.exp(-dt / feedforward_tau)
         self.limit = limit * self.command
         self.mu: np.ndarray | None = None
-        self.residual = np.zeros(4)
-        self.d_hat = np.zeros(4)
+        self.residual = np.zeros(len(self.command))
+        self.d_hat = np.zeros(len(self.command))
 
     def observe(self, s: np.ndarray) -> None:
         """Take the measured s(t): compare it with the prediction made at t-1 (nothing at
@@ -80,5 +81,5 @@ class ResidualFilter:
         self.mu = np.array(mu, dtype=float)
 
     def feedforward(self) -> np.ndarray:
-        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(4,)."""
+        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,)."""
         return np.clip(-self.d_hat, -self.limit, self.limit)

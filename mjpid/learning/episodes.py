@@ -1,7 +1,9 @@
 """A learning episode (act, step, update every L steps) and its per-episode metrics.
 
 Metric keys are namespaced: `reward/<axis>`, `losses/{actor,critic,tuner,total}/<axis>`,
-`losses/total`, `gains/<axis>/{kp,ki,kd}`, `charts/...` (tracking and timing).
+`losses/total`, `gains/<axis>/{kp,ki,kd}`, `charts/...` (tracking and timing). With the
+x/y outer-loop agents the axes are `LEARNING_AXES` (x and y after the inner four); their
+gains are the mean over the episode's updates (the trajectory records the inner four).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mjpid.control import AXES
+from mjpid.learning.config import LEARNING_AXES
 from mjpid.learning.objectives import LossTerms
 from mjpid.metrics import Episode, episode_metrics, run_episode
 
@@ -41,11 +44,15 @@ class EpisodeStats:
             for name in ("reward", "actor", "critic", "tuner")
         }
         totals = stacked["actor"] + stacked["critic"] + stacked["tuner"]  # (U, A)
-        for a, axis in enumerate(AXES):
+        for a, axis in enumerate(LEARNING_AXES[: totals.shape[1]]):
             out[f"reward/{axis}"] = float(stacked["reward"][:, a].mean())
             for name in ("actor", "critic", "tuner"):
                 out[f"losses/{name}/{axis}"] = float(stacked[name][:, a].mean())
             out[f"losses/total/{axis}"] = float(totals[:, a].mean())
+        gains = np.stack([t.gains.numpy() for t in self.terms]).mean(axis=0)  # (A, 3)
+        for a in range(len(AXES), gains.shape[0]):  # x, y: not in the trajectory
+            for g, name in enumerate(("kp", "ki", "kd")):
+                out[f"gains/{LEARNING_AXES[a]}/{name}"] = float(gains[a, g])
         per_update = totals.sum(axis=1)
         out["losses/total"] = float(per_update.mean())
         blocks = [

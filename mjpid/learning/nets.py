@@ -2,7 +2,8 @@
 
 Each layer holds a weight per axis, shape (A, in, out), and applies them with one
 `baddbmm`: the nets are tiny, so the cost is per call, not per flop. Tensors are laid
-out (A, B, features): A = 4 axes (roll, pitch, yaw, z), B = batch (environments or
+out (A, B, features): A = 4 axes (roll, pitch, yaw, z), or 6 with the x/y outer-loop
+agents (`AgentConfig.outer_agents`: then x, y follow), B = batch (environments or
 transitions). float64 throughout, like the rest of mjpid.
 
 - `SelfTuningNet` f_st (Eqs. 6-8): 7 inputs (u(t-1), u(t-2), s(t-1), s(t-2), e_p, e_i,
@@ -67,11 +68,19 @@ class AxisLinear(nn.Module):
 class AxisMLP(nn.Module):
     """Sigmoid MLP per axis; the last layer is linear (the caller applies its squashing)."""
 
-    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int, *, zero_last: bool = False):
+    def __init__(
+        self,
+        n_in: int,
+        hidden: tuple[int, ...],
+        n_out: int,
+        *,
+        zero_last: bool = False,
+        axes: int = N_AXES,
+    ):
         super().__init__()
         sizes = (n_in, *hidden)
-        self.hidden = nn.ModuleList(AxisLinear(N_AXES, a, b) for a, b in itertools.pairwise(sizes))
-        self.out = AxisLinear(N_AXES, sizes[-1], n_out, zero=zero_last)
+        self.hidden = nn.ModuleList(AxisLinear(axes, a, b) for a, b in itertools.pairwise(sizes))
+        self.out = AxisLinear(axes, sizes[-1], n_out, zero=zero_last)
 
     def layers(self, detach: bool = False) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """(weight, bias) of every layer, in order; detached copies share storage."""
@@ -116,9 +125,9 @@ class SelfTuningNet(nn.Module):
     """f_st: normalised (u(t-1), u(t-2), s(t-1), s(t-2), e(t-1)[, plant inputs]) -> tanh(.)
     per gain."""
 
-    def __init__(self, hidden: tuple[int, ...], n_in: int = TUNER_INPUTS):
+    def __init__(self, hidden: tuple[int, ...], n_in: int = TUNER_INPUTS, axes: int = N_AXES):
         super().__init__()
-        self.mlp = AxisMLP(n_in, hidden, 3, zero_last=True)
+        self.mlp = AxisMLP(n_in, hidden, 3, zero_last=True, axes=axes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x shape=(A, B, n_in) -> (A, B, 3) in (-1, 1): the (Kp, Ki, Kd) adjustments."""
@@ -128,9 +137,9 @@ class SelfTuningNet(nn.Module):
 class SysIdActor(nn.Module):
     """Identification actor: normalised (u(t), s(t), backward rate) -> (mean head, spread head)."""
 
-    def __init__(self, hidden: tuple[int, ...]):
+    def __init__(self, hidden: tuple[int, ...], axes: int = N_AXES):
         super().__init__()
-        self.mlp = AxisMLP(SYSID_INPUTS, hidden, 2)
+        self.mlp = AxisMLP(SYSID_INPUTS, hidden, 2, axes=axes)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.mlp(x)
@@ -140,9 +149,9 @@ class SysIdActor(nn.Module):
 class Critic(nn.Module):
     """Value of the identification actor's inputs: (A, B, 3) -> (A, B)."""
 
-    def __init__(self, hidden: tuple[int, ...]):
+    def __init__(self, hidden: tuple[int, ...], axes: int = N_AXES):
         super().__init__()
-        self.mlp = AxisMLP(SYSID_INPUTS, hidden, 1)
+        self.mlp = AxisMLP(SYSID_INPUTS, hidden, 1, axes=axes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.mlp(x)[..., 0]
@@ -158,21 +167,24 @@ class AgentNets(nn.Module):
         *,
         tuner_inputs: int = TUNER_INPUTS,
         policy_log_std: float | None = None,
+        axes: int = N_AXES,
     ):
         """hidden: hidden-layer sizes; tuner_inputs: the tuner's input count;
         policy_log_std: if given, add the return objective's log-std (this initial value
-        for every axis and gain) and value net."""
+        for every axis and gain) and value net; axes: SISO agents (4, or 6 with the x/y
+        outer loop)."""
         super().__init__()
-        self.tuner = SelfTuningNet(hidden, tuner_inputs)
-        self.actor = SysIdActor(hidden)
-        self.critic = Critic(hidden)
+        self.axes = axes
+        self.tuner = SelfTuningNet(hidden, tuner_inputs, axes)
+        self.actor = SysIdActor(hidden, axes)
+        self.critic = Critic(hidden, axes)
         # Registered after the paper's nets, so their parameter order (and an older
         # checkpoint's optimiser state) is unchanged.
         self.log_std: nn.Parameter | None = None
         self.value: AxisMLP | None = None
         if policy_log_std is not None:
-            self.log_std = nn.Parameter(torch.full((N_AXES, 1, 3), policy_log_std, dtype=DTYPE))
-            self.value = AxisMLP(VALUE_INPUTS, hidden, 1)
+            self.log_std = nn.Parameter(torch.full((axes, 1, 3), policy_log_std, dtype=DTYPE))
+            self.value = AxisMLP(VALUE_INPUTS, hidden, 1, axes=axes)
 
     @classmethod
     def for_config(cls, config) -> AgentNets:
@@ -181,6 +193,7 @@ class AgentNets(nn.Module):
             config.hidden,
             tuner_inputs=tuner_input_size(config.tuner_inputs),
             policy_log_std=config.init_log_std if config.objective == "return" else None,
+            axes=config.n_axes,
         )
         if config.identifier_prior == "nominal":  # start as the nominal plant: head_mu = 0
             with torch.no_grad():

@@ -1,6 +1,7 @@
 """Rewards and losses of the adaptive PID (paper Eqs. 12-25), as plain tensor functions.
 
-Every tensor is laid out (A, B): A = 4 axes (roll, pitch, yaw, z), B = transitions.
+Every tensor is laid out (A, B): A = 4 axes (roll, pitch, yaw, z), or 6 with the x/y
+outer-loop agents (then x, y; `AgentConfig.axes`), B = transitions.
 A transition t holds what the controller saw and did at control step t and what it
 measured at t+1. Indexing is causal: the identification nets see (u(t), s(t), s(t-1))
 and predict s(t+1).
@@ -43,14 +44,14 @@ class Scales:
 
     @classmethod
     def from_config(cls, config: AgentConfig, dt: float) -> Scales:
-        def col(values):
-            return torch.tensor(values, dtype=DTYPE).reshape(4, 1)
+        def col(name):
+            return torch.tensor(config.axis_scales(name), dtype=DTYPE).reshape(-1, 1)
 
-        command = col(config.command_scale)
+        command = col("command")
         return cls(
-            state=col(config.state_scale),
-            rate=col(config.rate_scale),
-            integral=col(config.integral_scale),
+            state=col("state"),
+            rate=col("rate"),
+            integral=col("integral"),
             command=command,
             prediction=dt * dt * command,
             dt=dt,
