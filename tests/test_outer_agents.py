@@ -244,3 +244,71 @@ def test_online_six_agents_update_the_xy_tuner():
     run_episode(env, agent)
     moved = (nets.tuner.mlp.out.bias.detach() - before).abs().sum(dim=(1, 2))
     assert (moved[4:] > 0).all()
+
+
+def _best_fixed_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "train" / "best_fixed_gains.py"
+    spec = importlib.util.spec_from_file_location("best_fixed_gains", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_six_row_gains_files_fly_the_xy_multipliers(tmp_path):
+    from mjpid.control.schedule import GainsFile
+    from mjpid.controllers import make_controller
+
+    m = [[1.0, 1.0, 1.0]] * 4 + [[1.5, 0.5, 1.2], [0.8, 1.0, 1.3]]
+    path = tmp_path / "xy.json"
+    GainsFile.from_dict({"format": "mjpid-gains", "multipliers": m}).save(path)
+    env = _square(time_limit=3.0)
+    params = env.physics.params
+    flown = run_episode(env, make_controller(f"gains:{path}", params, env.control_timestep()))
+
+    class ByHand(CascadePID):  # K^s_xy times the file's x/y rows, every step
+        def axis_errors(self, obs, xy_gains=None, xy_feedforward=None):
+            return super().axis_errors(obs, self.static_xy_gains * np.array(m[4:]))
+
+    hand = run_episode(_square(time_limit=3.0), ByHand(params))
+    np.testing.assert_array_equal(flown.trajectory.position, hand.trajectory.position)
+    static = run_episode(_square(time_limit=3.0), CascadePID(params))
+    assert not np.allclose(flown.trajectory.position, static.trajectory.position)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"multipliers": [[1, 1, 1]] * 5}, "or 6 (then x, y)"),
+        (
+            {
+                "multipliers": [[1, 1, 1]] * 6,
+                "schedule": [{"at": 1.0, "multipliers": [[1, 1, 1]] * 4}],
+            },
+            "as many rows as 'multipliers'",
+        ),
+        ({"multipliers": [[1, 1, 1]] * 6, "dob": True}, "not with 'dob'"),
+    ],
+)
+def test_bad_six_row_gains_files_are_refused_in_one_line(data, message):
+    from mjpid.control.schedule import GainsFile
+
+    with pytest.raises(ConfigError) as info:
+        GainsFile.from_dict({"format": "mjpid-gains", **data})
+    assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_best_fixed_search_numbers_with_the_xy_rows():
+    bfg = _best_fixed_module()
+    x = np.array([1.0, 0.9, 1.1, 1.5, 1.4, 1.3, 1.2, 0.7, 0.6])
+    m = bfg.multipliers(x)
+    assert m.shape == (6, 3)
+    np.testing.assert_array_equal(m[4], [1.2, 0.7, 0.6])
+    np.testing.assert_array_equal(m[5], [1.2, 0.7, 0.6])
+    np.testing.assert_array_equal(m[2], [1.0, 1.0, 1.0])  # yaw stays 1
+    np.testing.assert_array_equal(bfg.numbers(m, xy=True), x)
+    four = bfg.multipliers(x[:6])
+    assert four.shape == (4, 3)
+    np.testing.assert_array_equal(bfg.numbers(four, xy=True), [*x[:6], 1.0, 1.0, 1.0])

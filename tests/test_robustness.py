@@ -52,6 +52,32 @@ def test_the_committed_plan_and_quick():
     assert set(quick["oracles"]) <= set(quick["scenarios"]) == {"nominal", "payload_60_step"}
 
 
+def test_a_part_of_the_plan_is_chosen_by_name():
+    plan = rb.load_plan(
+        rb.DEFAULT_CONFIG,
+        quick=False,
+        seeds=2,
+        episodes=None,
+        variants=["return_xy", "return"],
+        baselines=["pid", "gains:mjpid/configs/gains/best_fixed_pm50.json"],
+        backends=["mujoco"],
+        online=False,
+    )
+    assert list(plan["variants"]) == ["return", "return_xy"]  # the plan's order
+    assert plan["variants"]["return_xy"]["outer_agents"] is True
+    assert plan["baselines"][0] == "pid" and plan["baselines"][1].endswith("best_fixed_pm50.json")
+    assert plan["backends"] == {"mujoco": {"online": False}} and plan["seeds"] == 2
+    for key, names in (("variants", ["nope"]), ("baselines", ["pid", "x"]), ("backends", ["y"])):
+        with pytest.raises(ConfigError, match=f"--{key}: not in the plan: {names[-1]} "):
+            rb.load_plan(rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None, **{key: names})
+    with pytest.raises(ConfigError, match="baselines must include 'pid'"):
+        rb.load_plan(
+            rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None, baselines=["pid_dob"]
+        )
+    args = rb.parse_args(["--out", "o", "--variants", "a,b", "--no-online"])
+    assert args.variants == ["a", "b"] and args.no_online
+
+
 @pytest.mark.parametrize(
     ("changes", "needle"),
     [

@@ -19,6 +19,11 @@ Acceptance (as in tune_static_pid.py): it finishes every episode, and the nomina
 episode's max overshoot is <= 5 %. Score: the mean headline cost (`headline_cost_m`)
 over the episodes. Writes a gains file (`mjpid.control.schedule`, format mjpid-gains).
 
+With `--xy` the x/y outer loop's (Kp, Ki, Kd) multipliers (x and y sharing them) are
+three more numbers (a six-row gains file), the fair baseline of the six-agent variants
+(`outer_agents`); `--start FILE` starts the search from a gains file's multipliers (its
+x/y ones 1 if it has four rows) and `--only xy` searches only those three.
+
 Oracle (`--oracle SCENARIO --fixed FILE`): for an event scenario (payload_60_step,
 rotor_loss_60; event at 30 s), gains before the event are FILE's, and the multipliers
 after it are searched as above on that one scenario (seed 0, nominal start), which the
@@ -35,6 +40,8 @@ shorten further).
 
     python train/best_fixed_gains.py --bounds 0.5 1.5 --out mjpid/configs/gains/best_fixed_pm50.json
     python train/best_fixed_gains.py --bounds 0.25 3 --passes 1 --out mjpid/configs/gains/best_fixed_wide.json
+    python train/best_fixed_gains.py --bounds 0.5 1.5 --xy --only xy \\
+        --start mjpid/configs/gains/best_fixed_pm50.json --out mjpid/configs/gains/best_fixed_xy_pm50.json
     python train/best_fixed_gains.py --bounds 0.5 1.5 --oracle payload_60_step \\
         --fixed mjpid/configs/gains/best_fixed_pm50.json \\
         --out mjpid/configs/gains/oracle_payload_60_step_pm50.json
@@ -70,14 +77,29 @@ COORDINATES = (
     ("z Ki", (3,), 1),
     ("z Kd", (3,), 2),
 )
+#: --xy: three more, the x/y outer loop's (rows 4 and 5 of a (6, 3) matrix, shared).
+XY_COORDINATES = (
+    ("x/y Kp", (4, 5), 0),
+    ("x/y Ki", (4, 5), 1),
+    ("x/y Kd", (4, 5), 2),
+)
 
 
 def multipliers(x: np.ndarray) -> np.ndarray:
-    """The six numbers -> the (4, 3) multiplier matrix (yaw row all ones)."""
-    m = np.ones((4, 3))
-    for (_, rows, col), value in zip(COORDINATES, x, strict=True):
+    """The six (or, with the x/y ones, nine) numbers -> the (4, 3) (or (6, 3)) multiplier
+    matrix (yaw row all ones)."""
+    coords = COORDINATES + (XY_COORDINATES if len(x) > len(COORDINATES) else ())
+    m = np.ones((6 if len(x) > len(COORDINATES) else 4, 3))
+    for (_, rows, col), value in zip(coords, x, strict=True):
         m[list(rows), col] = value
     return m
+
+
+def numbers(m: np.ndarray, xy: bool) -> np.ndarray:
+    """The searched numbers of a multiplier matrix (its roll, z and, with xy, x rows;
+    1 for x/y when it has four rows): the inverse of `multipliers`."""
+    coords = COORDINATES + (XY_COORDINATES if xy else ())
+    return np.array([m[rows[0], col] if rows[0] < len(m) else 1.0 for _, rows, col in coords])
 
 
 def fly(gains: GainsFile, task: str, scenario: str, seed: int, seconds: float) -> dict:
@@ -106,7 +128,7 @@ def training_seeds(make_gains, task: str, scenarios: list[str], n: int, seconds:
     """The first n episode seeds (0, 1, ...) on which the static gains (all ones) finish
     every scenario: the static PID itself crashes in some randomized draws (seeds 2 and 6
     of `randomized`, 50 s), and "finishes every episode" is meant against it."""
-    static = GainsFile.from_dict(make_gains(np.ones(len(COORDINATES))))
+    static = GainsFile.from_dict(make_gains(np.ones(len(COORDINATES))))  # x/y: flown the same
     seeds: list[int] = []
     for seed in range(8 * n):
         if not any(fly(static, task, s, seed, seconds)["terminated"] for s in scenarios):
@@ -128,16 +150,18 @@ def search(
     passes: int,
     workers: int,
     coordinates: tuple[int, ...] = tuple(range(len(COORDINATES))),
+    start: np.ndarray | None = None,
     log=None,
 ) -> tuple[np.ndarray, float, int, float]:
-    """Coordinate search of the six numbers; make_gains(x) -> a gains dict to fly.
-    Returns (best x, its score, candidates flown, the score of the start, all ones
-    clipped into the range; inf where infeasible). log: a line printer (default print,
-    flushed)."""
+    """Coordinate search of the numbers (six, or nine with the x/y ones: `start`'s
+    length; default six ones); make_gains(x) -> a gains dict to fly. Returns (best x,
+    its score, candidates flown, the score of the start, clipped into the range; inf
+    where infeasible). log: a line printer (default print, flushed)."""
     log = log or functools.partial(print, flush=True)
     lo, hi = bounds
     grid = np.geomspace(lo, hi, points)
-    x = np.clip(np.ones(len(COORDINATES)), lo, hi)
+    names = COORDINATES + XY_COORDINATES
+    x = np.clip(np.ones(len(COORDINATES)) if start is None else np.asarray(start, float), lo, hi)
     best_ok, best = evaluate((make_gains(x), task, scenarios, seeds, seconds))
     if not best_ok:
         best = np.inf
@@ -157,7 +181,7 @@ def search(
                 for t, (ok, score) in zip(trials, mapper(evaluate, jobs), strict=True):
                     flown += 1
                     log(
-                        f"pass {p + 1} {COORDINATES[c][0]:<14} = {t[c]:.3f}: score "
+                        f"pass {p + 1} {names[c][0]:<14} = {t[c]:.3f}: score "
                         f"{score:.5f} m {'ok' if ok else '-'}"
                     )
                     if ok and score < best:
@@ -179,6 +203,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--points", type=int, default=5, help="values per coordinate")
     parser.add_argument("--passes", type=int, default=2, help="rounds over the six numbers")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--xy", action="store_true", help="search the x/y outer loop's multipliers too"
+    )
+    parser.add_argument("--start", type=Path, help="start from this gains file's multipliers")
+    parser.add_argument(
+        "--only", choices=("xy",), help="search only these numbers (xy: needs --xy)"
+    )
     parser.add_argument("--oracle", metavar="SCENARIO", help="an event scenario")
     parser.add_argument("--fixed", type=Path, help="the gains before the event (--oracle)")
     parser.add_argument("--label", help="label in the file (default: the output's stem)")
@@ -197,8 +228,20 @@ def _run(args) -> int:
         raise ConfigError(f"--bounds must satisfy 0 < LO <= 1 <= HI, got {lo} {hi}")
     if args.points < 2 or args.passes < 1 or args.seeds < 1 or args.workers < 1:
         raise ConfigError("--points >= 2, --passes, --seeds and --workers >= 1")
+    if args.only == "xy" and not args.xy:
+        raise ConfigError("--only xy needs --xy")
+    if args.xy and args.oracle:
+        raise ConfigError("--xy searches best fixed gains, not an oracle")
     label = args.label or args.out.stem
     t0 = time.time()
+    start = None
+    if args.start is not None:
+        start = numbers(GainsFile.load(args.start).multipliers, args.xy)
+    elif args.xy:
+        start = np.ones(len(COORDINATES) + len(XY_COORDINATES))
+    coordinates = tuple(range(len(COORDINATES) + (len(XY_COORDINATES) if args.xy else 0)))
+    if args.only == "xy":
+        coordinates = coordinates[len(COORDINATES) :]
     if args.oracle:
         if args.fixed is None:
             raise ConfigError("--oracle needs --fixed FILE (the gains before the event)")
@@ -233,7 +276,13 @@ def _run(args) -> int:
         points=args.points,
         passes=args.passes,
         workers=args.workers,
+        coordinates=coordinates,
+        start=start,
     )
+    searched = (
+        "x/y" if args.only == "xy" else ("roll/pitch, z and x/y" if args.xy else "roll/pitch and z")
+    )
+    held = f"; the others {args.start}'s" if args.only == "xy" else ""
     what = (
         f"oracle for {args.oracle}: before the event ({at:g} s) {args.fixed}'s gains, after it"
         if args.oracle
@@ -241,11 +290,12 @@ def _run(args) -> int:
     )
     source = (
         f"train/best_fixed_gains.py {' '.join(sys.argv[1:])}: {what} coordinate search of "
-        f"roll/pitch and z (Kp, Ki, Kd) multipliers in [{lo:g}, {hi:g}] (yaw 1), "
+        f"{searched} (Kp, Ki, Kd) multipliers in [{lo:g}, {hi:g}] (yaw 1{held}), "
         f"{args.points} points x {args.passes} passes, {flown} candidates, on {args.task} "
         f"{args.seconds:g} s x {', '.join(scenarios)} x seeds {seeds}; feasible: every "
         f"episode finished, nominal overshoot <= {MAX_OVERSHOOT_PCT:g}%; score (mean "
-        f"headline cost) {score:.5f} m against {unit:.5f} m at the start (all ones); "
+        f"headline cost) {score:.5f} m against {unit:.5f} m at the start "
+        f"({'all ones' if args.start is None else args.start}); "
         f"{time.time() - t0:.0f} s."
     )
     data = GainsFile.from_dict(make(x))

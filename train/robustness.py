@@ -5,6 +5,8 @@ with the baselines over the held-out scenarios on MuJoCo and on Eq. 1, and repor
     python train/robustness.py --out runs/robustness --skip-missing   # without the
         controllers or variants this checkout cannot build yet (listed in the report)
     python train/robustness.py --quick --out /tmp/r                   # a smoke test, ~2 min
+    python train/robustness.py --out runs/xy --variants return_xy,return_xy_ff \
+        --baselines pid,pid_dob4 --backends mujoco --no-online        # a part of the plan
 
 Everything it trains and flies is data, `train/configs/robustness.json` (`--config`):
 
@@ -71,6 +73,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
     p.add_argument("--quick", action="store_true", help="a tiny run of every stage (tests)")
     p.add_argument(
+        "--variants", type=_names, help="train only these variants of the plan (comma-separated)"
+    )
+    p.add_argument(
+        "--baselines",
+        type=_names,
+        help="fly only these baselines of the plan, as the plan spells them (comma-separated; "
+        f"'{REFERENCE}' must be among them)",
+    )
+    p.add_argument(
+        "--backends", type=_names, help="only these backends of the plan (comma-separated)"
+    )
+    p.add_argument(
+        "--no-online", action="store_true", help="fly the checkpoints frozen only, on every backend"
+    )
+    p.add_argument(
         "--skip-missing",
         action="store_true",
         help="leave out controllers and variants this checkout cannot build (else: refuse)",
@@ -84,11 +101,30 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"a comma-separated list of names, got '{text}'")
+    return names
+
+
 # ------------------------------------------------------------------------------------
 # The plan
-def load_plan(path: Path, *, quick: bool, seeds: int | None, episodes: int | None) -> dict:
-    """The study's plan from its JSON file, with --quick / --seeds / --episodes applied;
-    `ConfigError` (one line) for a malformed one."""
+def load_plan(
+    path: Path,
+    *,
+    quick: bool,
+    seeds: int | None,
+    episodes: int | None,
+    variants: list[str] | None = None,
+    baselines: list[str] | None = None,
+    backends: list[str] | None = None,
+    online: bool = True,
+) -> dict:
+    """The study's plan from its JSON file, with --quick / --seeds / --episodes applied
+    and narrowed to the chosen variants, baselines and backends (None: all of the plan's;
+    online False: no backend flies `online:`); `ConfigError` (one line) for a malformed
+    one or a name the plan does not have."""
     from mjpid.io import read_json_file
 
     plan = read_json_file(path, "robustness plan")
@@ -109,6 +145,22 @@ def load_plan(path: Path, *, quick: bool, seeds: int | None, episodes: int | Non
         plan["seeds"] = seeds
     if episodes is not None:
         plan["train"] = {**plan["train"], "episodes": episodes}
+    for key, chosen in (("variants", variants), ("baselines", baselines), ("backends", backends)):
+        if chosen is None or not isinstance(plan[key], dict | list):
+            continue
+        unknown = [n for n in chosen if n not in plan[key]]
+        if unknown:
+            have = ", ".join(plan[key])
+            raise ConfigError(f"--{key}: not in the plan: {', '.join(unknown)} (it has: {have})")
+        if isinstance(plan[key], dict):
+            plan[key] = {n: v for n, v in plan[key].items() if n in chosen}
+        else:
+            plan[key] = [n for n in plan[key] if n in chosen]
+    if not online and isinstance(plan["backends"], dict):
+        plan["backends"] = {
+            b: {**o, "online": False} if isinstance(o, dict) else o
+            for b, o in plan["backends"].items()
+        }
     # Files named in the plan are relative to the repository root, wherever it runs from.
     plan["baselines"] = [_rooted(c) for c in plan["baselines"]]
     plan["oracles"] = {s: _rooted(c) for s, c in plan["oracles"].items()}
@@ -538,7 +590,16 @@ def _main(args, command: str) -> int:
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    plan = load_plan(args.config, quick=args.quick, seeds=args.seeds, episodes=args.episodes)
+    plan = load_plan(
+        args.config,
+        quick=args.quick,
+        seeds=args.seeds,
+        episodes=args.episodes,
+        variants=args.variants,
+        baselines=args.baselines,
+        backends=args.backends,
+        online=not args.no_online,
+    )
     missing = check_buildable(plan)
     if missing and not args.skip_missing:
         what = "; ".join(f"{k}: {v}" for k, v in missing.items())

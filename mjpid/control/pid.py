@@ -357,9 +357,13 @@ class CascadePID:
     def act(
         self, observation: Mapping[str, np.ndarray], gains: np.ndarray | None = None
     ) -> ControlOutput:
-        """One control step. gains: per-axis (Kp, Ki, Kd), shape=(4, 3); default static."""
-        references, measurements, errors = self.axis_errors(observation)
+        """One control step. gains: per-axis (Kp, Ki, Kd), shape=(4, 3), or (6, 3) with the
+        x and y loops' after the inner four; default static."""
         k = self.static_gains if gains is None else gains
+        xy = None
+        if len(k) == 6:
+            k, xy = k[:4], k[4:]
+        references, measurements, errors = self.axis_errors(observation, xy)
         return self.apply_gains(observation, k, references, measurements, errors)
 
     def apply_gains(

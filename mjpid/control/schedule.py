@@ -9,7 +9,8 @@ Format (`FORMAT` = "mjpid-gains"):
      "source": "how it was found"}
 
 The gains of the four inner loops are K^s * multipliers (K^s the committed static
-design's, element-wise, dimensionless multipliers); from `at` seconds on (the schedule's
+design's, element-wise, dimensionless multipliers); two more rows (x, y) set the outer
+loop's position gains too (every entry then has six rows; not with "dob"); from `at` seconds on (the schedule's
 entries in increasing order) the entry's multipliers apply. Observations carry no time,
 so the controller counts its own control steps since reset: entry "at" t takes over at
 step ceil(t / dt - 1e-9), the first step whose time k dt is >= t. Changes are bumpless
@@ -41,10 +42,10 @@ def _multipliers(value, where: str) -> np.ndarray:
         m = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ConfigError(f"{where}: multipliers must be numbers") from None
-    if m.shape != (4, 3):
+    if m.shape not in ((4, 3), (6, 3)):
         raise ConfigError(
-            f"{where}: multipliers must be 4 rows (roll, pitch, yaw, z) of 3 (kp, ki, kd), "
-            f"got shape {m.shape}"
+            f"{where}: multipliers must be 4 rows (roll, pitch, yaw, z), or 6 (then x, y), "
+            f"of 3 (kp, ki, kd), got shape {m.shape}"
         )
     if not np.all(np.isfinite(m)) or np.any(m < 0):
         raise ConfigError(f"{where}: multipliers must be finite and >= 0")
@@ -56,7 +57,8 @@ class GainsFile:
     """A fixed or scheduled set of gain multipliers (see the module doc)."""
 
     multipliers: np.ndarray
-    """K / K^s per axis (roll, pitch, yaw, z) and gain (Kp, Ki, Kd), shape=(4, 3)."""
+    """K / K^s per axis (roll, pitch, yaw, z[, x, y]) and gain (Kp, Ki, Kd), shape=(4, 3)
+    or (6, 3)."""
     schedule: tuple[tuple[float, np.ndarray], ...] = ()
     """(at s, multipliers (4, 3)) in increasing time."""
     dob: bool = False
@@ -91,10 +93,16 @@ class GainsFile:
         dob = data.get("dob", False)
         if not isinstance(dob, bool):
             raise ConfigError(f"{where}: 'dob' must be true or false")
+        initial = _multipliers(data["multipliers"], where)
+        rows = len(initial)
+        if any(len(m) != rows for _, m in schedule):
+            raise ConfigError(f"{where}: every schedule entry needs as many rows as 'multipliers'")
+        if dob and rows == 6:
+            raise ConfigError(f"{where}: x/y rows fly with the plain cascade only, not with 'dob'")
         label, source = data.get("label", "gains"), data.get("source", "")
         if not isinstance(label, str) or not isinstance(source, str):
             raise ConfigError(f"{where}: 'label' and 'source' must be strings")
-        return cls(_multipliers(data["multipliers"], where), tuple(schedule), dob, label, source)
+        return cls(initial, tuple(schedule), dob, label, source)
 
     @classmethod
     def load(cls, path: str | Path) -> GainsFile:
@@ -123,6 +131,8 @@ class ScheduledPID:
         self.name = self.label = gains.label
         self.dt = dt
         k_s = self.inner.static_gains
+        if len(gains.multipliers) == 6:  # the x/y loops' K^s after the inner four
+            k_s = np.concatenate([k_s, self.inner.static_xy_gains])
         self._initial = k_s * gains.multipliers
         # Step index from which each entry applies: the first k with k dt >= at.
         self._switches = [(math.ceil(at / dt - 1e-9), k_s * m) for at, m in gains.schedule]
