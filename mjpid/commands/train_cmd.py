@@ -1,4 +1,4 @@
-"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
+"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return|horizon
 --seed S --out DIR [--config FILE] [--resume]`."""
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_argument(parser, default=None)
     parser.add_argument(
         "--objective",
-        choices=("paper", "tracking", "return"),
+        choices=("paper", "tracking", "return", "horizon"),
         help="learning objective (default: tracking)",
     )
     parser.add_argument(

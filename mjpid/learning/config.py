@@ -23,7 +23,7 @@ from mjpid.errors import ConfigError
 from mjpid.io import read_json_file
 from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
-OBJECTIVES = ("paper", "tracking", "return")
+OBJECTIVES = ("paper", "tracking", "return", "horizon")
 TUNER_INPUT_SETS = ("paper", "plant")
 FEEDFORWARDS = ("none", "identifier")
 IDENTIFIER_PRIORS = ("none", "nominal")
@@ -114,7 +114,11 @@ class AgentConfig:
     "return": the actor-critic reading; the sysid nets learn as for tracking, the tuner is
     a Gaussian policy over its pre-tanh output f (rollouts sample f, frozen evaluation
     flies the mean) trained with GAE advantages of the tracking reward minus
-    kappa_du (delta u / command_scale)^2 against a value net on the tracking state."""
+    kappa_du (delta u / command_scale)^2 against a value net on the tracking state.
+    "horizon": the model-based reading; the sysid nets learn as for tracking, and the
+    tuner descends the discounted tracking cost predicted by an H-step (`horizon`)
+    unroll of the frozen identifier from each recorded state with the PID in the loop
+    (`objectives.horizon_tuner_loss`)."""
     hidden: tuple[int, ...] = (16, 16)
     """Sizes of the sigmoid hidden layers of every net."""
     gain_bounds: tuple[float, float] = (0.5, 1.5)
@@ -145,6 +149,9 @@ class AgentConfig:
     """return objective: initial log standard deviation of the policy over f, every axis
     and gain (exp(-1.6) = 0.2: the sampled multiplier moves by about +-10% around its mean
     with the default bounds); learned from then on."""
+    horizon: int = 50
+    """horizon objective: H, control steps of the identifier unroll (50: 0.5 s at 100 Hz);
+    discounted by gamma."""
     gae_lambda: float = 0.95
     """return objective: lambda of the GAE(lambda) advantages (1: L-step returns)."""
     entropy_weight: float = 0.001
@@ -239,6 +246,8 @@ class AgentConfig:
         for name in ("residual_tau", "feedforward_tau", "feedforward_limit"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.horizon < 1:
+            raise ConfigError(f"horizon must be >= 1, got {self.horizon}")
         if self.rollout_length < 1:
             raise ConfigError(f"rollout_length must be >= 1, got {self.rollout_length}")
         if not 0.0 <= self.gamma < 1.0:

@@ -305,6 +305,8 @@ def compute_losses(
 
     if paper:
         l_tuner = torch.zeros_like(l_actor)
+    elif config.objective == "horizon":
+        l_tuner = horizon_tuner_loss(nets, gains, batch, scales, config)
     else:
         l_tuner = tuner_tracking_loss(nets, u, batch, scales, config)
     return _loss_terms(l_actor, l_critic, l_tuner, reward, gains)
@@ -352,6 +354,61 @@ def tuner_tracking_loss(nets: AgentNets, u, batch: Batch, scales: Scales, config
         v = mlp_apply(nets.critic.mlp.layers(detach=True), features)[..., 0]
         loss = loss - config.value_weight * v
     return loss
+
+
+def horizon_tuner_loss(nets: AgentNets, gains, batch: Batch, scales: Scales, config: AgentConfig):
+    """The discounted tracking cost of an H-step unroll of the frozen identifier from each
+    transition's state, with the PID (these gains, held over the horizon) in the loop,
+    shape=(A, B): sum_k gamma^k c_k / sum_k gamma^k, k = 0..H-1, H = config.horizon.
+
+    Per axis, from s_0 = s(t), s_-1 = s(t-1), I_0 = e_i(t):
+      u_0 = K . e(t) + f  (the recorded errors; its value is the applied u(t)),
+      u_k = Kp (r_w - s_k) + Ki I_k - Kd (s_k - s_{k-1}) / dt + f   (k >= 1),
+      s_{k+1} = mu(u_k, s_k, s_{k-1})   (the identification mean, weights held fixed),
+      I_{k+1} = I_k + dt (r_w - s_k)   (no clamp or anti-windup in the model),
+      c_k = k1 ((r - s_{k+1}) / state_scale)^2 + k2 ((s_{k+1} - s_k) / (dt rate_scale))^2
+            + k3 (u_k / command_scale)^2,
+    with r = r(t+1) the setpoint (held: the model sees no future reference, so its rate
+    is 0), r_w = s(t) + e_p(t) the PID's (weighted, 2-DOF) setpoint at t, held, and
+    f = u(t) - K . e(t) what the applied u had beyond the PID (the feed-forward), held.
+    The yaw error (axis 2) is wrapped. The gradient reaches the tuner through K; the
+    identifier supplies the plant's response over the horizon (the model-based reading
+    of the paper's identifier, issue 12). gains: K, shape=(A, B, 3), with their graph.
+    """
+    layers = nets.actor.mlp.layers(detach=True)
+    k1, k2, k3 = config.kappa
+    dt = scales.dt
+    errors = batch.errors.detach()
+    kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
+    u_pid = (gains * errors).sum(-1)
+    feedforward = batch.u - u_pid.detach()
+    s, s_prev = batch.s, batch.s_prev
+    setpoint = s + errors[..., 0]  # r_w
+    reference = batch.reference_next
+    integral = errors[..., 1]
+    u = u_pid + feedforward
+    wrap = torch.zeros(s.shape[0], 1, dtype=s.dtype)
+    wrap[2] = 1.0  # yaw
+    total = torch.zeros_like(s)
+    weight, weights = 1.0, 0.0
+    for k in range(config.horizon):
+        if k > 0:
+            e_p = setpoint - s
+            u = kp * e_p + ki * integral - kd * (s - s_prev) / dt + feedforward
+        head = mlp_apply(layers, sysid_features(u, s, s_prev, scales))
+        s_next, _ = sysid_gaussian(
+            head[..., 0], head[..., 1], s, s_prev, scales, config.sigma_bounds, prior_u(config, u)
+        )
+        miss = reference - s_next
+        miss = miss + wrap * (torch.remainder(miss + math.pi, 2.0 * math.pi) - math.pi - miss)
+        rate = (s_next - s) / (dt * scales.rate)
+        cost = k1 * (miss / scales.state) ** 2 + k2 * rate**2 + k3 * (u / scales.command) ** 2
+        total = total + weight * cost
+        weights += weight
+        integral = integral + dt * (setpoint - s)
+        s_prev, s = s, s_next
+        weight *= config.gamma
+    return total / weights
 
 
 def sysid_losses(nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, reward):
