@@ -387,28 +387,32 @@ def horizon_tuner_loss(nets: AgentNets, gains, batch: Batch, scales: Scales, con
     reference = batch.reference_next
     integral = errors[..., 1]
     u = u_pid + feedforward
-    wrap = torch.zeros(s.shape[0], 1, dtype=s.dtype)
-    wrap[2] = 1.0  # yaw
-    total = torch.zeros_like(s)
-    weight, weights = 1.0, 0.0
+    nominal = config.identifier_prior == "nominal"
+    states, commands = [s], []
     for k in range(config.horizon):
         if k > 0:
             e_p = setpoint - s
             u = kp * e_p + ki * integral - kd * (s - s_prev) / dt + feedforward
         head = mlp_apply(layers, sysid_features(u, s, s_prev, scales))
-        s_next, _ = sysid_gaussian(
-            head[..., 0], head[..., 1], s, s_prev, scales, config.sigma_bounds, prior_u(config, u)
-        )
-        miss = reference - s_next
-        miss = miss + wrap * (torch.remainder(miss + math.pi, 2.0 * math.pi) - math.pi - miss)
-        rate = (s_next - s) / (dt * scales.rate)
-        cost = k1 * (miss / scales.state) ** 2 + k2 * rate**2 + k3 * (u / scales.command) ** 2
-        total = total + weight * cost
-        weights += weight
+        # the identification mean of `sysid_gaussian` (its sigma is not needed here)
+        s_next = 2.0 * s - s_prev + scales.prediction * head[..., 0]
+        if nominal:
+            s_next = s_next + dt * dt * u
         integral = integral + dt * (setpoint - s)
         s_prev, s = s, s_next
-        weight *= config.gamma
-    return total / weights
+        states.append(s)
+        commands.append(u)
+    # the costs of all steps at once: (H, A, B)
+    path = torch.stack(states)
+    u_all = torch.stack(commands)
+    miss = reference - path[1:]
+    wrap = torch.zeros(1, s.shape[0], 1, dtype=s.dtype)
+    wrap[0, 2] = 1.0  # yaw
+    miss = miss + wrap * (torch.remainder(miss + math.pi, 2.0 * math.pi) - math.pi - miss)
+    rate = (path[1:] - path[:-1]) / (dt * scales.rate)
+    cost = k1 * (miss / scales.state) ** 2 + k2 * rate**2 + k3 * (u_all / scales.command) ** 2
+    discount = config.gamma ** torch.arange(config.horizon, dtype=s.dtype).reshape(-1, 1, 1)
+    return (discount * cost).sum(0) / discount.sum()
 
 
 def sysid_losses(nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, reward):
