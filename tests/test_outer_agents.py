@@ -312,3 +312,15 @@ def test_best_fixed_search_numbers_with_the_xy_rows():
     four = bfg.multipliers(x[:6])
     assert four.shape == (4, 3)
     np.testing.assert_array_equal(bfg.numbers(four, xy=True), [*x[:6], 1.0, 1.0, 1.0])
+
+
+def test_six_agents_fly_in_the_matrix_with_inner_gain_traces(tmp_path):
+    from mjpid.commands.matrix_cmd import _static_gains
+
+    env = _square(time_limit=1.0)
+    params = env.physics.params
+    agent = AdaptivePID(params, AgentNets.for_config(SIX), SIX, record=False)
+    # the traces divide the inner four's gains by these: (4, 3), the static design's
+    np.testing.assert_array_equal(_static_gains(agent, params), CascadePID(params).static_gains)
+    episode = run_episode(env, agent)
+    assert episode.trajectory.gains.shape[1:] == (4, 3)

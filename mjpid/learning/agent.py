@@ -143,9 +143,12 @@ class AdaptivePID:
         self.cascades = [CascadePID(params, design, dt) for _ in range(n_envs)]
         self.design = self.cascades[0].design
         static = self.cascades[0].static_gains
+        self.static_gains = torch.tensor(static, dtype=DTYPE)
+        """K^s of the four inner loops, shape=(4, 3) (what `ControlOutput.gains` scales;
+        the x/y agents' are the cascade's `static_xy_gains`)."""
         if self._outer:  # x, y after the inner four
             static = np.concatenate([static, self.cascades[0].static_xy_gains])
-        self.static_gains = torch.tensor(static, dtype=DTYPE)
+        self._static_torch = torch.tensor(static, dtype=DTYPE)  # every agent's, (A, 3)
         self.scales = Scales.from_config(config, dt)
         self._static_np = static
         self.last_outer_gains: np.ndarray | None = None
@@ -234,14 +237,13 @@ class AdaptivePID:
             u_prev = slot.hist[:, 0].copy() if self._policy else None
             ff = self._feedforward_of(slot)
             refs, errors, rate, value_input, outer_u = self._errors(i, observations[i], gains, ff)
-            out = self.cascades[
-                i
-            ].apply_gains(
+            # errors[:4] is a view: a bumpless rescale of e_i shows in errors
+            out = self.cascades[i].apply_gains(
                 observations[i],
                 gains[:4],
                 refs[:4],
                 meas[:4],
-                errors[:4],  # a view: a bumpless rescale of e_i shows in errors
+                errors[:4],
                 feedforward=None if ff is None else ff[:4],
             )
             outputs[i] = out
@@ -454,7 +456,7 @@ class AdaptivePID:
 
     def losses(self, batch: Batch) -> LossTerms:
         """The update's losses on this agent's nets."""
-        return compute_losses(self.nets, batch, self.config, self.scales, self.static_gains)
+        return compute_losses(self.nets, batch, self.config, self.scales, self._static_torch)
 
     def next_losses(self, flush: bool = False) -> LossTerms | None:
         """Losses on the pending transitions (`take_batch`), or None if there are none.
