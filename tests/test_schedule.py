@@ -135,6 +135,7 @@ def test_the_committed_gains_files_load_and_say_how_they_were_made():
     assert names == [
         "best_fixed_pm50.json",
         "best_fixed_wide.json",
+        "best_fixed_xy_pm50.json",
         "oracle_payload_60_step_pm50.json",
         "oracle_rotor_loss_60_pm50.json",
     ]
@@ -146,4 +147,6 @@ def test_the_committed_gains_files_load_and_say_how_they_were_made():
             assert np.all((m >= lo - 1e-12) & (m <= hi + 1e-12)), name
             np.testing.assert_array_equal(m[2], 1.0)  # yaw is not searched
             np.testing.assert_array_equal(m[0], m[1])  # roll and pitch share
+            if len(m) == 6:
+                np.testing.assert_array_equal(m[4], m[5])  # x and y share
         assert [a for a, _ in g.schedule] == ([30.0] if name.startswith("oracle") else [])
