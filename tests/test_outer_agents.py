@@ -324,3 +324,29 @@ def test_six_agents_fly_in_the_matrix_with_inner_gain_traces(tmp_path):
     np.testing.assert_array_equal(_static_gains(agent, params), CascadePID(params).static_gains)
     episode = run_episode(env, agent)
     assert episode.trajectory.gains.shape[1:] == (4, 3)
+
+
+def test_train_flags_outer_agents_and_horizon_reach_the_config(tmp_path, monkeypatch):
+    from mjpid import cli
+
+    seen = {}
+
+    def fake_train(config, out, **kwargs):
+        seen["config"] = config
+        raise SystemExit(0)
+
+    monkeypatch.setattr("mjpid.learning.train.train", fake_train)
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--outer-agents", "--objective", "horizon", "--out", str(tmp_path)])
+    agent = seen["config"].agent
+    assert agent.outer_agents is True and agent.objective == "horizon" and agent.n_axes == 6
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--out", str(tmp_path / "b")])
+    assert seen["config"].agent.outer_agents is False  # default: four agents
+
+
+def test_best_fixed_search_refuses_only_xy_without_xy(tmp_path, capsys):
+    bfg = _best_fixed_module()
+    status = bfg.main(["--only", "xy", "--out", str(tmp_path / "g.json")])
+    err = capsys.readouterr().err
+    assert status == 2 and "--only xy needs --xy" in err and len(err.strip().splitlines()) == 1
