@@ -1,5 +1,5 @@
-"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return
---seed S --out DIR [--config FILE] [--resume] [--engine mp|ray [--address ADDR]]`."""
+"""`mjpid train --algo a3c|a2c --workers W --episodes E --task square --objective paper|tracking|return|horizon
+--seed S --out DIR [--outer-agents] [--config FILE] [--resume] [--engine mp|ray [--address ADDR]]`."""
 
 from __future__ import annotations
 
@@ -80,6 +80,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="identification net: learned from scratch, or a correction to the nominal "
         f"plant (default: {AgentConfig.identifier_prior})",
     )
+    parser.add_argument(
+        "--outer-agents",
+        action="store_true",
+        default=None,
+        help="six SISO agents: x and y tune the outer loop's position gains too "
+        "(default: four, the outer loop static)",
+    )
     parser.add_argument("--seed", type=parse_seed, help=f"base seed (default: {TrainConfig.seed})")
     parser.add_argument(
         "--rollout",
@@ -156,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
         tuner_inputs=args.tuner_inputs,
         feedforward=args.feedforward,
         identifier_prior=args.identifier_prior,
+        outer_agents=args.outer_agents,
     )
     check_output_dir(args.out)
     check_engine(args.engine, args.address, config.algo)

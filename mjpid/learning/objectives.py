@@ -1,6 +1,7 @@
 """Rewards and losses of the adaptive PID (paper Eqs. 12-25), as plain tensor functions.
 
-Every tensor is laid out (A, B): A = 4 axes (roll, pitch, yaw, z), B = transitions.
+Every tensor is laid out (A, B): A = 4 axes (roll, pitch, yaw, z), or 6 with the x/y
+outer-loop agents (then x, y; `AgentConfig.axes`), B = transitions.
 A transition t holds what the controller saw and did at control step t and what it
 measured at t+1. Indexing is causal: the identification nets see (u(t), s(t), s(t-1))
 and predict s(t+1).
@@ -43,14 +44,14 @@ class Scales:
 
     @classmethod
     def from_config(cls, config: AgentConfig, dt: float) -> Scales:
-        def col(values):
-            return torch.tensor(values, dtype=DTYPE).reshape(4, 1)
+        def col(name):
+            return torch.tensor(config.axis_scales(name), dtype=DTYPE).reshape(-1, 1)
 
-        command = col(config.command_scale)
+        command = col("command")
         return cls(
-            state=col(config.state_scale),
-            rate=col(config.rate_scale),
-            integral=col(config.integral_scale),
+            state=col("state"),
+            rate=col("rate"),
+            integral=col("integral"),
             command=command,
             prediction=dt * dt * command,
             dt=dt,
@@ -304,6 +305,8 @@ def compute_losses(
 
     if paper:
         l_tuner = torch.zeros_like(l_actor)
+    elif config.objective == "horizon":
+        l_tuner = horizon_tuner_loss(nets, gains, batch, scales, config)
     else:
         l_tuner = tuner_tracking_loss(nets, u, batch, scales, config)
     return _loss_terms(l_actor, l_critic, l_tuner, reward, gains)
@@ -351,6 +354,65 @@ def tuner_tracking_loss(nets: AgentNets, u, batch: Batch, scales: Scales, config
         v = mlp_apply(nets.critic.mlp.layers(detach=True), features)[..., 0]
         loss = loss - config.value_weight * v
     return loss
+
+
+def horizon_tuner_loss(nets: AgentNets, gains, batch: Batch, scales: Scales, config: AgentConfig):
+    """The discounted tracking cost of an H-step unroll of the frozen identifier from each
+    transition's state, with the PID (these gains, held over the horizon) in the loop,
+    shape=(A, B): sum_k gamma^k c_k / sum_k gamma^k, k = 0..H-1, H = config.horizon.
+
+    Per axis, from s_0 = s(t), s_-1 = s(t-1), I_0 = e_i(t):
+      u_0 = K . e(t) + f  (the recorded errors; its value is the applied u(t)),
+      u_k = Kp (r_w - s_k) + Ki I_k - Kd (s_k - s_{k-1}) / dt + f   (k >= 1),
+      s_{k+1} = mu(u_k, s_k, s_{k-1})   (the identification mean, weights held fixed),
+      I_{k+1} = I_k + dt (r_w - s_k)   (no clamp or anti-windup in the model),
+      c_k = k1 ((r - s_{k+1}) / state_scale)^2 + k2 ((s_{k+1} - s_k) / (dt rate_scale))^2
+            + k3 (u_k / command_scale)^2,
+    with r = r(t+1) the setpoint (held: the model sees no future reference, so its rate
+    is 0), r_w = s(t) + e_p(t) the PID's (weighted, 2-DOF) setpoint at t, held, and
+    f = u(t) - K . e(t) what the applied u had beyond the PID (the feed-forward), held.
+    The yaw error (axis 2) is wrapped. The gradient reaches the tuner through K; the
+    identifier supplies the plant's response over the horizon (the model-based reading
+    of the paper's identifier, issue 12). gains: K, shape=(A, B, 3), with their graph.
+    """
+    layers = nets.actor.mlp.layers(detach=True)
+    k1, k2, k3 = config.kappa
+    dt = scales.dt
+    errors = batch.errors.detach()
+    kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
+    u_pid = (gains * errors).sum(-1)
+    feedforward = batch.u - u_pid.detach()
+    s, s_prev = batch.s, batch.s_prev
+    setpoint = s + errors[..., 0]  # r_w
+    reference = batch.reference_next
+    integral = errors[..., 1]
+    u = u_pid + feedforward
+    nominal = config.identifier_prior == "nominal"
+    states, commands = [s], []
+    for k in range(config.horizon):
+        if k > 0:
+            e_p = setpoint - s
+            u = kp * e_p + ki * integral - kd * (s - s_prev) / dt + feedforward
+        head = mlp_apply(layers, sysid_features(u, s, s_prev, scales))
+        # the identification mean of `sysid_gaussian` (its sigma is not needed here)
+        s_next = 2.0 * s - s_prev + scales.prediction * head[..., 0]
+        if nominal:
+            s_next = s_next + dt * dt * u
+        integral = integral + dt * (setpoint - s)
+        s_prev, s = s, s_next
+        states.append(s)
+        commands.append(u)
+    # the costs of all steps at once: (H, A, B)
+    path = torch.stack(states)
+    u_all = torch.stack(commands)
+    miss = reference - path[1:]
+    wrap = torch.zeros(1, s.shape[0], 1, dtype=s.dtype)
+    wrap[0, 2] = 1.0  # yaw
+    miss = miss + wrap * (torch.remainder(miss + math.pi, 2.0 * math.pi) - math.pi - miss)
+    rate = (path[1:] - path[:-1]) / (dt * scales.rate)
+    cost = k1 * (miss / scales.state) ** 2 + k2 * rate**2 + k3 * (u_all / scales.command) ** 2
+    discount = config.gamma ** torch.arange(config.horizon, dtype=s.dtype).reshape(-1, 1, 1)
+    return (discount * cost).sum(0) / discount.sum()
 
 
 def sysid_losses(nets: AgentNets, batch: Batch, config: AgentConfig, scales: Scales, reward):
