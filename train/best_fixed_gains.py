@@ -127,8 +127,9 @@ def evaluate(job: tuple) -> tuple[bool, float]:
 
 def training_seeds(make_gains, task: str, scenarios: list[str], n: int, seconds: float) -> list:
     """The first n episode seeds (0, 1, ...) on which the static gains (all ones) finish
-    every scenario: the static PID itself crashes in some randomized draws (seeds 2 and 6
-    of `randomized`, 50 s), and "finishes every episode" is meant against it."""
+    every scenario: the static PID itself may crash in some randomized draws (it did in
+    seeds 2 and 6 of `randomized`, 50 s, when best_fixed_pm50.json was searched; it no
+    longer does), and "finishes every episode" is meant against it."""
     static = GainsFile.from_dict(make_gains(np.ones(len(COORDINATES))))  # x/y: flown the same
     seeds: list[int] = []
     for seed in range(8 * n):
