@@ -28,26 +28,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjpid.sim.integrate import rk4, semi_implicit_euler
-from mjpid.sim.mixer import Mixer
+from mjpid.sim.integrate import AnalyticModel
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_matrix
-from mjpid.sim.vehicle import QuadrotorParams
 
 POS, VEL, EULER, EULER_RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 STATE_SIZE = 12
 
 
-class Eq1Model:
+class Eq1Model(AnalyticModel):
     """Eq. 1 of the paper with actuator thrusts as inputs (through the allocation B)."""
 
     name = "eq1"
-
-    def __init__(self, params: QuadrotorParams):
-        self.params = params
-        self.mixer = Mixer(params)
-        self.timestep = params.timestep
-        self._com = np.asarray(params.com, dtype=float)
-        self._offset = bool(np.any(self._com != 0.0))
+    VELOCITIES = (VEL, EULER_RATE)
 
     def from_state(self, state: QuadState) -> np.ndarray:
         """Native state (N, 12) from a `QuadState`."""
@@ -105,33 +97,7 @@ class Eq1Model:
         dx[:, 11] = dphi * dtheta * (jx - jy) / jz + u4 / jz
         return dx
 
-    def step(
-        self,
-        x: np.ndarray,
-        thrusts: np.ndarray,
-        n_steps: int = 1,
-        force: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Advance `n_steps` steps of `timestep` s with actuator thrusts held, N, (N, n_rotors),
-        and an external world-frame force at the centre of mass held, N, (N, 3).
-
-        Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
-        """
-        f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
-        u = self.mixer.inputs(f)
-        acc = None if force is None else np.asarray(force, float) / self.params.mass
-        h = self.timestep
-
-        def derivative(state):
-            return self.derivative(state, u, acc)
-
-        if self.params.integrator == "EULER":
-
-            def advance_positions(old, new, h):
-                new[:, POS] = old[:, POS] + h * new[:, VEL]
-                new[:, EULER] = old[:, EULER] + h * new[:, EULER_RATE]
-
-            return semi_implicit_euler(
-                derivative, x, h, n_steps, [VEL, EULER_RATE], advance_positions
-            )
-        return rk4(derivative, x, h, n_steps)
+    def advance_positions(self, old: np.ndarray, new: np.ndarray, h: float) -> None:
+        """Euler: positions and angles from the new velocities and angle rates."""
+        new[:, POS] = old[:, POS] + h * new[:, VEL]
+        new[:, EULER] = old[:, EULER] + h * new[:, EULER_RATE]

@@ -1,12 +1,17 @@
-"""The two integrators of the analytic models (`eq1`, `rigid_body`), mirroring what the
-MJCF asks MuJoCo for: classic RK4 and MuJoCo's semi-implicit Euler. One home for both,
-so the two models integrate alike. States are laid out (N, k): N vehicles."""
+"""What the analytic models (`eq1`, `rigid_body`) share: the two integrators, mirroring
+what the MJCF asks MuJoCo for (classic RK4 and MuJoCo's semi-implicit Euler), and
+`AnalyticModel.step`, which holds the actuators' wrench and an external force over the
+steps. One home for both, so the two models integrate alike. States are laid out
+(N, k): N vehicles."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 import numpy as np
+
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.vehicle import QuadrotorParams
 
 Derivative = Callable[[np.ndarray], np.ndarray]
 
@@ -50,3 +55,60 @@ def semi_implicit_euler(
         advance_positions(x, new, h)
         x = new
     return x
+
+
+class AnalyticModel:
+    """Base of the analytic models: the vehicle, its mixer and physics step, and `step`.
+
+    A model gives `derivative(x, wrench, accel)` (dx/dt, (N, k)), `VELOCITIES` (the
+    velocity coordinates, which Euler advances first) and `advance_positions(old, new, h)`
+    (Euler's position update from the new velocities), and may fix a state in place
+    after each RK4 step (`after_rk4_step`).
+    """
+
+    VELOCITIES: tuple[slice, ...] = ()
+
+    def __init__(self, params: QuadrotorParams):
+        self.params = params
+        self.mixer = Mixer(params)
+        self.timestep = params.timestep
+        self._com = np.asarray(params.com, dtype=float)
+        self._offset = bool(np.any(self._com != 0.0))
+
+    def derivative(
+        self, x: np.ndarray, wrench: np.ndarray, accel: np.ndarray | None = None
+    ) -> np.ndarray:
+        raise NotImplementedError
+
+    def advance_positions(self, old: np.ndarray, new: np.ndarray, h: float) -> None:
+        raise NotImplementedError
+
+    def after_rk4_step(self, x: np.ndarray) -> None:
+        """Nothing by default."""
+
+    def step(
+        self,
+        x: np.ndarray,
+        thrusts: np.ndarray,
+        n_steps: int = 1,
+        force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance `n_steps` steps of `timestep` s (the model's integrator) with actuator
+        thrusts held, N, (N, n_rotors), and an external world-frame force at the centre
+        of mass held, N, (N, 3) (as MuJoCo's xfrc_applied).
+
+        Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
+        """
+        f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
+        wrench = self.mixer.inputs(f)
+        accel = None if force is None else np.asarray(force, float) / self.params.mass
+
+        def derivative(state):
+            return self.derivative(state, wrench, accel)
+
+        h = self.timestep
+        if self.params.integrator == "EULER":
+            return semi_implicit_euler(
+                derivative, x, h, n_steps, list(self.VELOCITIES), self.advance_positions
+            )
+        return rk4(derivative, x, h, n_steps, after_step=self.after_rk4_step)

@@ -25,8 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjpid.sim.integrate import rk4, semi_implicit_euler
-from mjpid.sim.mixer import Mixer
+from mjpid.sim.integrate import AnalyticModel
 from mjpid.sim.state import QuadState
 from mjpid.sim.vehicle import QuadrotorParams
 
@@ -34,22 +33,19 @@ POS, QUAT, VEL, OMEGA = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
 STATE_SIZE = 13
 
 
-class RigidBodyModel:
+class RigidBodyModel(AnalyticModel):
     """Newton-Euler multirotor with actuator thrusts as inputs (through the allocation B)."""
 
     name = "rigid_body"
+    VELOCITIES = (VEL, OMEGA)
 
     def __init__(self, params: QuadrotorParams):
-        self.params = params
-        self.mixer = Mixer(params)
-        self.timestep = params.timestep
+        super().__init__(params)
         tensor = np.asarray(params.inertia_tensor, dtype=float)
         self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
         self._inertia = np.diag(tensor).copy()
         self._tensor = tensor
         self._tensor_inv = np.linalg.inv(tensor)
-        self._com = np.asarray(params.com, dtype=float)
-        self._offset = bool(np.any(self._com != 0.0))
 
     def from_state(self, state: QuadState) -> np.ndarray:
         """Native state (N, 13) from a `QuadState`."""
@@ -118,39 +114,14 @@ class RigidBodyModel:
             dx[:, VEL] -= np.einsum("nij,nj->ni", rot, rel)
         return dx
 
-    def step(
-        self,
-        x: np.ndarray,
-        thrusts: np.ndarray,
-        n_steps: int = 1,
-        force: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Advance `n_steps` steps of `timestep` s (the model's integrator) with actuator
-        thrusts held, N, (N, n_rotors), and an external world-frame force at the centre
-        of mass held, N, (N, 3) (as MuJoCo's xfrc_applied).
+    def advance_positions(self, old: np.ndarray, new: np.ndarray, h: float) -> None:
+        """Euler: position from the new velocity, attitude from the new body rates."""
+        new[:, POS] = old[:, POS] + h * new[:, VEL]
+        new[:, QUAT] = quat_integrate(old[:, QUAT], new[:, OMEGA], h)
 
-        Thrusts are clamped to the actuator range first, as MuJoCo clamps ctrl.
-        """
-        f = np.clip(thrusts, self.params.thrust_min, self.params.thrust_max)
-        wrench = self.mixer.inputs(f)
-        acc = None if force is None else np.asarray(force, float) / self.params.mass
-        h = self.timestep
-
-        def derivative(state):
-            return self.derivative(state, wrench, acc)
-
-        if self.params.integrator == "EULER":
-
-            def advance_positions(old, new, h):
-                new[:, POS] = old[:, POS] + h * new[:, VEL]
-                new[:, QUAT] = quat_integrate(old[:, QUAT], new[:, OMEGA], h)
-
-            return semi_implicit_euler(derivative, x, h, n_steps, [VEL, OMEGA], advance_positions)
-
-        def normalise(state):
-            state[:, QUAT] /= np.linalg.norm(state[:, QUAT], axis=1, keepdims=True)
-
-        return rk4(derivative, x, h, n_steps, after_step=normalise)
+    def after_rk4_step(self, x: np.ndarray) -> None:
+        """Renormalise the quaternion, as MuJoCo does."""
+        x[:, QUAT] /= np.linalg.norm(x[:, QUAT], axis=1, keepdims=True)
 
 
 def _rotation(quat: np.ndarray, norm2: np.ndarray) -> np.ndarray:
