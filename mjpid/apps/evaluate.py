@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjpid.apps.controllers import make_controller
+from mjpid.apps.controllers import make_controller, vehicle_for
 from mjpid.errors import ConfigError
 from mjpid.eval.metrics import episode_metrics
 from mjpid.eval.rollout import Episode, run_episode
@@ -24,7 +24,7 @@ def evaluate(
     *,
     seed: int | None = 0,
     seconds: float | None = None,
-    model_path: str | Path = DEFAULT_SCENE,
+    model_path: str | Path | None = None,
     random_init: bool = False,
     online: bool = False,
     scenario: str | None = None,
@@ -34,9 +34,13 @@ def evaluate(
     controller: a spec for `make_controller` ("pid" or a checkpoint path), or a callable
     (params, dt) -> controller for controllers built in code.
     scenario: plant, wind and sensor effects (`mjpid.tasks.scenarios`); default nominal.
+    model_path: the MJCF; default the vehicle a checkpoint was trained on, else the
+    bundled scene (`vehicle_for`).
     """
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise ConfigError(f"--seconds must be a finite positive number, got {seconds:g}")
+    if model_path is None:
+        model_path = DEFAULT_SCENE if callable(controller) else vehicle_for(controller)
     kwargs = {"random_init": random_init, "scenario": scenario}
     if seconds is not None:
         kwargs["time_limit"] = seconds

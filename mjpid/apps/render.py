@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mjpid.paths import DEFAULT_SCENE
 from mjpid.viz.frames import (
     ERROR_RGBA,
     REFERENCE_RGBA,
@@ -104,12 +103,13 @@ def fly(
     backend: str = "mujoco",
     seconds: float = 10.0,
     seed: int | None = 0,
-    model_path: str | Path = DEFAULT_SCENE,
+    model_path: str | Path | None = None,
     random_init: bool = False,
     scenario: str | None = None,
 ) -> Flight:
-    """Fly `controller` on `task` for `seconds` s of simulated time; keep every pose."""
-    from mjpid.apps.controllers import make_controller
+    """Fly `controller` on `task` for `seconds` s of simulated time; keep every pose.
+    model_path: default the vehicle a checkpoint was trained on, else the bundled scene."""
+    from mjpid.apps.controllers import make_controller, vehicle_for
     from mjpid.eval.metrics import episode_metrics
     from mjpid.eval.rollout import run_episode
     from mjpid.sim.state import euler_to_quat
@@ -119,7 +119,7 @@ def fly(
         task,
         backend=backend,
         seed=seed,
-        model_path=model_path,
+        model_path=vehicle_for(controller, model_path),
         time_limit=seconds,
         random_init=random_init,
         scenario=scenario,
@@ -184,7 +184,7 @@ def render_rollout(
     height: int = 480,
     camera: str = "track",
     seed: int | None = 0,
-    model_path: str | Path = DEFAULT_SCENE,
+    model_path: str | Path | None = None,
     random_init: bool = False,
     trail_seconds: float = 3.0,
     speed: float = 1.0,
@@ -196,14 +196,17 @@ def render_rollout(
     the playback rate (the video runs in real time); the video has round(seconds * fps)
     frames, frame k at t = k / fps (after an early end, the last pose is held).
     width, height: frame size, px. camera: a camera name of the model ("track" follows
-    the vehicle). trail_seconds: length of the flown trail, s. speed: simulated seconds
+    the vehicle); model_path as for `fly`. trail_seconds: length of the flown trail, s. speed: simulated seconds
     per video second (1: real time; 4: a 4x time-lapse with round(seconds fps / 4) frames).
     Renders with this process's GL backend (see `choose_gl` and `use_gl_in_process`).
     Refuses (ConfigError) more frames than the flight has physics steps, before flying.
     """
+    from mjpid.apps.controllers import vehicle_for
+
     path = check_rollout_options(
         out, seconds=seconds, fps=fps, width=width, height=height, speed=speed
     )
+    model_path = vehicle_for(controller, model_path)  # the scene drawn is the one flown
     with FrameRenderer(model_path, width, height, camera) as drawer:
         check_frame_count(seconds, fps, speed, float(drawer.model.opt.timestep))
         flight = fly(

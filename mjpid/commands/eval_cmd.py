@@ -24,7 +24,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.apps.controllers import vehicle_for
     from mjpid.apps.evaluate import evaluate, format_metrics, save_trajectory
     from mjpid.files import PLOT_SUFFIXES, check_output_file, write_json, writing
 
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
         seed=args.seed,
         seconds=args.seconds,
-        model_path=vehicle_for(args.controller, args.model),
+        model_path=args.model,
         random_init=args.random_init,
         online=args.online,
         scenario=args.scenario,

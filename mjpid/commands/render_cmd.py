@@ -151,8 +151,6 @@ def _render(args: argparse.Namespace) -> int:
             raise errors.RenderError(f"cannot switch this process to MUJOCO_GL={gl}")
         return _run_in_fresh_process(args, gl)
 
-    from mjpid.apps.controllers import vehicle_for  # imports MuJoCo: after the GL choice
-
     result = render.render_rollout(
         args.out,
         args.task,
@@ -164,7 +162,7 @@ def _render(args: argparse.Namespace) -> int:
         height=args.height,
         camera=args.camera,
         seed=args.seed,
-        model_path=vehicle_for(args.controller, args.model),
+        model_path=args.model,
         random_init=args.random_init,
         speed=args.speed,
         scenario=args.scenario,
