@@ -1,8 +1,9 @@
 """mjpid: a MuJoCo-physics benchmark for adaptive, reinforcement-learned PID control of a quadrotor.
 
 Reproduces Jokar & Alasty (ICRoM 2025), an A3C-tuned PID for quadcopter attitude and
-trajectory tracking, on rigid-body physics. README.md is the overview; docs/ holds the
-conventions (docs/conventions.md) and the JSON keys of every command (docs/json.md).
+trajectory tracking, on rigid-body physics. README.md is the overview; docs/index.md is the
+manual, with the conventions (docs/conventions.md) and the JSON keys of every command
+(docs/json.md).
 """
 
 import os

@@ -11,6 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from mjpid import __version__
 from mjpid.commands import RegistryHelpFormatter
 from mjpid.errors import MjpidError
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mjpid",
         description="MuJoCo benchmark for A3C/A2C-tuned PID control of a quadrotor.",
     )
+    parser.add_argument("--version", action="version", version=f"mjpid {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():

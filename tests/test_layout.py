@@ -1,4 +1,4 @@
-"""The package is laid out by layer (README, "Layout"): no module imports from a layer above
+"""The package is laid out by layer (docs/architecture.md): no module imports from a layer above
 its own. Checked on the source with `ast`, imports inside functions included."""
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ seeds x evaluation seeds, relative to static pid, crash counts), peak deviation 
 recovery after the events, the gain traces (OUT/gain_traces.png), the training cost and
 the paper's three claims checked (how each is measured is written beside it).
 
-Run time on the 2-core reference machine: see the README (robustness section); the
+Run time on the 2-core reference machine: see docs/robustness.md; the
 report states this run's own stage times. `--quick` shrinks every knob (1 seed, 2
 episodes of 3 s, two scenarios, 35 s evaluations) for tests.
 """

@@ -13,7 +13,7 @@ Baselines (SB3 default hyperparameters, one environment, CPU, one torch thread):
 
 Each is trained for its budget of environment steps (BASELINES; --steps-scale scales
 them), then flown once on the nominal square (seed 0, nominal start, 100 s, frozen) as
-the README's table is. Writes OUT/NAME.zip, OUT/NAME.eval.json and OUT/summary.json
+docs/gym.md's table is. Writes OUT/NAME.zip, OUT/NAME.eval.json and OUT/summary.json
 (training cost: environment steps and wall time). Needs `pip install 'mjpid[sb3]'`.
 """
 

@@ -30,7 +30,7 @@ nominal plant, and its integral no longer has to carry the load. d_hat is clampe
 cannot command more than a bounded share of the rotors' authority.
 
 `TIME_CONSTANT` = 0.1 s and the axes fed forward were chosen by measurement (one 50 s
-lap of the square, seed 0, peak 3-D deviation after the event; README, "Disturbance
+lap of the square, seed 0, peak 3-D deviation after the event; docs/control.md, "Disturbance
 observer"). On all four axes at 0.1 s, payload_60_step and rotor_loss_60 fall from
 0.148 / 0.086 m (pid) to 0.038 / 0.023 m (0.05 s: 0.023 / 0.014 m, but motor_lag's cost
 +15 %; 0.2 / 0.4 s: 0.059 / 0.083 m on the payload), yet with a 50 ms motor lag and one
