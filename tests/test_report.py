@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from mjpid.apps.evaluate import evaluate, save_evaluation
@@ -94,3 +95,44 @@ def test_bad_run_folders_are_refused_clearly(tmp_path):
         and len(proc.stderr.strip().splitlines()) == 1
         and "no config.json" in proc.stderr
     )
+
+
+def test_gain_trace_rows_hold_a_few_controllers_each_and_keep_online_twins_together():
+    from mjpid.viz.plots import FAMILY_SIZE, gain_trace_families
+
+    labels = ["pid", "pid_dob", "pid_dob4", "best_fixed", "a3c_s0", "a3c_s0 (online)", "a2c_s0"]
+    rows = list(gain_trace_families(labels).values())
+    assert rows == [
+        ["pid", "pid_dob", "pid_dob4"],
+        ["best_fixed"],
+        ["a3c_s0", "a3c_s0 (online)"],
+        ["a2c_s0"],
+    ]
+    assert all(len(r) <= FAMILY_SIZE for r in rows)
+    assert sorted(x for r in rows for x in r) == sorted(labels)  # each label drawn once
+
+
+def test_gain_trace_figure_draws_one_row_per_family_and_marks_an_early_end(tmp_path, monkeypatch):
+    from mjpid.viz import plots
+
+    t = np.arange(-2.0, 8.0, 0.01)
+
+    def trace(n):
+        return {
+            "time_s": t[:n],
+            "gain_multiplier": np.ones((n, 4, 3)),
+            "feedforward": np.zeros((n, 4)),
+        }
+
+    panels = {"payload_60_step: pickup at 30 s": {"pid": trace(len(t)), "ended": trace(300)}}
+    figures = []
+    real_save = plots._save
+    monkeypatch.setattr(
+        plots, "_save", lambda fig, path: (figures.append(fig), real_save(fig, path))
+    )
+    plots.plot_gain_traces(panels, tmp_path / "g.png", families={"a": ["pid"], "b": ["ended"]})
+    axes = figures[0].axes
+    assert len(axes) == 2 * 4  # two rows x (z, roll, pitch, feed-forward)
+    crosses = [l for ax in axes for l in ax.lines if l.get_marker() == "x"]
+    assert len(crosses) == 4  # the trace that ended early, in each of its row's panels
+    assert (tmp_path / "g.png").stat().st_size > 5_000

@@ -5,7 +5,6 @@ Figures are written as PNG with the Agg backend; titles carry units and legends.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -304,56 +303,120 @@ def plot_gains_over_training(series: dict, static_gains, path: str | Path, title
     _save(fig, path)
 
 
-#: Rows of the gain-trace figure: (title, axis index in (roll, pitch, yaw, z)).
-_GAIN_TRACE_ROWS = (("z", 3), ("roll", 0), ("pitch", 1))
+#: Quantities of the gain-trace figure, one column each per event: (title, axis index in
+#: (roll, pitch, yaw, z)); None is the feed-forward column.
+_GAIN_TRACE_COLUMNS = (
+    ("z K / K^s", 3),
+    ("roll K / K^s", 0),
+    ("pitch K / K^s", 1),
+    ("feed-forward", None),
+)
+#: The most controllers one row of the gain-trace figure draws (3 line styles each).
+FAMILY_SIZE = 3
 
 
-def plot_gain_traces(panels: dict, path: str | Path, title: str = "") -> None:
-    """Gain multipliers and feed-forward around scenario events: one column per event,
-    rows z / roll / pitch K / K^s (Kp solid, Ki dashed, Kd dotted) and the feed-forward
-    estimate (z m/s^2 solid, roll and pitch rad/s^2 dashed / dotted), one colour per
-    controller.
+def gain_trace_families(labels: list[str], size: int = FAMILY_SIZE) -> dict[str, list[str]]:
+    """Rows of the gain-trace figure: each "X" with its "X (online)" twin, the others in
+    groups of at most `size`, in the order given. Returns row title -> labels."""
+    online = " (online)"
+
+    def twinned(label: str) -> bool:
+        return label.endswith(online) or f"{label}{online}" in labels
+
+    rows: list[list[str]] = []
+    for label in labels:
+        joins_twin = label.endswith(online) and rows and rows[-1] == [label.removesuffix(online)]
+        joins_group = (
+            rows and len(rows[-1]) < size and not twinned(label) and not twinned(rows[-1][0])
+        )
+        if joins_twin or joins_group:
+            rows[-1].append(label)
+        else:
+            rows.append([label])
+    return {" / ".join(row): row for row in rows}
+
+
+def plot_gain_traces(
+    panels: dict, path: str | Path, title: str = "", families: dict[str, list[str]] | None = None
+) -> None:
+    """Gain multipliers and feed-forward around scenario events, one row per controller
+    family (at most `FAMILY_SIZE` controllers, one colour each) and, per event, four
+    columns: z, roll and pitch K / K^s (Kp solid, Ki dashed, Kd dotted) and the
+    feed-forward estimate (z m/s^2 solid, roll and pitch rad/s^2 dashed / dotted). A trace
+    that ends inside the window (the run ended early) ends in a black cross.
 
     panels: event title -> controller label -> trace with "time_s" (s from the event,
     shape=(N,)), "gain_multiplier" (K / K^s, shape=(N, 4, 3)) and "feedforward" (per axis
     roll, pitch, yaw, z, shape=(N, 4)); what `mjpid matrix` keeps around each event.
+    families: row title -> labels; default `gain_trace_families` of every label.
     """
     from matplotlib.lines import Line2D
 
     styles = ("-", "--", ":")
-    rows = len(_GAIN_TRACE_ROWS) + 1
-    fig, axes = plt.subplots(
-        rows, len(panels), figsize=(5.5 * len(panels), 2.4 * rows), sharex="col", squeeze=False
-    )
     labels = list(dict.fromkeys(k for traces in panels.values() for k in traces))
-    palette = COLORS if len(labels) <= len(COLORS) else plt.get_cmap("tab20").colors
-    color = {k: palette[i % len(palette)] for i, k in enumerate(labels)}
-    for col, (event, traces) in enumerate(panels.items()):
-        for label, tr in traces.items():
-            t = np.asarray(tr["time_s"])
-            mult = np.asarray(tr["gain_multiplier"]).reshape(len(t), 4, 3)
-            ff = np.asarray(tr["feedforward"]).reshape(len(t), 4)
-            for row, (_, axis) in enumerate(_GAIN_TRACE_ROWS):
-                for g in range(3):
-                    axes[row, col].plot(
-                        t, mult[:, axis, g], color=color[label], ls=styles[g], lw=1.2
+    families = families or gain_trace_families(labels)
+    events = list(panels)
+    ncols, nrows = len(events) * len(_GAIN_TRACE_COLUMNS), len(families)
+    fig, axes = plt.subplots(
+        nrows,
+        ncols,
+        figsize=(2.7 * ncols, 1.9 * nrows + 1.2),
+        sharex=True,
+        sharey="col",
+        squeeze=False,
+    )
+    end = max(
+        (float(np.max(tr["time_s"])) for p in panels.values() for tr in p.values()), default=0.0
+    )
+    for row, members in enumerate(families.values()):
+        for e, event in enumerate(events):
+            for c, (_, axis) in enumerate(_GAIN_TRACE_COLUMNS):
+                ax = axes[row, e * len(_GAIN_TRACE_COLUMNS) + c]
+                for k, label in enumerate(members):
+                    tr = panels[event].get(label)
+                    if tr is None:
+                        continue
+                    t = np.asarray(tr["time_s"])
+                    mult = np.asarray(tr["gain_multiplier"]).reshape(len(t), 4, 3)
+                    ff = np.asarray(tr["feedforward"]).reshape(len(t), 4)
+                    ys = (
+                        [mult[:, axis, g] for g in range(3)]
+                        if axis is not None
+                        else [ff[:, a] for a in (3, 0, 1)]
                     )
-            for k, axis in enumerate((3, 0, 1)):
-                axes[-1, col].plot(t, ff[:, axis], color=color[label], ls=styles[k], lw=1.2)
-        axes[0, col].set_title(event)
-        for row, (name, _) in enumerate(_GAIN_TRACE_ROWS):
-            axes[row, col].set_ylabel(f"{name} K / K^s")
-            axes[row, col].axhline(1.0, color="k", lw=0.6)
-        axes[-1, col].set_ylabel("feed-forward: z m/s², roll/pitch rad/s²")
-        axes[-1, col].set_xlabel("time from the event, s")
-        for ax in axes[:, col]:
-            ax.axvline(0.0, color="grey", lw=0.8, ls="--")
-            ax.grid(True, alpha=0.3)
-    handles = [Line2D([], [], color=color[k], lw=2) for k in labels]
-    handles += [Line2D([], [], color="k", ls=s) for s in styles]
-    names = [*labels, "Kp (feed-forward: z)", "Ki (roll)", "Kd (pitch)"]
-    fig.tight_layout(rect=(0, 0.04 + 0.018 * math.ceil(len(names) / 4), 1, 0.97))
-    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7, frameon=False)
+                    for y, style in zip(ys, styles, strict=True):
+                        ax.plot(t, y, color=COLORS[k % len(COLORS)], ls=style, lw=1.1)
+                    if len(t) and t[-1] < end - 1e-6:
+                        ax.plot(t[-1], ys[0][-1], "kx", ms=6, mew=1.5)
+                ax.axvline(0.0, color="grey", lw=0.8, ls="--")
+                if axis is not None:
+                    ax.axhline(1.0, color="k", lw=0.5)
+                ax.grid(True, alpha=0.3)
+        handles = [Line2D([], [], color=COLORS[k % len(COLORS)], lw=2) for k in range(len(members))]
+        axes[row, -1].legend(
+            handles,
+            members,
+            fontsize=7,
+            loc="center left",
+            bbox_to_anchor=(1.02, 0.5),
+            frameon=False,
+        )
+    for e, event in enumerate(events):
+        for c, (name, _) in enumerate(_GAIN_TRACE_COLUMNS):
+            axes[0, e * len(_GAIN_TRACE_COLUMNS) + c].set_title(
+                f"{event.split(':')[0]}\n{name}", fontsize=8
+            )
+            axes[-1, e * len(_GAIN_TRACE_COLUMNS) + c].set_xlabel("s from the event", fontsize=8)
+    style_handles = [Line2D([], [], color="k", ls=s) for s in styles]
+    fig.legend(
+        style_handles,
+        ["Kp (feed-forward: z, m/s²)", "Ki (roll, rad/s²)", "Kd (pitch, rad/s²)"],
+        loc="lower center",
+        ncol=3,
+        fontsize=8,
+        frameon=False,
+    )
+    fig.tight_layout(rect=(0, 0.03, 0.88, 0.96))
     if title:
         fig.suptitle(f"Gains and feed-forward around the events ({title})")
     _save(fig, path)
