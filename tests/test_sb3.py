@@ -137,3 +137,94 @@ def test_a_gain_scheduler_flies_around_the_static_design_it_was_trained_with(ppo
     _, plain = ppo_model
     assert load_controller(plain, params, dt).core.cascade.design == CascadeDesign.load()
     assert band != CascadeDesign.load()
+
+
+class _WritesAFile:
+    """Unpickling this runs code: it writes `path` (a stand-in for anything worse)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.path!r}, 'w').write('ran')",))
+
+
+def _with_field(model_zip, out, name, payload):
+    """A copy of `model_zip` whose `data` carries `name` as a cloudpickled `payload`."""
+    import base64
+    import pickle
+
+    with zipfile.ZipFile(model_zip) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(entries["data"])
+    data[name] = {
+        ":type:": "<class 'object'>",
+        ":serialized:": base64.b64encode(pickle.dumps(payload)).decode(),
+    }
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(out, "w") as z:
+        for n, raw in entries.items():
+            z.writestr(n, raw)
+    return out
+
+
+def test_a_model_with_a_foreign_serialized_field_is_refused_without_running_it(
+    ppo_model, tmp_path
+):
+    from stable_baselines3.common.save_util import json_to_data
+
+    _, path = ppo_model
+    # The payload is live: SB3's own reading of `data` runs it.
+    probe = tmp_path / "probe-ran"
+    live = _with_field(path, tmp_path / "live.zip", "extra", _WritesAFile(probe))
+    with zipfile.ZipFile(live) as z:
+        json_to_data(z.read("data").decode())
+    assert probe.read_text() == "ran"
+
+    target = tmp_path / "must-not-exist"
+    evil = _with_field(path, tmp_path / "evil.zip", "extra", _WritesAFile(target))
+    proc = _mjpid("eval", "--controller", f"sb3:{evil}", "--seconds", "0.1")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "refused" in lines[0] and "extra" in lines[0], proc.stderr
+    assert not target.exists()
+
+
+def test_a_tampered_field_that_mjpid_supplies_is_never_unpickled(ppo_model, tmp_path):
+    """policy_class is built by mjpid (custom_objects): a payload in its place is ignored."""
+    _, path = ppo_model
+    target = tmp_path / "must-not-exist"
+    tampered = _with_field(path, tmp_path / "t.zip", "policy_class", _WritesAFile(target))
+    out = tmp_path / "eval.json"
+    proc = _mjpid(
+        "eval", "--task", "hover", "--controller", f"sb3:{tampered}", "--seconds", "1",
+        "--json", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert not target.exists()
+    assert json.loads(out.read_text())["controller"].startswith("ppo-GainTuning-v0")
+
+
+def test_sac_models_load_through_the_supplied_fields_only(tmp_path):
+    from mjpid.gym.sb3 import SUPPLIED, load_controller, serialized_fields
+    from mjpid.tasks import load
+
+    env = gymnasium.make("mjpid/GainTuning-v0", time_limit=0.3)
+    model = sb3.SAC("MlpPolicy", env, seed=0, device="cpu", learning_starts=10)
+    model.learn(40)
+    meta = {
+        "env_id": "mjpid/GainTuning-v0",
+        "env_kwargs": {"time_limit": 0.3},
+        "algo": "sac",
+        "training": {"env_steps": 40, "wall_s": 0.0, "seed": 0},
+    }
+    path = save_model(model, tmp_path / "sac", meta)
+    with zipfile.ZipFile(path) as z:
+        fields = serialized_fields(json.loads(z.read("data")))
+    assert "policy_class" in fields and set(fields) <= set(SUPPLIED)
+    task = load("hover")
+    ctrl = load_controller(path, task.physics.params, task.control_timestep())
+    obs = np.zeros(ctrl.core.observation_size, dtype=np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    loaded, _ = ctrl.model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(loaded, expected)  # the same weights

@@ -174,6 +174,15 @@ class RotorThrustCore:
         )
 
 
+def core_spaces(core) -> tuple[spaces.Box, spaces.Box]:
+    """The Gymnasium (observation, action) spaces of an environment flying through `core`:
+    unbounded float32 observations, actions in [-1, 1]."""
+    return (
+        spaces.Box(-np.inf, np.inf, (core.observation_size,), np.float32),
+        spaces.Box(-1.0, 1.0, (core.action_size,), np.float32),
+    )
+
+
 class _TrackingEnv(gymnasium.Env):
     """A dm_env `mjpid.tasks` environment behind the Gymnasium API (see the module doc)."""
 
@@ -217,10 +226,7 @@ class _TrackingEnv(gymnasium.Env):
         self.params = self.dm_env.physics.params
         self.dt = self.dm_env.control_timestep()
         self.core = self._make_core()
-        self.observation_space = spaces.Box(
-            -np.inf, np.inf, (self.core.observation_size,), np.float32
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (self.core.action_size,), np.float32)
+        self.observation_space, self.action_space = core_spaces(self.core)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self.render_mode = render_mode
         self._render_args = (width, height, camera)

@@ -5,10 +5,20 @@ its keyword arguments, the algorithm and the training cost), stored as plain JSO
 zip's `data` entry. `mjpid eval --controller sb3:PATH` reads that entry to pick the
 algorithm class and the environment's observation/action mapping (`mjpid.gym.envs`),
 then flies the policy deterministically through the same `*Core` the environment uses.
+
+Loading runs no code from the file (docs/trust.md). SB3's `load` unpickles (cloudpickle)
+every field of `data` stored as ":serialized:" that it is not handed through
+`custom_objects`; a pickle can run any code. So the zip is read once into memory, its
+`data` read as plain JSON, and every serialized field SB3 needs is built here
+(`SUPPLIED`: the policy class from the algorithm, the spaces from the environment's
+core, constant stand-ins for the training-only schedules and buffers); a zip carrying
+any other serialized field is refused before SB3 sees it. The weights (`*.pth`) SB3
+reads with `torch.load(weights_only=True)`, which loads tensors only.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from pathlib import Path
@@ -17,7 +27,7 @@ import numpy as np
 
 from mjpid.control import CascadeDesign, ControlOutput
 from mjpid.errors import CheckpointError, ConfigError
-from mjpid.gym.envs import GainTuningCore, RotorThrustCore
+from mjpid.gym.envs import GainTuningCore, RotorThrustCore, core_spaces
 
 PREFIX = "sb3:"
 #: Algorithms a saved model may name, and their SB3 class names.
@@ -25,6 +35,26 @@ ALGOS = {"ppo": "PPO", "sac": "SAC"}
 #: Environment ids (without the "mjpid/" namespace) and the core that maps for them.
 CORES = {"GainTuning-v0": GainTuningCore, "RotorThrust-v0": RotorThrustCore}
 INSTALL_HINT = "pip install 'mjpid[sb3]'"
+#: How SB3 marks a cloudpickled field of a model's `data`.
+SERIALIZED = ":serialized:"
+#: The serialized fields of `data` mjpid builds itself (`supplied_objects`): the only
+#: ones a model may carry. The schedules and buffers only matter to further training,
+#: which a loaded model is not for.
+SUPPLIED = (
+    "policy_class",  # the algorithm's MlpPolicy
+    "observation_space",  # from the environment's core
+    "action_space",
+    "lr_schedule",  # constant stand-ins (training only)
+    "clip_range",
+    "train_freq",
+    "rollout_buffer_class",  # SB3's own buffers
+    "replay_buffer_class",
+    "_last_obs",  # None: rollout state of the training session
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+)
 
 
 def stable_baselines3():
@@ -52,16 +82,31 @@ def save_model(model, path: str | Path, meta: dict) -> Path:
     return path
 
 
-def read_meta(path: str | Path) -> dict:
-    """The `mjpid_env` metadata of a saved model (no SB3 needed)."""
-    path = Path(path)
+def _read_model(path: Path) -> tuple[bytes, dict]:
+    """The bytes of the model zip at `path` and its `data` entry, read as plain JSON."""
     if not path.is_file():
         raise ConfigError(f"sb3 model not found: {path}")
     try:
-        with zipfile.ZipFile(path) as z:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read sb3 model {path}: {exc.strerror or exc}") from None
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as z:
             data = json.loads(z.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError):
         raise CheckpointError(f"{path} is not a Stable-Baselines3 model (.zip)") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path} is not a Stable-Baselines3 model (.zip)")
+    return raw, data
+
+
+def read_meta(path: str | Path) -> dict:
+    """The `mjpid_env` metadata of a saved model (no SB3 needed, nothing unpickled)."""
+    path = Path(path)
+    return _meta(path, _read_model(path)[1])
+
+
+def _meta(path: Path, data: dict) -> dict:
     meta = data.get("mjpid_env")
     if not isinstance(meta, dict) or meta.get("algo") not in ALGOS:
         raise CheckpointError(
@@ -69,7 +114,56 @@ def read_meta(path: str | Path) -> dict:
         )
     if _env_name(meta.get("env_id")) not in CORES:
         raise CheckpointError(f"{path}: unknown environment '{meta.get('env_id')}'")
+    if not isinstance(meta.get("training"), dict):
+        raise CheckpointError(f"{path}: bad training record in its metadata")
     return meta
+
+
+def serialized_fields(data: dict) -> list[str]:
+    """The fields of a model's `data` that SB3 would unpickle (cloudpickle) on loading."""
+    return [k for k, v in data.items() if isinstance(v, dict) and SERIALIZED in v]
+
+
+def check_serialized(path: str | Path, data: dict) -> None:
+    """Refuse (`CheckpointError`, one line) a model whose `data` carries a serialized
+    field mjpid does not build itself: unpickling it could run any code."""
+    foreign = [k for k in serialized_fields(data) if k not in SUPPLIED]
+    if foreign:
+        raise CheckpointError(
+            f"{path}: refused: its data carries serialized (pickled) field(s) mjpid does not "
+            f"supply, {', '.join(foreign)}; loading them could run code (see docs/trust.md)"
+        )
+
+
+def supplied_objects(algo, data: dict, core) -> dict:
+    """SB3 `custom_objects` for every field in `SUPPLIED`: built here, never unpickled."""
+    observation_space, action_space = core_spaces(core)
+
+    def constant(value: float):
+        return lambda _progress_remaining: value
+
+    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+    rate = data.get("learning_rate")
+    rate = float(rate) if isinstance(rate, int | float) and not isinstance(rate, bool) else 0.0
+    objects = {
+        "policy_class": algo.policy_aliases["MlpPolicy"],
+        "observation_space": observation_space,
+        "action_space": action_space,
+        "lr_schedule": constant(rate),
+        "clip_range": constant(0.2),
+        "train_freq": TrainFreq(1, TrainFrequencyUnit.STEP),
+        "rollout_buffer_class": RolloutBuffer,
+        "replay_buffer_class": ReplayBuffer,
+        "_last_obs": None,
+        "_last_episode_starts": None,
+        "_last_original_obs": None,
+        "ep_info_buffer": None,
+        "ep_success_buffer": None,
+    }
+    # Only what the file has (SB3 reads every custom object it is given, as is).
+    return {k: objects[k] for k in SUPPLIED if k in data}
 
 
 def _env_name(env_id) -> str | None:
@@ -95,11 +189,14 @@ class SB3Controller:
 
 
 def load_controller(path: str | Path, params, dt: float) -> SB3Controller:
-    """An `SB3Controller` for the model at `path` (a .zip written by `save_model`)."""
-    meta = read_meta(path)
-    sb3 = stable_baselines3()
-    algo = getattr(sb3, ALGOS[meta["algo"]])
-    model = algo.load(str(path), device="cpu")
+    """An `SB3Controller` for the model at `path` (a .zip written by `save_model`); a
+    model carrying a serialized field mjpid does not supply is refused before anything
+    is unpickled (`check_serialized`)."""
+    path = Path(path)
+    raw, data = _read_model(path)
+    meta = _meta(path, data)
+    check_serialized(path, data)
+    algo = getattr(stable_baselines3(), ALGOS[meta["algo"]])
     core_cls = CORES[_env_name(meta["env_id"])]
     if core_cls is GainTuningCore and "static_pid" in meta:
         # The static design the policy was trained around (models saved before it was
@@ -111,13 +208,16 @@ def load_controller(path: str | Path, params, dt: float) -> SB3Controller:
         core = core_cls(params, dt, design)
     else:
         core = core_cls(params, dt)
-    if model.observation_space.shape != (core.observation_size,) or model.action_space.shape != (
-        core.action_size,
-    ):
-        raise CheckpointError(
-            f"{path}: the policy's spaces {model.observation_space.shape} -> "
-            f"{model.action_space.shape} do not fit {meta['env_id']}"
+    # The same bytes that were checked (the file may change meanwhile).
+    try:
+        model = algo.load(
+            io.BytesIO(raw), device="cpu", custom_objects=supplied_objects(algo, data, core)
         )
+    except (RuntimeError, ValueError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(
+            f"{path}: the policy does not load for {meta['env_id']} ({first})"
+        ) from None
     steps = meta["training"].get("env_steps")
     budget = f", {steps:,} steps" if isinstance(steps, int) else ""
     return SB3Controller(model, core, f"{meta['algo']}-{_env_name(meta['env_id'])}{budget}")
