@@ -1,13 +1,15 @@
-"""Small I/O helpers: output paths checked before work starts, atomic writes, JSON with
-numpy values, plain-text tables."""
+"""Small I/O helpers: output paths checked before work starts, one writer per output
+folder, atomic writes, JSON with numpy values, plain-text tables."""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import math
 import os
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,9 @@ from mjpid.errors import ConfigError, OutputError
 
 #: Name prefix of the empty file that proves a folder writable (deleted at once).
 PROBE_PREFIX = ".mjpid-probe-"
+
+#: The file in an output folder that its one writer holds locked (`one_writer`).
+LOCK_NAME = ".lock"
 
 #: Figure formats `--plot` accepts (what matplotlib writes from the suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
@@ -100,6 +105,48 @@ def check_output_dir(path: str | Path, option: str = "--out") -> Path:
     return path
 
 
+@contextlib.contextmanager
+def one_writer(folder: str | Path, what: str) -> Iterator[Path]:
+    """Hold `folder` (created if missing) as its only writer for the duration: an exclusive,
+    non-blocking flock on FOLDER/.lock, which records the holder's pid. The kernel drops
+    the lock when the process ends, however it ends, so a killed writer leaves nothing to
+    clean up. `what` names the command in the refusal: a one-line `ConfigError` saying
+    another `what` is writing the folder when another process holds it."""
+    folder = Path(folder)
+    lock_path = folder / LOCK_NAME
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+    except OSError as exc:
+        raise ConfigError(f"cannot use {folder} as an output folder: {_reason(exc)}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(
+                f"{folder} is in use by another {what} (pid {_holder(fd)}); wait for it to end "
+                "or choose another folder"
+            ) from None
+        except OSError as exc:  # e.g. a file system without locks
+            raise ConfigError(f"cannot lock {lock_path}: {_reason(exc)}") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield folder
+    finally:
+        os.close(fd)  # closing the last descriptor drops the flock
+
+
+def _holder(fd: int) -> str:
+    """The pid the lock's holder wrote (it writes just after taking the lock: give it a
+    moment), or "unknown"."""
+    deadline = time.monotonic() + 1.0
+    while True:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+        if holder or time.monotonic() > deadline:
+            return holder or "unknown"
+        time.sleep(0.01)
+
+
 def read_json_file(path: str | Path, what: str) -> Any:
     """The JSON value in the input file `path`; a one-line `ConfigError` naming `what`
     (e.g. "config file") when it is missing, unreadable, not UTF-8 text or not JSON."""
@@ -135,6 +182,28 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_savefig(fig, path: str | Path, **kwargs) -> None:
+    """`fig.savefig(path, **kwargs)` through a temporary file in the same folder and a
+    rename, so `path` is never a half-written figure. The format is `path`'s suffix."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())
+        fig.savefig(tmp, format=path.suffix.lstrip(".").lower() or "png", **kwargs)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Atomically write `text` (UTF-8) to `path`; `OutputError` if it cannot."""
+    with writing(path):
+        atomic_write_bytes(path, text.encode())
 
 
 def _umask() -> int:

@@ -31,6 +31,13 @@ seeds x evaluation seeds, relative to static pid, crash counts), peak deviation 
 recovery after the events, the gain traces (OUT/gain_traces.png), the training cost and
 the paper's three claims checked (how each is measured is written beside it).
 
+Resumable, one writer: the study holds OUT/.lock while it runs (a second study into OUT
+is refused) and records its plan in OUT/plan.json. Run again on OUT with the same plan,
+it skips the training runs that finished, resumes the unfinished ones from their
+checkpoints, flies only the matrix episodes OUT/matrix/.../episodes.jsonl lacks, and
+writes the report; a folder whose plan differs is refused, naming the first differing
+field. Results files are written atomically.
+
 Run time on the 2-core reference machine: see the README (robustness section); the
 report states this run's own stage times. `--quick` shrinks every knob (1 seed, 2
 episodes of 3 s, two scenarios, 35 s evaluations) for tests.
@@ -65,11 +72,18 @@ QUICK = {
     "eval_seeds": 1,
 }
 REFERENCE = "pid"  # the relative cost is against the static PID
+#: OUT/plan.json's marker: this study wrote the folder.
+PLAN_FORMAT = "mjpid-robustness-plan"
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, required=True, help="output folder (new or empty)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output folder: new, empty, or this study's own (then it resumes)",
+    )
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the study's JSON plan")
     p.add_argument("--seeds", type=int, help="training seeds 0..N-1 (default: the plan's)")
     p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
@@ -262,14 +276,19 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
         for algo in plan["algos"]
         for seed in range(plan["seeds"])
     ]
-    jobs = [
-        RunJob(
-            train_config(plan, variant, algo, seed),
-            out / "runs" / run_name(algo, variant, seed),
-            command=f"train/robustness.py ({run_name(algo, variant, seed)})",
+    jobs = []
+    for variant, algo, seed in planned:
+        config = train_config(plan, variant, algo, seed)
+        folder = out / "runs" / run_name(algo, variant, seed)
+        jobs.append(
+            RunJob(
+                config,
+                folder,
+                resume=run_status(folder, config) == "unfinished",
+                command=f"train/robustness.py ({run_name(algo, variant, seed)})",
+            )
         )
-        for variant, algo, seed in planned
-    ]
+    finished = [k for k, job in enumerate(jobs) if run_status(job.folder, job.config) == "finished"]
     runs: list[dict | None] = [None] * len(jobs)
 
     def done(k: int, figures: dict) -> None:
@@ -288,14 +307,36 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
             "train_wall_s": float(last["charts/elapsed_s"]),
             "session_wall_s": figures["session_wall_s"],
         }  # fmt: skip
+        how = "trained earlier" if k in finished else f"{figures['session_wall_s']:.0f} s"
         print(
             f"  {runs[k]['name']}: {runs[k]['episodes']} episodes, {runs[k]['env_steps']} "
-            f"steps, {figures['session_wall_s']:.0f} s",
+            f"steps, {how}",
             flush=True,
         )
 
-    train_runs(jobs, engine=engine, on_done=done)
+    for k in finished:
+        done(k, {"session_wall_s": 0.0})
+    todo = [k for k in range(len(jobs)) if k not in finished]
+    if todo:
+        train_runs([jobs[k] for k in todo], engine=engine, on_done=lambda i, f: done(todo[i], f))
     return runs
+
+
+def run_status(folder: Path, config) -> str:
+    """ "finished" (its checkpoint holds `config.episodes` episodes of this config),
+    "unfinished" (a run folder to resume: `mjpid train` checks its config against the
+    checkpoint's) or "new"."""
+    from mjpid.errors import CheckpointError
+    from mjpid.learning.checkpoint import load_checkpoint
+    from mjpid.learning.run_folder import RunFolder
+
+    run = RunFolder(folder)
+    if run.checkpoint_path.exists():
+        saved = load_checkpoint(run.checkpoint_path)
+        if saved["config"].to_dict() != config.to_dict():
+            raise CheckpointError(f"{run.checkpoint_path} was trained with another config")
+        return "finished" if saved["progress"]["episodes"] >= config.episodes else "unfinished"
+    return "unfinished" if run.is_mjpid() else "new"
 
 
 def learned_specs(runs: list[dict], online: bool) -> list[str]:
@@ -601,11 +642,19 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
+    from mjpid.learning.train import Interrupted
+
     try:
         return _main(args, "python train/robustness.py " + " ".join(argv))
     except MjpidError as exc:
         print(f"train/robustness.py: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:  # the run in training saved its checkpoint
+        print(f"train/robustness.py: {exc}; run the same command to resume", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("train/robustness.py: interrupted; run the same command to resume", file=sys.stderr)
+        return 130
 
 
 def _main(args, command: str) -> int:
@@ -618,8 +667,57 @@ def _main(args, command: str) -> int:
         return _study(args, command)
 
 
+def first_difference(a, b, where: str = "") -> str | None:
+    """The dotted path of the first field where two JSON values differ, or None."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in [*a, *(k for k in b if k not in a)]:
+            if key not in a or key not in b:
+                return f"{where}{key}"
+            found = first_difference(a[key], b[key], f"{where}{key}.")
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for n, (x, y) in enumerate(zip(a, b, strict=True)):
+            found = first_difference(x, y, f"{where}{n}.")
+            if found:
+                return found
+        return None
+    return None if a == b else where.rstrip(".") or "(the whole plan)"
+
+
+def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
+    """Record the plan in OUT/plan.json, or check it against the one there; whether the
+    study resumes. `ConfigError` (one line) for a folder holding other files or another
+    plan (naming its first differing field). Called holding OUT's lock."""
+    from mjpid.files import LOCK_NAME, PROBE_PREFIX, read_json_file, to_jsonable, write_json
+
+    record = to_jsonable({"format": PLAN_FORMAT, "plan": plan, "missing": missing})
+    path = out / "plan.json"
+    if path.exists():
+        saved = read_json_file(path, "study plan")
+        if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
+            raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
+        field = first_difference(saved, record)
+        if field is not None:
+            raise ConfigError(
+                f"{out} holds a study with another plan (first difference: {field}); "
+                "run it with its own options, or give another --out"
+            )
+        return True
+    others = [
+        p.name for p in out.iterdir() if p.name != LOCK_NAME and not p.name.startswith(PROBE_PREFIX)
+    ]
+    if others:
+        raise ConfigError(
+            f"{out} is not empty and holds no study plan; remove it or give another --out"
+        )
+    write_json(path, record)
+    return False
+
+
 def _study(args, command: str) -> int:
-    from mjpid.files import check_output_dir, write_json
+    from mjpid.files import check_output_dir, one_writer
 
     plan = load_plan(
         args.config,
@@ -637,8 +735,16 @@ def _study(args, command: str) -> int:
         raise ConfigError(f"cannot build {what} (--skip-missing leaves them out)")
     plan = drop_missing(plan, missing)
     out = check_output_dir(args.out, "--out")
-    if any(out.iterdir()):
-        raise ConfigError(f"{out} is not empty; remove it or give another --out")
+    with one_writer(out, "train/robustness.py"):
+        resumed = claim_folder(out, plan, missing)
+        if resumed:
+            print(f"resuming the study in {out}", flush=True)
+        return _stages(args, command, plan, missing, out)
+
+
+def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
+    from mjpid.files import write_json, write_text
+
     times = {"load_start": os.getloadavg()[0]}
     t0 = time.perf_counter()
 
@@ -670,7 +776,7 @@ def _study(args, command: str) -> int:
     }
     write_json(out / "summary.json", summary)
     text = format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command)
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     print(text)
     print(f"wrote {out / 'report.md'}, {out / 'summary.json'}")
     return 0

@@ -16,6 +16,12 @@ and feed-forward around each event, `mjpid.viz.plots.plot_gain_traces`). Several
 (`--backend mujoco,eq1`) give one such folder each, DIR/<backend>/. Seed s flies from a
 random initial state (seed s) and seeds the scenario's draws.
 
+One writer per folder, and resumable: a matrix holds DIR/.lock while it runs (a second
+matrix into the folder is refused), appends each finished episode to DIR/episodes.jsonl
+and, run again on the folder, flies only the episodes that log lacks (an episode is
+known by its controller spec and the bytes of the file it names, task, scenario
+definition, seed, backend and length). The results files are written atomically.
+
 The headline cost of a run is `headline_cost_m` (the position RMSE with the first 3 s
 after each waypoint jump left out; smooth references count whole); a run that ended
 early is scored as the worst cost of the runs that did not, in its (task, scenario) row.
@@ -212,6 +218,11 @@ def _one_thread() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
+def _cell_of(job_or_row: dict) -> tuple:
+    """(task, scenario, controller, seed): which episode of one matrix a job or its row is."""
+    return tuple(job_or_row[k] for k in ("task", "scenario", "controller", "seed"))
+
+
 def _run_job(job: dict) -> dict:
     """One episode (in a worker process): its compact metrics, and traces for events."""
     import numpy as np
@@ -285,6 +296,52 @@ def _run_job(job: dict) -> dict:
     return row
 
 
+#: The log of finished episodes in a matrix folder: one JSON line {"key", "row"} each.
+EPISODES_NAME = "episodes.jsonl"
+
+
+def _controller_file(spec: str) -> Path | None:
+    """The file a controller spec names (a checkpoint, gains or sb3 file), if any."""
+    spec, _ = parse_controller(spec)
+    path = Path(spec.split(":", 1)[1] if ":" in spec else spec)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    return path if path.is_file() else None
+
+
+def episode_key(job: dict) -> str:
+    """What identifies one episode of the matrix (a cell: controller x task x scenario x
+    seed, on a backend, for a length): a digest of the job, the scenario's definition
+    and the bytes of the file the controller spec names (a retrained checkpoint is a new
+    controller)."""
+    import hashlib
+    import json
+
+    from mjpid.tasks.scenarios import get_scenario
+
+    file = _controller_file(job["controller"])
+    identity = {
+        **job,
+        "scenario_definition": get_scenario(job["scenario"]).to_dict(),
+        "controller_sha256": None
+        if file is None
+        else hashlib.sha256(file.read_bytes()).hexdigest(),
+    }
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+
+
+def read_episodes(folder: str | Path) -> dict[str, dict]:
+    """The episodes a matrix folder's log holds: key -> row (a line torn by a crash is
+    dropped; `read_metrics_log` refuses any other broken line)."""
+    from mjpid.learning.run_folder import read_metrics_log
+
+    return {
+        r["key"]: r["row"]
+        for r in read_metrics_log(Path(folder) / EPISODES_NAME)
+        if isinstance(r.get("key"), str) and isinstance(r.get("row"), dict)
+    }
+
+
 def run_matrix(
     *,
     controllers: list[str],
@@ -300,13 +357,28 @@ def run_matrix(
 ) -> str:
     """Fly every combination, write matrix.json, matrix.md, matrix.png into `out`; returns
     the markdown table. engine "mp": a pool of `workers` processes; "ray": Ray tasks (Ray
-    connected), the same episodes, the same rows."""
-    import multiprocessing
-
-    from mjpid.files import write_json
-    from mjpid.tasks.scenarios import get_scenario
+    connected), the same episodes, the same rows. Holds `out` as its one writer; the
+    episodes its log (`EPISODES_NAME`) already holds are not flown again."""
+    from mjpid.files import one_writer
 
     controllers, scenarios, tasks = plan_matrix(controllers, scenarios, tasks, backend, seconds)
+    with one_writer(out, "mjpid matrix"):
+        return _run_matrix(
+            controllers=controllers, scenarios=scenarios, tasks=tasks, seeds=seeds,
+            out=Path(out), backend=backend, seconds=seconds, workers=workers,
+            progress=progress, engine=engine,
+        )  # fmt: skip
+
+
+def _run_matrix(
+    *, controllers, scenarios, tasks, seeds, out: Path, backend, seconds, workers, progress, engine
+) -> str:
+    import json
+    import multiprocessing
+
+    from mjpid.files import write_json, write_text, writing
+    from mjpid.tasks.scenarios import get_scenario
+
     labels = [controller_label(c) for c in controllers]
 
     jobs = [
@@ -324,10 +396,24 @@ def run_matrix(
         for c in controllers
         for seed in range(seeds)
     ]
+    keys = {_cell_of(j): episode_key(j) for j in jobs}
+    done = read_episodes(out)
+    rows = [done[k] for k in keys.values() if k in done]
+    pending = [j for j in jobs if keys[_cell_of(j)] not in done]
+    if rows and progress:
+        print(
+            f"{len(rows)} of {len(jobs)} episodes already flown ({out / EPISODES_NAME})",
+            file=sys.stderr,
+        )
     t0 = time.perf_counter()
-    rows = []
+    log = out / EPISODES_NAME
 
     def arrived(row: dict) -> None:
+        # Logged as it arrives (the parent is the log's one writer): a stopped matrix
+        # keeps every episode it finished.
+        line = json.dumps({"key": keys[_cell_of(row)], "row": row}, allow_nan=False)
+        with writing(log), log.open("a") as f:
+            f.write(line + "\n")
         rows.append(row)
         if progress:
             print(
@@ -337,22 +423,21 @@ def run_matrix(
                 flush=True,
             )
 
-    if engine == "ray":
+    if pending and engine == "ray":
         from mjpid.learning.ray_engine import map_tasks
 
-        map_tasks(_run_job, jobs, on_result=lambda k, row: arrived(row))
-    else:
+        map_tasks(_run_job, pending, on_result=lambda k, row: arrived(row))
+    elif pending:
         # spawn: MuJoCo and torch state must not be forked mid-flight.
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(processes=min(workers, len(jobs)), initializer=_one_thread) as pool:
-            for row in pool.imap_unordered(_run_job, jobs):
+        with ctx.Pool(processes=min(workers, len(pending)), initializer=_one_thread) as pool:
+            for row in pool.imap_unordered(_run_job, pending):
                 arrived(row)
     if progress:
         print(file=sys.stderr)
-    key = {(j["task"], j["scenario"], j["controller"], j["seed"]): n for n, j in enumerate(jobs)}
-    rows.sort(key=lambda r: key[(r["task"], r["scenario"], r["controller"], r["seed"])])
+    order = {cell: n for n, cell in enumerate(keys)}
+    rows.sort(key=lambda r: order[_cell_of(r)])
     cells = summarize(rows, labels, tasks, scenarios)
-    out = Path(out)
     write_json(
         out / "matrix.json",
         {
@@ -371,7 +456,7 @@ def run_matrix(
         },
     )
     table = markdown(cells, labels, tasks, scenarios, seeds)
-    (out / "matrix.md").write_text(table)
+    write_text(out / "matrix.md", table)
     plot_matrix(cells, rows, labels, tasks, scenarios, out / "matrix.png")
     written = [out / "matrix.json", out / "matrix.md", out / "matrix.png"]
     panels = gain_trace_panels(rows, labels, tasks[0])
@@ -617,7 +702,10 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
         )
         axes[1, k].axhline(0.05, color="grey", lw=0.8, ls="--")
         axes[0, k].legend(fontsize=7)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from mjpid.files import atomic_savefig
+
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_savefig(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

@@ -3,8 +3,8 @@ folder (config, metrics log, checkpoint, lock) and the progress line."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import fcntl
 import json
 import math
 import os
@@ -16,7 +16,7 @@ import torch
 
 from mjpid.control import CascadeDesign
 from mjpid.errors import ConfigError
-from mjpid.files import PROBE_PREFIX, atomic_write_bytes, write_json, writing
+from mjpid.files import LOCK_NAME, PROBE_PREFIX, atomic_write_bytes, one_writer, write_json, writing
 from mjpid.learning.checkpoint import CHECKPOINT_NAME, save_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
@@ -100,7 +100,6 @@ class RunState:
 
 #: The marker in a run folder's config.json that says mjpid train wrote the folder.
 RUN_FORMAT = "mjpid-run"
-LOCK_NAME = ".lock"
 
 
 class RunFolder:
@@ -114,43 +113,20 @@ class RunFolder:
         self.metrics_path = self.path / "metrics.jsonl"
         self.checkpoint_path = self.path / CHECKPOINT_NAME
         self.lock_path = self.path / LOCK_NAME
-        self._lock_fd: int | None = None
+        self._lock: contextlib.ExitStack | None = None
 
     # ownership ------------------------------------------------------------------------
     def lock(self) -> None:
-        """Create the folder if needed and take its lock; `ConfigError` if another
-        process holds it."""
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-        except OSError as exc:
-            raise ConfigError(f"cannot use {self.path} as a run folder: {exc.strerror}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            # The holder writes its pid just after taking the lock: give it a moment.
-            deadline = time.monotonic() + 1.0
-            while True:
-                holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
-                if holder or time.monotonic() > deadline:
-                    break
-                time.sleep(0.01)
-            holder = holder or "unknown"
-            os.close(fd)
-            raise ConfigError(
-                f"{self.path} is in use by another mjpid train (pid {holder})"
-            ) from None
-        except OSError as exc:  # e.g. a file system without locks
-            os.close(fd)
-            raise ConfigError(f"cannot lock {self.lock_path}: {exc.strerror}") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        self._lock_fd = fd
+        """Create the folder if needed and take its lock (`mjpid.files.one_writer`);
+        `ConfigError` if another process holds it."""
+        stack = contextlib.ExitStack()
+        stack.enter_context(one_writer(self.path, "mjpid train"))
+        self._lock = stack
 
     def unlock(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)  # closing the last descriptor drops the flock
-            self._lock_fd = None
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
     def is_mjpid(self) -> bool:
         """Whether config.json carries the run marker."""

@@ -19,10 +19,12 @@ from mjpid.control.base import AXES
 
 
 def _save(fig, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    from mjpid.files import atomic_savefig
+
+    try:
+        atomic_savefig(fig, path, dpi=120, bbox_inches="tight")  # never a half-written figure
+    finally:
+        plt.close(fig)
 
 
 def plot_validation(report: dict, path: str | Path) -> None:
