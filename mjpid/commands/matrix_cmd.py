@@ -218,6 +218,15 @@ def _one_thread() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
+def _numpy_scalar(value):
+    """JSON for the numpy scalars a row may hold."""
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
 def _cell_of(job_or_row: dict) -> tuple:
     """(task, scenario, controller, seed): which episode of one matrix a job or its row is."""
     return tuple(job_or_row[k] for k in ("task", "scenario", "controller", "seed"))
@@ -342,6 +351,19 @@ def read_episodes(folder: str | Path) -> dict[str, dict]:
     }
 
 
+def _cut_torn_line(log: Path) -> None:
+    """Drop a last line a crash cut short (atomically), so the next one starts a line."""
+    from mjpid.files import atomic_write_bytes, writing
+
+    try:
+        raw = log.read_bytes()
+    except FileNotFoundError:
+        return
+    if raw and not raw.endswith(b"\n"):
+        with writing(log):
+            atomic_write_bytes(log, raw[: raw.rfind(b"\n") + 1])
+
+
 def run_matrix(
     *,
     controllers: list[str],
@@ -397,6 +419,8 @@ def _run_matrix(
         for seed in range(seeds)
     ]
     keys = {_cell_of(j): episode_key(j) for j in jobs}
+    log = out / EPISODES_NAME
+    _cut_torn_line(log)
     done = read_episodes(out)
     rows = [done[k] for k in keys.values() if k in done]
     pending = [j for j in jobs if keys[_cell_of(j)] not in done]
@@ -406,12 +430,12 @@ def _run_matrix(
             file=sys.stderr,
         )
     t0 = time.perf_counter()
-    log = out / EPISODES_NAME
 
     def arrived(row: dict) -> None:
         # Logged as it arrives (the parent is the log's one writer): a stopped matrix
         # keeps every episode it finished.
-        line = json.dumps({"key": keys[_cell_of(row)], "row": row}, allow_nan=False)
+        # NaN stays NaN (Python's json reads it back), so a resumed matrix sums the same rows.
+        line = json.dumps({"key": keys[_cell_of(row)], "row": row}, default=_numpy_scalar)
         with writing(log), log.open("a") as f:
             f.write(line + "\n")
         rows.append(row)
