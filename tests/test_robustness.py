@@ -242,3 +242,147 @@ def test_a_tiny_study_end_to_end(tmp_path):
         assert heading in report
     assert "pid_missing" in report
     assert (out / "gain_traces.png").stat().st_size > 20_000
+
+
+def test_the_first_difference_of_two_plans_is_named():
+    a = {"seeds": 1, "train": {"episodes": 2, "scenario": "randomized"}, "scenarios": ["x", "y"]}
+    assert rb.first_difference(a, json.loads(json.dumps(a))) is None
+    assert rb.first_difference(a, {**a, "train": {**a["train"], "episodes": 3}}) == (
+        "train.episodes", 2, 3,
+    )  # fmt: skip
+    assert rb.first_difference(a, {**a, "scenarios": ["x", "z"]}) == ("scenarios.1", "y", "z")
+    assert rb.first_difference(a, {**a, "scenarios": ["x"]}) == ("scenarios", ["x", "y"], ["x"])
+    assert rb.first_difference(a, {**a, "extra": 1}) == ("extra", None, 1)
+
+
+def test_a_study_folder_is_claimed_once_and_refused_for_another_plan(tmp_path):
+    plan = rb.load_plan(rb.DEFAULT_CONFIG, quick=True, seeds=None, episodes=None)
+    out = tmp_path / "study"
+    out.mkdir()
+    assert rb.claim_folder(out, plan, {}) is False  # new: the plan recorded
+    assert rb.claim_folder(out, plan, {}) is True  # the same plan: resume
+    other = {**plan, "eval_seeds": plan["eval_seeds"] + 1}
+    with pytest.raises(ConfigError) as info:
+        rb.claim_folder(out, other, {})
+    text = str(info.value)
+    assert "another plan: eval_seeds is 1 there, 2 now" in text and "\n" not in text
+    with pytest.raises(ConfigError, match=r"missing\.pid_dob is"):
+        rb.claim_folder(out, plan, {"pid_dob": "unknown controller"})
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="not empty and holds no study plan"):
+        rb.claim_folder(foreign, plan, {})
+    assert (foreign / "notes.txt").read_text() == "mine"
+
+
+QUICK_PART = ("--quick", "--variants", "paper", "--baselines", "pid", "--backends", "mujoco",
+              "--no-online", "--episodes", "4", "--workers", "1")  # fmt: skip
+
+
+def _episodes_in(run: Path) -> list[int]:
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    return [json.loads(line)["episode"] for line in lines]
+
+
+def _until(condition, proc, timeout: float = 600) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+def _report_body(path: Path) -> list[str]:
+    """report.md without its first lines (the command and this session's times)."""
+    return path.read_text().splitlines()[3:]
+
+
+@pytest.mark.slow
+def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_once(tmp_path):
+    import os
+    import signal
+
+    def study(out, **kw):
+        return subprocess.Popen(
+            [sys.executable, str(SCRIPT), *QUICK_PART, "--out", str(out)], text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, **kw,
+        )  # fmt: skip
+
+    whole = tmp_path / "whole"  # uninterrupted, for comparison
+    proc = study(whole)
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+
+    part = tmp_path / "part"
+    a3c, a2c = part / "runs" / "a3c_paper_s0", part / "runs" / "a2c_paper_s0"
+    # 1. Stopped (SIGTERM, as a scheduler does) in the first run after its first episode:
+    # train saves a checkpoint there.
+    proc = study(part)
+    _until(lambda: (a3c / "metrics.jsonl").exists(), proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    assert "run the same command to resume" in err
+    stopped_at = len(_episodes_in(a3c))
+    assert 1 <= stopped_at < 4 and not a2c.exists()
+
+    # 2. Killed outright (SIGKILL, the matrix's workers too) after the matrix flew an episode.
+    log = part / "matrix" / "mujoco" / "episodes.jsonl"
+    proc = study(part)
+    _until(lambda: log.exists() and log.read_text().count("\n") >= 1, proc)
+    os.killpg(proc.pid, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=60)
+    assert "resuming the study" in out
+    flown_before = log.read_text().splitlines(keepends=True)
+    flown_before = [line for line in flown_before if line.endswith("\n")]
+    checkpoints = {r: (r / "checkpoint.pt").read_bytes() for r in (a3c, a2c)}
+
+    # 3. Run to the end.
+    proc = study(part)
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+    assert "a3c_paper_s0: 4 episodes, 1200 steps, trained earlier" in out
+    assert "a2c_paper_s0: 4 episodes, 1200 steps, trained earlier" in out
+    # Each run trained once: every episode logged once, the first run resumed from its
+    # checkpoint (not started again), no run trained in the last session.
+    for run in (a3c, a2c):
+        assert _episodes_in(run) == [1, 2, 3, 4]
+        assert (run / "checkpoint.pt").read_bytes() == checkpoints[run]
+    config = json.loads((a3c / "config.json").read_text())
+    assert config["resumed_from_episode"] == stopped_at
+    # Each matrix episode flown once, the ones from before the kill kept as they were.
+    lines = log.read_text().splitlines(keepends=True)
+    assert lines[: len(flown_before)] == flown_before
+    keys = [json.loads(line)["key"] for line in lines]
+    assert len(keys) == len(set(keys)) == 3 * 2  # 3 controllers x 2 scenarios x 1 seed
+
+    # The same results as the uninterrupted study where training is deterministic (A2C,
+    # never interrupted here; the static PID). A3C is not reproducible even uninterrupted.
+    def rows(folder, label):
+        data = json.loads((folder / "matrix" / "mujoco" / "matrix.json").read_text())
+        return [
+            {k: v for k, v in r.items() if k not in ("wall_s", "controller")}
+            for r in data["runs"]
+            if r["label"] == label
+        ]
+
+    for label in ("pid", "a2c_paper_s0"):
+        assert rows(part, label) == rows(whole, label) != []
+    a, b = (json.loads((f / "summary.json").read_text()) for f in (part, whole))
+    for group in ("pid", "A2C paper", "oracle"):
+        assert a["matrix"]["mujoco"][group] == b["matrix"]["mujoco"][group]
+    same = [x for x in _report_body(part / "report.md") if "A3C" not in x and "a3c" not in x]
+    assert same == [
+        x for x in _report_body(whole / "report.md") if "A3C" not in x and "a3c" not in x
+    ]
+
+    # 4. Another plan on the folder: refused in one line, before anything is done.
+    refused = subprocess.run(
+        [sys.executable, str(SCRIPT), *QUICK_PART, "--episodes", "5", "--out", str(part)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+    assert "another plan: train.episodes is 4 there, 5 now" in refused.stderr

@@ -667,13 +667,12 @@ def _main(args, command: str) -> int:
         return _study(args, command)
 
 
-def first_difference(a, b, where: str = "") -> str | None:
-    """The dotted path of the first field where two JSON values differ, or None."""
+def first_difference(a, b, where: str = "") -> tuple[str, object, object] | None:
+    """The first field where two JSON values differ, as (dotted path, value in a, value in
+    b; a missing field is None), or None when they are equal."""
     if isinstance(a, dict) and isinstance(b, dict):
         for key in [*a, *(k for k in b if k not in a)]:
-            if key not in a or key not in b:
-                return f"{where}{key}"
-            found = first_difference(a[key], b[key], f"{where}{key}.")
+            found = first_difference(a.get(key), b.get(key), f"{where}{key}.")
             if found:
                 return found
         return None
@@ -683,7 +682,12 @@ def first_difference(a, b, where: str = "") -> str | None:
             if found:
                 return found
         return None
-    return None if a == b else where.rstrip(".") or "(the whole plan)"
+    return None if a == b else (where.rstrip("."), a, b)
+
+
+def _short(value, width: int = 60) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
@@ -698,11 +702,15 @@ def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
         saved = read_json_file(path, "study plan")
         if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
             raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
-        field = first_difference(saved, record)
-        if field is not None:
+        found = first_difference(saved.get("plan"), record["plan"]) or first_difference(
+            saved.get("missing"), record["missing"], "missing."
+        )
+        if found is not None:
+            field, there, now = found
             raise ConfigError(
-                f"{out} holds a study with another plan (first difference: {field}); "
-                "run it with its own options, or give another --out"
+                f"{out} holds a study with another plan: {field or 'the plan'} is "
+                f"{_short(there)} there, {_short(now)} now; run it with the options "
+                "it was started with, or give another --out"
             )
         return True
     others = [
