@@ -31,12 +31,15 @@ def quadrotor_xml(
     site_euler=None,
     option="",
     fullinertia=None,
+    eq1_reference=False,
 ) -> str:
     """An MJCF quadrotor (or N-rotor: rotor_xy and yaw_signs of length N). `site_euler`:
     per-rotor site orientation (rad, xyz Euler) or None; `option`: extra <option> attributes;
-    `fullinertia`: (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) in place of the diagonal `inertia`."""
+    `fullinertia`: (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) in place of the diagonal `inertia`;
+    `eq1_reference`: mark it the reference vehicle (Eq. 1 must hold for it)."""
     numeric = {"thrust_coefficient": b, "torque_coefficient": d}
     custom = "".join(f'<numeric name="{n}" data="{numeric[n]}"/>' for n in numerics)
+    custom += '<numeric name="eq1_reference" data="1"/>' if eq1_reference else ""
     custom = f"<custom>{custom}</custom>" if custom else ""
     euler = site_euler or [(0.0, 0.0, 0.0)] * len(rotor_xy)
     sites = "".join(

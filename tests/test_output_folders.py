@@ -44,18 +44,19 @@ def test_one_writer_refuses_a_second_holder_and_frees_the_folder_after(tmp_path)
         assert r.returncode == 2 and _one_line(r.stdout), r.stdout + r.stderr
         assert f"{folder} is in use by another mjpid matrix (pid {os.getpid()})" in r.stdout
         # flock is per open file: a second holder in this process is refused too.
-        with pytest.raises(ConfigError, match="in use by another mjpid matrix"):
-            with one_writer(folder, "mjpid matrix"):
-                pass
+        with (
+            pytest.raises(ConfigError, match="in use by another mjpid matrix"),
+            one_writer(folder, "mjpid matrix"),
+        ):
+            pass
     with one_writer(folder, "mjpid matrix"):  # released on leaving
         pass
 
 
 def test_one_writer_on_a_file_is_one_line(tmp_path):
     (tmp_path / "f").write_text("x")
-    with pytest.raises(ConfigError, match="cannot use"):
-        with one_writer(tmp_path / "f", "mjpid matrix"):
-            pass
+    with pytest.raises(ConfigError, match="cannot use"), one_writer(tmp_path / "f", "mjpid matrix"):
+        pass
 
 
 MATRIX = ("--tasks", "hover", "--scenarios", "nominal", "--seconds", "2", "--workers", "1")

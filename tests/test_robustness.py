@@ -295,9 +295,12 @@ def _until(condition, proc, timeout: float = 600) -> None:
         time.sleep(0.02)
 
 
-def _report_body(path: Path) -> list[str]:
-    """report.md without its first lines (the command and this session's times)."""
-    return path.read_text().splitlines()[3:]
+def _report_matrix(path: Path) -> list[str]:
+    """report.md's robustness matrix and event tables, without the A3C rows (A3C is not
+    reproducible) and without the command, the times and the training cost (wall times)."""
+    lines = path.read_text().splitlines()
+    lines = lines[lines.index("## Robustness matrix") : lines.index("## Training cost")]
+    return [x for x in lines if "A3C" not in x]
 
 
 @pytest.mark.slow
@@ -374,10 +377,8 @@ def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_o
     a, b = (json.loads((f / "summary.json").read_text()) for f in (part, whole))
     for group in ("pid", "A2C paper", "oracle"):
         assert a["matrix"]["mujoco"][group] == b["matrix"]["mujoco"][group]
-    same = [x for x in _report_body(part / "report.md") if "A3C" not in x and "a3c" not in x]
-    assert same == [
-        x for x in _report_body(whole / "report.md") if "A3C" not in x and "a3c" not in x
-    ]
+    assert _report_matrix(part / "report.md") == _report_matrix(whole / "report.md")
+    assert len(_report_matrix(whole / "report.md")) > 10
 
     # 4. Another plan on the folder: refused in one line, before anything is done.
     refused = subprocess.run(

@@ -168,9 +168,7 @@ def _with_field(model_zip, out, name, payload):
     return out
 
 
-def test_a_model_with_a_foreign_serialized_field_is_refused_without_running_it(
-    ppo_model, tmp_path
-):
+def test_a_model_with_a_foreign_serialized_field_is_refused_without_running_it(ppo_model, tmp_path):
     from stable_baselines3.common.save_util import json_to_data
 
     _, path = ppo_model

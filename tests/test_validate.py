@@ -190,3 +190,108 @@ def test_validate_fails_with_exit_status_1_naming_the_failed_checks(tmp_path, va
     assert r["mixer"]["passed"] and r["actuator_wrench"]["passed"]  # these still hold
     (verdict,) = [line for line in proc.stdout.splitlines() if line.startswith("validate: ")]
     assert verdict.startswith("validate: FAILED: ") and all(name in verdict for name in failed)
+
+
+# --------------------------------------------------------------------------------------
+# Two verdicts: the vehicle's own checks decide; Eq. 1 is reported, required only of the
+# reference vehicle (or with --require-eq1).
+
+#: An X2-like vehicle as Menagerie's corrected Skydio X2 is: products of inertia and a
+#: centre of mass off the body origin (a sound vehicle that the paper's Eq. 1 does not fit).
+X2_LIKE = {
+    "fullinertia": (0.01, 0.012, 0.02, 0.0008, 0.0003, -0.0002),
+    "com": (0.01, -0.006, 0.004),
+}
+
+
+def test_only_the_bundled_quadrotor_is_the_reference_vehicle():
+    from mjpid.apps.validate import is_eq1_reference
+    from mjpid.paths import DEFAULT_SCENE, MODELS_DIR
+
+    assert is_eq1_reference(load_model(DEFAULT_MODEL)[0])
+    assert is_eq1_reference(load_model(DEFAULT_SCENE)[0])  # the scene includes it
+    for other in ("quadrotor_x.xml", "hexarotor.xml"):
+        assert not is_eq1_reference(load_model(MODELS_DIR / other)[0])
+
+
+def test_a_centre_of_mass_offset_alone_barely_changes_the_eq1_comparison(tmp_path):
+    """What eq1_departures says of com_offset, measured: the same sweep with and without
+    (measured: 0.3 % apart; the rotor arms about the centre of mass change the thrusts)."""
+    sweeps = []
+    for name, kwargs in (("plain", {}), ("com", {"com": X2_LIKE["com"]})):
+        model, params, _ = load_model(write_quadrotor(tmp_path / f"{name}.xml", **kwargs))
+        sweeps.append(check_eq1(model, params, 1.0, 0.01, (5.0, 20.0))["cases"])
+    for plain, com in zip(*sweeps, strict=True):
+        assert com["max_pos_err_m"] == pytest.approx(plain["max_pos_err_m"], rel=1e-2)
+        assert com["max_att_err_rad"] == pytest.approx(plain["max_att_err_rad"], rel=1e-2)
+
+
+def test_a_sound_x2_like_vehicle_validates_with_the_eq1_departures_explained(tmp_path):
+    model = write_quadrotor(tmp_path / "x2.xml", **X2_LIKE)
+    out = tmp_path / "out.json"
+    proc = _mjpid("validate", "--model", str(model), "--json", str(out), "--skip-closed-loop")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(out.read_text())
+    documented = [k for k in documented_keys("validate") if not k.startswith("closed_loop")]
+    assert missing_keys(r, documented) == []
+    assert r["passed"] is True and r["vehicle_passed"] is True and r["failed"] == []
+    eq1 = r["eq1"]
+    assert eq1["reference_vehicle"] is False and eq1["required"] is False
+    assert eq1["passed"] is False and eq1["failed"] == ["mujoco_vs_eq1"]
+    assert r["mujoco_vs_eq1"]["passed"] is False  # still measured, and reported as failing
+    assert eq1["explained"] is True
+    found = {d["kind"]: d for d in eq1["departures"]}
+    assert found["off_diagonal_inertia"]["applies"]
+    assert found["off_diagonal_inertia"]["value"] == pytest.approx(8e-4)
+    assert found["off_diagonal_inertia"]["relative"] == pytest.approx(8e-4 / 0.01)
+    assert found["com_offset"]["applies"]
+    assert found["com_offset"]["value"] == pytest.approx(np.linalg.norm(X2_LIKE["com"]))
+    assert found["tilt_amplitude"]["value"] == 30.0
+    text = proc.stdout
+    assert "Eq. 1 does not fit this vehicle (mujoco_vs_eq1)" in text
+    assert "off-diagonal inertia: largest |J_ij| 0.0008 kg m^2 (8.0% of the smallest" in text
+    assert "centre of mass 0.0123 m off the body origin" in text
+    assert "the off-diagonal inertia accounts for it" in text
+    assert text.strip().splitlines()[-3].startswith("validate: the vehicle's checks passed")
+    # Asked for, Eq. 1 decides.
+    required = run_validation(model, QUICK_CONFIG, closed_loop=False, require_eq1=True)
+    assert required["passed"] is False and required["failed"] == ["mujoco_vs_eq1"]
+    assert required["eq1"]["required_by"] == "--require-eq1"
+
+
+#: Smaller experiments where only the verdict logic is under test.
+QUICK_CONFIG = ValidationConfig(samples=50, hover_seconds=0.5, rigid_body_seconds=0.5)
+
+
+def test_the_reference_vehicle_fails_where_eq1_and_mujoco_disagree(tmp_path):
+    # A broken reference: products of inertia Eq. 1 cannot hold (as if the paper's model
+    # were edited wrongly); its vehicle checks still pass.
+    broken = write_quadrotor(tmp_path / "broken.xml", eq1_reference=True, **X2_LIKE)
+    out = tmp_path / "out.json"
+    proc = _mjpid("validate", "--model", str(broken), "--json", str(out), "--skip-closed-loop")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    r = json.loads(out.read_text())
+    assert r["vehicle_passed"] is True and r["passed"] is False
+    assert r["failed"] == ["mujoco_vs_eq1"]
+    assert r["eq1"]["reference_vehicle"] is True and r["eq1"]["required_by"] == "reference vehicle"
+    assert "validate: FAILED: mujoco_vs_eq1" in proc.stdout
+    # The same reference, sound: passes (Eq. 1 fits a diagonal, centred vehicle).
+    sound = run_validation(
+        write_quadrotor(tmp_path / "sound.xml", eq1_reference=True), QUICK_CONFIG, closed_loop=False
+    )
+    assert sound["passed"] is True and sound["eq1"]["passed"] is True
+
+
+@pytest.mark.slow
+def test_an_x2_like_vehicle_flies_the_closed_loop_and_passes(tmp_path):
+    model = write_quadrotor(tmp_path / "x2.xml", **X2_LIKE)
+    out = tmp_path / "out.json"
+    proc = _mjpid("validate", "--model", str(model), "--json", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(out.read_text())
+    assert missing_keys(r, documented_keys("validate")) == []
+    cl = r["closed_loop"]
+    assert cl["passed"] is True  # MuJoCo and the rigid body fly it, agreeing to round-off
+    assert cl["rigid_body"]["max_pos_diff_m"] < 1e-9
+    # Measured: MuJoCo vs Eq. 1 on the square 5.8e-3 m / 2.4e-2 rad (> 1e-2 rad).
+    assert cl["eq1_passed"] is False and r["eq1"]["failed"] == ["mujoco_vs_eq1", "closed_loop_eq1"]

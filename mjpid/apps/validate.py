@@ -18,6 +18,17 @@ Each check returns a plain dict (its JSON keys are listed in docs/json.md), and
 Forces the analytic models lack (air density, viscosity or wind; contacts) are reported
 under `extra_forces`: the comparisons run with them switched off, and their size is
 measured on the rigid-body input sequence with them on.
+
+Two verdicts. Whether the vehicle file is right is decided by its own checks
+(`VEHICLE_CHECKS`: lift, physics step, mixer, actuator wrench, hover, MuJoCo vs rigid
+body, the closed-loop flights on MuJoCo and the rigid body); they set the exit status.
+Whether the paper's Eq. 1 fits the vehicle (`EQ1_CHECKS`: the open-loop tilt sweep and the
+closed-loop square on Eq. 1) is always measured and reported under `eq1`, with the
+reasons Eq. 1 departs from this vehicle (`eq1_departures`: off-diagonal inertia,
+centre-of-mass offset, tilt amplitude); it fails the command only where Eq. 1 is
+claimed to hold: the reference vehicle (an MJCF with `<numeric name="eq1_reference"
+data="1"/>`, the bundled quadrotor: a regression test of the paper's model), or when
+asked (`require_eq1`, `mjpid validate --require-eq1`).
 """
 
 from __future__ import annotations
@@ -39,6 +50,21 @@ from mjpid.sim.vehicle import ModelLayout, QuadrotorParams, load_model
 from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
 DEFAULT_TILTS_DEG = (2.0, 5.0, 10.0, 20.0, 30.0)
+#: The checks of the vehicle file itself: they decide the verdict (and the exit status).
+VEHICLE_CHECKS = (
+    "lift", "physics_step", "mixer", "actuator_wrench", "hover", "mujoco_vs_rigid_body",
+    "closed_loop",
+)  # fmt: skip
+#: The comparisons with the paper's Eq. 1: part of the verdict only where Eq. 1 is required.
+EQ1_CHECKS = ("mujoco_vs_eq1", "closed_loop_eq1")
+#: The MJCF custom numeric that marks the reference vehicle (the paper's, where Eq. 1 must
+#: hold): `<custom><numeric name="eq1_reference" data="1"/></custom>`.
+EQ1_REFERENCE_NAME = "eq1_reference"
+#: Relative size (|J_ij| over the smallest diagonal term) above which off-diagonal inertia
+#: counts as present; below it is round-off in the MJCF's numbers.
+OFF_DIAGONAL_MIN = 1e-9
+#: Distance of the centre of mass from the body origin above which it counts, m.
+COM_OFFSET_MIN_M = 1e-12
 #: The control period every task flies at, s (100 Hz).
 CONTROL_PERIOD_S = DEFAULT_CONTROL_TIMESTEP
 
@@ -421,10 +447,77 @@ def check_closed_loop(
     return out
 
 
+def is_eq1_reference(model: mujoco.MjModel) -> bool:
+    """Whether the MJCF marks itself the reference vehicle, where Eq. 1 must hold: a custom
+    numeric `eq1_reference` with a non-zero value (the bundled quadrotor carries it)."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, EQ1_REFERENCE_NAME)
+    return bool(i >= 0 and model.numeric_size[i] >= 1 and model.numeric_data[model.numeric_adr[i]])
+
+
+def eq1_departures(params: QuadrotorParams, eq1: dict) -> list[dict]:
+    """How this vehicle departs from what the paper's Eq. 1 assumes, one entry each:
+    kind, applies (bool), value and unit, and what it does to the comparison.
+
+    - off_diagonal_inertia: Eq. 1 keeps Jx, Jy, Jz only; products of inertia couple the
+      axes in MuJoCo (and the rigid body) but not in Eq. 1, an error that does not shrink
+      with the tilt (the growth exponent falls).
+    - com_offset: the centre of mass off the body origin; Eq. 1 is written about the
+      centre of mass and mjpid's Eq. 1 model moves its state there, so this alone barely
+      changes the comparison (under 1 %, tests/test_validate.py measures it).
+    - tilt_amplitude: the small-angle simplification (body rates taken as Euler-angle
+      rates, the yaw coupling dropped); its error grows with the tilt on every vehicle.
+    """
+    tensor = np.asarray(params.inertia_tensor, dtype=float)
+    off = np.abs(tensor - np.diag(np.diag(tensor))).max()
+    relative = off / np.abs(np.diag(tensor)).min()
+    com = float(np.linalg.norm(params.com))
+    worst = max(eq1["cases"], key=lambda c: c["tilt_amplitude_deg"]) if eq1["cases"] else None
+    out = [
+        {
+            "kind": "off_diagonal_inertia",
+            "applies": bool(relative > OFF_DIAGONAL_MIN),
+            "value": float(off),
+            "unit": "kg m^2",
+            "relative": float(relative),
+            "effect": "Eq. 1 keeps the diagonal Jx, Jy, Jz only: the products of inertia "
+            "couple the axes in MuJoCo and not in Eq. 1, an error that does not shrink with "
+            "the tilt",
+        },
+        {
+            "kind": "com_offset",
+            "applies": bool(com > COM_OFFSET_MIN_M),
+            "value": com,
+            "unit": "m",
+            "effect": "Eq. 1 is written about the centre of mass and mjpid's Eq. 1 model "
+            "moves its state there: by itself it changes the comparison by under 1 %",
+        },
+    ]
+    if worst is not None:
+        out.append(
+            {
+                "kind": "tilt_amplitude",
+                "applies": True,
+                "value": worst["tilt_amplitude_deg"],
+                "unit": "deg",
+                "max_pos_err_m": worst["max_pos_err_m"],
+                "max_att_err_rad": worst["max_att_err_rad"],
+                "effect": "the small-angle simplification (body rates as Euler-angle "
+                "rates): its error grows with the tilt on every vehicle",
+            }
+        )
+    return out
+
+
 def run_validation(
-    model_path: str | Path, config: ValidationConfig | None = None, *, closed_loop: bool = True
+    model_path: str | Path,
+    config: ValidationConfig | None = None,
+    *,
+    closed_loop: bool = True,
+    require_eq1: bool = False,
 ) -> dict:
-    """Every check on one model; returns the report dict (with time series)."""
+    """Every check on one model; returns the report dict (with time series).
+    require_eq1: let Eq. 1's comparisons decide the verdict on any vehicle (they always
+    do on the reference vehicle, `is_eq1_reference`)."""
     config = config or ValidationConfig()
     full_model, params, layout = load_model(model_path)
     present = extra_forces(full_model)
@@ -485,13 +578,28 @@ def run_validation(
         # simultaneous roll and pitch is where Eq. 1's simplification shows.
         report["closed_loop"] = check_closed_loop(model_path, "square")
         report["closed_loop"]["other_tasks"] = [check_closed_loop(model_path, "step")]
+    reference = is_eq1_reference(full_model)
+    report["eq1"] = {
+        "reference_vehicle": reference,
+        "required": reference or require_eq1,
+        "required_by": "reference vehicle"
+        if reference
+        else "--require-eq1"
+        if require_eq1
+        else None,
+        "departures": eq1_departures(params, report["mujoco_vs_eq1"]),
+    }
     return assess(report, config.tolerances)
 
 
 def assess(report: dict, tol: Tolerances) -> dict:
-    """Add `passed` (and the `tolerance` applied) to each check, and overall.
+    """Add `passed` (and the `tolerance` applied) to each check, and the verdicts.
 
-    report["passed"] is True when every check passed; report["failed"] names those that did not.
+    report["eq1"] (`required` set by the caller) gets `passed` (Eq. 1 fits: every
+    comparison in `EQ1_CHECKS` passed), `failed` (those that did not) and `explained`
+    (whether a departure that applies accounts for it). report["passed"] is True when
+    every vehicle check passed and, where Eq. 1 is required, Eq. 1's; report["failed"]
+    names those that did not.
     """
     rb = report["mujoco_vs_rigid_body"]
     growth = report["mujoco_vs_eq1"]["growth_exponent"]
@@ -523,9 +631,11 @@ def assess(report: dict, tol: Tolerances) -> dict:
         ),
     }
     cl = report.get("closed_loop")
+    eq1_verdicts = {"mujoco_vs_eq1": verdicts.pop("mujoco_vs_eq1")}
     if cl is not None:
+        flown = "skipped" not in cl
         verdicts["closed_loop"] = (
-            "skipped" not in cl and _closed_loop_passed(cl, tol),
+            flown and _closed_loop_passed(cl, tol),
             {
                 "max_pos_diff_m": tol.closed_loop_eq1_max_pos_diff_m,
                 "max_att_diff_rad": tol.closed_loop_eq1_max_att_diff_rad,
@@ -533,32 +643,50 @@ def assess(report: dict, tol: Tolerances) -> dict:
                 "terminations": "time_limit",
             },
         )
-    for name, (passed, tolerance) in verdicts.items():
-        report[name]["passed"] = bool(passed)
-        report[name]["tolerance"] = tolerance
-    report["failed"] = [name for name, (passed, _) in verdicts.items() if not passed]
+        eq1_verdicts["closed_loop_eq1"] = (flown and _closed_loop_eq1_passed(cl, tol), None)
+        cl["eq1_passed"] = bool(eq1_verdicts["closed_loop_eq1"][0])
+    for name, (passed, tolerance) in {**verdicts, **eq1_verdicts}.items():
+        if tolerance is not None:
+            report[name]["passed"] = bool(passed)
+            report[name]["tolerance"] = tolerance
+    eq1 = report.setdefault("eq1", {"required": False, "departures": []})
+    eq1["failed"] = [name for name, (passed, _) in eq1_verdicts.items() if not passed]
+    eq1["passed"] = not eq1["failed"]
+    # What Eq. 1 misses beyond the small-angle simplification (which the growth exponent
+    # already separates): only off-diagonal inertia changes the comparison.
+    eq1["explained"] = (
+        None
+        if eq1["passed"]
+        else any(d["applies"] and d["kind"] == "off_diagonal_inertia" for d in eq1["departures"])
+    )
+    failed = [name for name, (passed, _) in verdicts.items() if not passed]
+    report["vehicle_passed"] = not failed
+    report["failed"] = failed + (eq1["failed"] if eq1["required"] else [])
     report["passed"] = not report["failed"]
     return report
 
 
+def _flights(cl: dict) -> list[dict]:
+    return [cl, *cl.get("other_tasks", [])]
+
+
 def _closed_loop_passed(cl: dict, tol: Tolerances) -> bool:
-    """Every flight reached the time limit, the rigid body agrees to round-off, and Eq. 1
-    agrees on the square within its tolerance (the diagonal step is reported only)."""
-    flights = [cl, *cl.get("other_tasks", [])]
-    ended = all(
-        t == "time_limit"
-        for c in flights
-        for key in ("eq1", "rigid_body")
-        for t in c[key]["terminations"]
-    )
-    rigid = all(
-        max(c["rigid_body"]["max_pos_diff_m"], c["rigid_body"]["max_att_diff_rad"])
+    """The vehicle's part: every flight on MuJoCo and the rigid body reached the time limit
+    and the two agree to round-off."""
+    return all(
+        all(t == "time_limit" for t in c["rigid_body"]["terminations"])
+        and max(c["rigid_body"]["max_pos_diff_m"], c["rigid_body"]["max_att_diff_rad"])
         <= tol.rigid_body_max_err
-        for c in flights
+        for c in _flights(cl)
     )
+
+
+def _closed_loop_eq1_passed(cl: dict, tol: Tolerances) -> bool:
+    """Eq. 1's part: every flight on Eq. 1 reached the time limit, and it agrees with MuJoCo
+    on the square within its tolerance (the diagonal step is reported only)."""
+    ended = all(t == "time_limit" for c in _flights(cl) for t in c["eq1"]["terminations"])
     return (
         ended
-        and rigid
         and cl["max_pos_diff_m"] <= tol.closed_loop_eq1_max_pos_diff_m
         and cl["max_att_diff_rad"] <= tol.closed_loop_eq1_max_att_diff_rad
     )
@@ -713,11 +841,57 @@ def format_report(report: dict) -> str:
             )
         )
         lines.append(
-            f"every flight to the time limit, rigid body <= {t['rigid_body_max_diff']:g}, Eq. 1 on "
-            f"the square <= {t['max_pos_diff_m']:g} m / {t['max_att_diff_rad']:g} rad: {_verdict(cl)}"
+            f"vehicle: every MuJoCo and rigid-body flight to the time limit, agreeing to "
+            f"<= {t['rigid_body_max_diff']:g}: {_verdict(cl)}; Eq. 1: every flight to the "
+            f"time limit, the square <= {t['max_pos_diff_m']:g} m / {t['max_att_diff_rad']:g} "
+            f"rad: {'pass' if cl['eq1_passed'] else 'FAIL'}"
         )
-    lines += ["", _summary(report)]
+    lines += ["", *_eq1_lines(report["eq1"]), "", _summary(report)]
     return "\n".join(lines)
+
+
+def _eq1_lines(eq1: dict) -> list[str]:
+    """Whether Eq. 1 fits this vehicle, why it departs, and whether that decides."""
+    if eq1["passed"]:
+        head = "Eq. 1 fits this vehicle within its tolerances"
+    else:
+        head = f"Eq. 1 does not fit this vehicle ({', '.join(eq1['failed'])})"
+    lines = [f"{head}. How the vehicle departs from what Eq. 1 assumes:"]
+    for d in eq1["departures"]:
+        if d["kind"] == "off_diagonal_inertia":
+            what = (
+                f"off-diagonal inertia: largest |J_ij| {d['value']:.3g} kg m^2 "
+                f"({d['relative']:.1%} of the smallest diagonal term)"
+                if d["applies"]
+                else "off-diagonal inertia: none (diagonal tensor)"
+            )
+        elif d["kind"] == "com_offset":
+            what = (
+                f"centre of mass {d['value']:.3g} m off the body origin"
+                if d["applies"]
+                else "centre of mass: at the body origin"
+            )
+        else:
+            what = (
+                f"tilt amplitude: up to {d['value']:g} deg, Eq. 1 off by "
+                f"{d['max_pos_err_m']:.3g} m / {d['max_att_err_rad']:.3g} rad there"
+            )
+        lines.append(f"  - {what}" + (f"; {d['effect']}" if d["applies"] else ""))
+    if not eq1["passed"]:
+        lines.append(
+            "  the off-diagonal inertia accounts for it"
+            if eq1["explained"]
+            else "  no departure listed accounts for it beyond the small-angle error: a "
+            "modelling mismatch"
+        )
+    if eq1["required"]:
+        lines.append(f"Eq. 1 is required here ({eq1['required_by']}): it is part of the verdict.")
+    else:
+        lines.append(
+            "Eq. 1 is not required of this vehicle (not the reference vehicle; "
+            "--require-eq1 requires it): reported, not part of the verdict."
+        )
+    return lines
 
 
 def _fmt_inertia(p: dict) -> str:
@@ -732,6 +906,11 @@ def _verdict(check: dict) -> str:
 
 
 def _summary(report: dict) -> str:
-    if report["passed"]:
+    if report["passed"] and report["eq1"]["passed"]:
         return "validate: all checks passed"
+    if report["passed"]:
+        return (
+            "validate: the vehicle's checks passed (Eq. 1 does not fit it: "
+            f"{', '.join(report['eq1']['failed'])}, reported, not required)"
+        )
     return f"validate: FAILED: {', '.join(report['failed'])}"

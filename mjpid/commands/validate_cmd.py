@@ -1,7 +1,10 @@
-"""`mjpid validate [--model PATH] [--json PATH] [--plot PATH]`.
+"""`mjpid validate [--model PATH] [--json PATH] [--plot PATH] [--require-eq1]`.
 
-Exit status: 0 when every check passes its tolerance, 1 when one fails (the table and
-the JSON say which), 2 on bad input.
+Exit status: 0 when every check of the vehicle passes its tolerance, 1 when one fails
+(the table and the JSON say which), 2 on bad input. The comparisons with the paper's
+Eq. 1 are always run and reported, with the reasons Eq. 1 departs from the vehicle; they
+decide the exit status only on the reference vehicle (the bundled quadrotor, marked by
+`<numeric name="eq1_reference" data="1"/>` in its MJCF) or with --require-eq1.
 """
 
 from __future__ import annotations
@@ -26,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=parse_seed, default=0, help="seed of the random inputs (default: 0)"
     )
     parser.add_argument(
+        "--require-eq1",
+        action="store_true",
+        help="fail when the paper's Eq. 1 does not fit the vehicle (always so on the reference "
+        "vehicle)",
+    )
+    parser.add_argument(
         "--skip-closed-loop",
         action="store_true",
         help="skip the static-PID flights on all three models",
@@ -44,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
         else check_output_file(args.plot, "--plot", suffixes=PLOT_SUFFIXES, default_suffix=".png")
     )
     report = run_validation(
-        args.model, ValidationConfig(seed=args.seed), closed_loop=not args.skip_closed_loop
+        args.model,
+        ValidationConfig(seed=args.seed),
+        closed_loop=not args.skip_closed_loop,
+        require_eq1=args.require_eq1,
     )
     print(format_report(report))
     if json_path is not None:

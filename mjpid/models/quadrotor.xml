@@ -25,6 +25,10 @@
     <numeric name="thrust_coefficient" data="3.13e-5"/>
     <!-- d: rotor drag-torque coefficient, N m s^2 (yaw reaction = d Omega^2). -->
     <numeric name="torque_coefficient" data="7.5e-7"/>
+    <!-- The reference vehicle: the paper's Eq. 1 must hold for it, so `mjpid validate`
+         fails where Eq. 1 and MuJoCo disagree beyond tolerance (a regression test of the
+         paper's model). Leave it out of vehicles of your own (docs/trust.md). -->
+    <numeric name="eq1_reference" data="1"/>
   </custom>
 
   <default>
