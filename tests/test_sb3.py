@@ -226,3 +226,23 @@ def test_sac_models_load_through_the_supplied_fields_only(tmp_path):
     expected, _ = model.predict(obs, deterministic=True)
     loaded, _ = ctrl.model.predict(obs, deterministic=True)
     np.testing.assert_array_equal(loaded, expected)  # the same weights
+
+
+def test_a_weights_file_that_would_run_code_is_refused_without_running_it(ppo_model, tmp_path):
+    import pickle
+
+    _, path = ppo_model
+    target = tmp_path / "must-not-exist"
+    with zipfile.ZipFile(path) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    assert "policy.pth" in entries
+    entries["policy.pth"] = pickle.dumps(_WritesAFile(target))  # runs on a plain unpickle
+    evil = tmp_path / "evil.zip"
+    with zipfile.ZipFile(evil, "w") as z:
+        for n, raw in entries.items():
+            z.writestr(n, raw)
+    proc = _mjpid("eval", "--controller", f"sb3:{evil}", "--seconds", "0.1")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "policy.pth is not plain weights" in lines[0], proc.stderr
+    assert not target.exists()

@@ -12,14 +12,18 @@ every field of `data` stored as ":serialized:" that it is not handed through
 `data` read as plain JSON, and every serialized field SB3 needs is built here
 (`SUPPLIED`: the policy class from the algorithm, the spaces from the environment's
 core, constant stand-ins for the training-only schedules and buffers); a zip carrying
-any other serialized field is refused before SB3 sees it. The weights (`*.pth`) SB3
-reads with `torch.load(weights_only=True)`, which loads tensors only.
+any other serialized field is refused before SB3 sees it. The weights (`*.pth`) are
+first read here with `torch.load(weights_only=True)`, which admits tensors and plain
+containers only: a weights file that needs anything else is refused too, whatever
+SB3's own `torch.load` would do with it.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import pickle
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -135,6 +139,26 @@ def check_serialized(path: str | Path, data: dict) -> None:
         )
 
 
+def check_weights(path: str | Path, raw: bytes) -> None:
+    """Refuse (`CheckpointError`, one line) a model whose `*.pth` entries are not plain
+    weights: each must load with `torch.load(weights_only=True)`, which runs no code."""
+    import torch
+
+    with zipfile.ZipFile(io.BytesIO(raw)) as z:
+        for name in z.namelist():
+            if not name.endswith(".pth"):
+                continue
+            try:
+                with warnings.catch_warnings():  # torch's notes on odd pickles: the refusal says it
+                    warnings.simplefilter("ignore")
+                    torch.load(io.BytesIO(z.read(name)), map_location="cpu", weights_only=True)
+            except (pickle.UnpicklingError, RuntimeError, ValueError, EOFError, zipfile.BadZipFile):
+                raise CheckpointError(
+                    f"{path}: refused: {name} is not plain weights (it needs more than "
+                    "tensors to load, which could run code; see docs/trust.md)"
+                ) from None
+
+
 def supplied_objects(algo, data: dict, core) -> dict:
     """SB3 `custom_objects` for every field in `SUPPLIED`: built here, never unpickled."""
     observation_space, action_space = core_spaces(core)
@@ -196,6 +220,7 @@ def load_controller(path: str | Path, params, dt: float) -> SB3Controller:
     raw, data = _read_model(path)
     meta = _meta(path, data)
     check_serialized(path, data)
+    check_weights(path, raw)
     algo = getattr(stable_baselines3(), ALGOS[meta["algo"]])
     core_cls = CORES[_env_name(meta["env_id"])]
     if core_cls is GainTuningCore and "static_pid" in meta:
