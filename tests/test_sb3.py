@@ -9,6 +9,7 @@ import subprocess
 import sys
 import warnings
 import zipfile
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -246,3 +247,21 @@ def test_a_weights_file_that_would_run_code_is_refused_without_running_it(ppo_mo
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "policy.pth is not plain weights" in lines[0], proc.stderr
     assert not target.exists()
+
+
+@pytest.mark.slow
+def test_the_models_train_sb3_baselines_writes_still_fly(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "train" / "sb3_baselines.py"
+    out = tmp_path / "sb3"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--out", str(out), "--only", "ppo_gains", "sac_gains",
+         "--steps-scale", "0.005"],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    for name in ("ppo_gains", "sac_gains"):
+        flown = json.loads((out / f"{name}.eval.json").read_text())  # flown by the script
+        assert flown["termination"] == "time_limit"
+        again = _mjpid("eval", "--controller", f"sb3:{out / name}.zip", "--seconds", "2")
+        assert again.returncode == 0, again.stderr
+    assert not list(out.glob(".*.tmp.zip"))  # saved atomically, nothing left beside

@@ -20,7 +20,8 @@ from pathlib import Path
 
 from mjpid.apps.controllers import CONTROLLER_NAMES
 from mjpid.apps.evaluate import evaluate, save_evaluation
-from mjpid.files import format_table, write_json
+from mjpid.errors import MjpidError
+from mjpid.files import LOCK_NAME, format_table, one_writer, write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.train import config_from_args, train
 from mjpid.viz.report import build_report
@@ -50,8 +51,16 @@ def main() -> None:
     )
     args = parser.parse_args()
     out = args.out
-    if out.exists() and any(out.iterdir()):
-        raise SystemExit(f"{out} is not empty; remove it or pass --out somewhere else")
+    try:
+        with one_writer(out, "train/demo.py"):  # one demo per folder at a time
+            if any(p.name != LOCK_NAME for p in out.iterdir()):
+                raise SystemExit(f"{out} is not empty; remove it or pass --out somewhere else")
+            demo(args, out)
+    except MjpidError as exc:
+        raise SystemExit(f"train/demo.py: error: {exc}") from None
+
+
+def demo(args: argparse.Namespace, out: Path) -> None:
     t0 = time.perf_counter()
 
     step("1/7 physics: MuJoCo against Eq. 2, Eq. 1 and the rigid body")

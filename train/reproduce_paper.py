@@ -29,7 +29,6 @@ workers interleave as the OS schedules them); A2C and every evaluation are.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -39,10 +38,10 @@ import numpy as np
 from mjpid.apps.evaluate import evaluate, save_evaluation
 from mjpid.control import CascadePID
 from mjpid.errors import MjpidError
-from mjpid.files import format_table, write_json
+from mjpid.files import format_table, one_writer, write_json
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.ray_engine import check_engine, session
-from mjpid.learning.run_folder import read_metrics_log
+from mjpid.learning.run_folder import RunFolder, read_metrics_log
 from mjpid.learning.train import RunJob, config_from_args, train_runs
 
 HERE = Path(__file__).resolve().parent
@@ -105,7 +104,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args) -> None:
-    args.out.mkdir(parents=True, exist_ok=True)
+    with one_writer(args.out, "train/reproduce_paper.py"):
+        _study(args)
+
+
+def _study(args) -> None:
     t0 = time.perf_counter()
     rows, summary = [], {"episodes": args.episodes, "seeds": args.seeds, "runs": []}
 
@@ -124,12 +127,10 @@ def _main(args) -> None:
                 config = config_from_args(
                     base, episodes=args.episodes, seed=seed, objective=objective
                 )
-                resume = args.resume and (run / "checkpoint.pt").exists()
-                done = (
-                    resume
-                    and json.loads((run / "config.json").read_text())["train"]["episodes"]
-                    >= args.episodes
-                )
+                # Finished by its checkpoint (config.json records the episodes asked for,
+                # not those done: a stopped run is resumed, not taken for finished).
+                status = RunFolder(run).status(config) if args.resume else "new"
+                resume, done = status == "unfinished", status == "finished"
                 job = None
                 if not done:
                     command = f"train/reproduce_paper.py ({name})"

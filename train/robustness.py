@@ -323,20 +323,10 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
 
 
 def run_status(folder: Path, config) -> str:
-    """ "finished" (its checkpoint holds `config.episodes` episodes of this config),
-    "unfinished" (a run folder to resume: `mjpid train` checks its config against the
-    checkpoint's) or "new"."""
-    from mjpid.errors import CheckpointError
-    from mjpid.learning.checkpoint import load_checkpoint
+    """ "finished", "unfinished" or "new": `RunFolder.status`."""
     from mjpid.learning.run_folder import RunFolder
 
-    run = RunFolder(folder)
-    if run.checkpoint_path.exists():
-        saved = load_checkpoint(run.checkpoint_path)
-        if saved["config"].to_dict() != config.to_dict():
-            raise CheckpointError(f"{run.checkpoint_path} was trained with another config")
-        return "finished" if saved["progress"]["episodes"] >= config.episodes else "unfinished"
-    return "unfinished" if run.is_mjpid() else "new"
+    return RunFolder(folder).status(config)
 
 
 def learned_specs(runs: list[dict], online: bool) -> list[str]:

@@ -31,7 +31,7 @@ import mjpid.gym  # noqa: F401  (registers the environments)
 from mjpid.apps.evaluate import evaluate
 from mjpid.control import CascadeDesign
 from mjpid.errors import MjpidError
-from mjpid.files import write_json
+from mjpid.files import one_writer, write_json
 from mjpid.gym.sb3 import save_model, stable_baselines3
 
 #: name -> (algorithm, env id, env kwargs, environment steps). Budgets fit a few minutes
@@ -85,8 +85,16 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    args.out.mkdir(parents=True, exist_ok=True)
     summary = []
+    try:
+        with one_writer(args.out, "train/sb3_baselines.py"):
+            return _train_all(args, summary)
+    except MjpidError as exc:
+        print(f"sb3_baselines: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _train_all(args, summary: list) -> int:
     try:
         for name in args.only or list(BASELINES):
             steps = max(1, round(BASELINES[name][3] * args.steps_scale))
@@ -97,9 +105,6 @@ def main(argv=None) -> int:
                 flush=True,
             )
             summary.append(s)
-    except MjpidError as exc:
-        print(f"sb3_baselines: error: {exc}", file=sys.stderr)
-        return 2
     finally:
         if summary:
             write_json(args.out / "summary.json", summary)

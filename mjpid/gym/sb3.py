@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import pickle
 import warnings
 import zipfile
@@ -82,7 +83,13 @@ def save_model(model, path: str | Path, meta: dict) -> Path:
     model.mjpid_env = dict(meta)
     path = Path(path)
     path = path if path.suffix == ".zip" else path.with_name(path.name + ".zip")
-    model.save(path, include=["mjpid_env"])
+    # Saved beside it, then renamed: a model file is never half written.
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.zip")
+    try:
+        model.save(tmp, include=["mjpid_env"])
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 

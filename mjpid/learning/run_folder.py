@@ -15,9 +15,9 @@ from pathlib import Path
 import torch
 
 from mjpid.control import CascadeDesign
-from mjpid.errors import ConfigError
+from mjpid.errors import CheckpointError, ConfigError
 from mjpid.files import LOCK_NAME, PROBE_PREFIX, atomic_write_bytes, one_writer, write_json, writing
-from mjpid.learning.checkpoint import CHECKPOINT_NAME, save_checkpoint
+from mjpid.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from mjpid.learning.config import TrainConfig
 from mjpid.learning.nets import AgentNets
 from mjpid.paths import DEFAULT_SCENE
@@ -155,6 +155,22 @@ class RunFolder:
             return f"{self.config_path} was not written by mjpid train; choose another --out"
         shown = ", ".join(names[:3]) + (", ..." if len(names) > 3 else "")
         return f"{self.path} holds files mjpid train did not write ({shown}); choose another --out"
+
+    def status(self, config: TrainConfig) -> str:
+        """Where a run of `config` stands in this folder: "finished" (its checkpoint holds
+        `config.episodes` episodes), "unfinished" (an mjpid run to resume: `mjpid train
+        --resume` checks its config against the checkpoint's) or "new" (no run yet).
+        `CheckpointError` for a corrupt checkpoint or one of another config."""
+        if self.checkpoint_path.exists():
+            saved = load_checkpoint(self.checkpoint_path)
+            if saved["config"].to_dict() != config.to_dict():
+                if saved["progress"]["episodes"] >= config.episodes:
+                    raise CheckpointError(
+                        f"{self.checkpoint_path} holds a run of another config; choose another --out"
+                    )
+                return "unfinished"  # train --resume names the differing fields
+            return "finished" if saved["progress"]["episodes"] >= config.episodes else "unfinished"
+        return "unfinished" if self.is_mjpid() else "new"
 
     def saved_train_config(self) -> dict | None:
         """The train config a run that never reached a checkpoint recorded, or None."""
