@@ -36,3 +36,24 @@ def test_nothing_in_the_repository_points_outside_it():
             if pattern.search(text):
                 offenders.append(str(path.relative_to(REPO)))
     assert offenders == []
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped, spaces to -."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def test_links_between_the_docs_reach_a_file_and_heading():
+    broken = []
+    for doc in sorted((REPO / "docs").glob("*.md")):
+        for target, anchor in re.findall(r"\]\(([\w./-]+\.md)(?:#([\w-]+))?\)", doc.read_text()):
+            path = (doc.parent / target).resolve()
+            if not path.is_file():
+                broken.append(f"{doc.name}: {target}")
+                continue
+            headings = re.findall(r"^#+ (.+)$", path.read_text(), re.M)
+            if anchor and anchor not in {_slug(h) for h in headings}:
+                broken.append(f"{doc.name}: {target}#{anchor}")
+    assert broken == []
+    assert _slug("validate's two verdicts") == "validates-two-verdicts"
