@@ -387,3 +387,19 @@ def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_o
     )  # fmt: skip
     assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
     assert "another plan: train.episodes is 4 there, 5 now" in refused.stderr
+
+
+def test_a_study_folder_in_use_is_refused_in_one_line(tmp_path):
+    import os
+
+    from mjpid.files import one_writer
+
+    out = tmp_path / "study"
+    with one_writer(out, "train/robustness.py"):  # what a running study holds
+        proc = subprocess.run(
+            [sys.executable, str(SCRIPT), *QUICK_PART, "--out", str(out)],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert f"{out} is in use by another train/robustness.py (pid {os.getpid()})" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
