@@ -73,8 +73,10 @@ def test_every_relative_link_in_the_docs_resolves():
 
 
 def test_the_link_checker_catches_a_broken_link_and_anchor(tmp_path):
-    (tmp_path / "a.md").write_text("# A title, here\n[ok](a.md#a-title-here) [bad](b.md)\n")
-    assert "a-title-here" in _anchors(tmp_path / "a.md")
+    (tmp_path / "a.md").write_text(
+        "# A title, here\n## validate's two verdicts\n[ok](a.md#a-title-here) [bad](b.md)\n"
+    )
+    assert {"a-title-here", "validates-two-verdicts"} <= _anchors(tmp_path / "a.md")
     assert LINK.findall((tmp_path / "a.md").read_text()) == ["a.md#a-title-here", "b.md"]
 
 
