@@ -9,7 +9,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.mjpid-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-slow lint format clean
+.PHONY: setup demo test test-slow lint format clean leaderboard scorecard
 
 setup: $(STAMP)
 
@@ -29,6 +29,14 @@ test: setup
 # Long end-to-end runs (CI runs them too); exit 5 means none are selected, which is fine.
 test-slow: setup
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
+
+# docs/leaderboard.md from the committed scorecards (docs/benchmark.md); `make scorecard
+# SPEC=...` benchmarks one controller (~4 min), adds its scorecard and regenerates it.
+leaderboard: setup
+	$(PY) train/leaderboard.py
+
+scorecard: setup
+	$(PY) train/leaderboard.py --add $(SPEC)
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -1,4 +1,5 @@
-"""The `mjpid` command line: validate, eval, train, render, report, bench.
+"""The `mjpid` command line: validate, eval, train, render, report, bench, matrix,
+check-controller, benchmark, leaderboard.
 
 Every subcommand has --help; bad input gives one line on stderr and exit status 2.
 Subcommands live in their own modules and register here through `COMMANDS`.
@@ -24,6 +25,9 @@ COMMANDS = {
     "report": ("mjpid.commands.report_cmd", "the paper's figures and a metrics table from run folders"),
     "bench": ("mjpid.commands.bench_cmd", "throughput: physics, environment, controllers, training"),
     "matrix": ("mjpid.commands.matrix_cmd", "every controller x task x scenario x seed: table, JSON, figure"),
+    "check-controller": ("mjpid.commands.check_cmd", "does a controller keep the contract? finite, in limits, deterministic, resets, hovers"),
+    "benchmark": ("mjpid.commands.benchmark_cmd", "score a controller on the versioned benchmark protocol: scorecard.json/.md"),
+    "leaderboard": ("mjpid.commands.leaderboard_cmd", "rank benchmark scorecards into a markdown leaderboard"),
 }
 # fmt: on
 

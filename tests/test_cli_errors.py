@@ -34,6 +34,9 @@ OUTPUTS = {
     "train": [("--out", "dir", "")],
     "report": [("--out", "dir", "")],
     "matrix": [("--out", "dir", "")],
+    "check-controller": [],
+    "benchmark": [("--out", "dir", "")],
+    "leaderboard": [("--out", "file", ".md")],
 }  # fmt: skip
 #: command -> the functions that do its work (fly, train, render, read runs): none may run.
 WORK = {
@@ -44,6 +47,9 @@ WORK = {
     "train": [("mjpid.learning.train", "train")],
     "report": [("mjpid.viz.report", "load_run")],
     "matrix": [("mjpid.commands.matrix_cmd", "run_matrix")],
+    "check-controller": [("mjpid.apps.check", "check_controller")],
+    "benchmark": [("mjpid.apps.benchmark", "run_benchmark")],
+    "leaderboard": [("mjpid.apps.benchmark", "write_leaderboard")],
 }
 BAD = ("under_a_file", "wrong_kind", "unwritable")
 
@@ -84,6 +90,10 @@ def _args(command: str, option: str, path: Path, tmp_path: Path) -> list[str]:
     args = [command]
     if command == "report":
         args.append(str(tmp_path))
+    if command == "benchmark":
+        args.append("pid")
+    if command == "leaderboard":
+        args.append(str(tmp_path / "scorecard.json"))
     return [*args, option, str(path)]
 
 

@@ -175,8 +175,12 @@ def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
     assert a3c[s]["event_peak_m"][0] == pytest.approx(0.15)  # the two that finished
     assert a3c[s]["event_recovery_s"][0] == 1.0 and a3c[s]["event_unrecovered"] == 1
     assert "A3C paper (online)" not in table["mujoco"]  # never flown: no column
-    assert "| A3C paper | 0.012 ± 0.002 (1.20×) | 0.020 ± 0.010 (1.00×) [1/3] | 1.00× |" in text
-    assert "| A3C paper | 0.150 / 1.00 (0.75× / 0.50×) (1 not back) |" in text
+    # The crash reads as one, and the cell says whose cost stands in for it
+    crashed = "**✗ 1/3 crashed** (scored at the row's worst)"
+    assert (
+        f"| A3C paper | 0.012 ± 0.002 (1.20×) | 0.020 ± 0.010 (1.00×) {crashed} | 1.00× |" in text
+    )
+    assert "| A3C paper | 0.150 / 1.00 (0.75× / 0.50×) (1 not back) **✗ 1/3 crashed** |" in text
     assert "| pid | 0.010 | 0.020 | – |" in text
     # A seed that ended early has no event metrics; a scenario nobody flew has no cell.
     assert "event_peak_m" not in rb.aggregate(cells, ["a3c_paper_s2"], s)

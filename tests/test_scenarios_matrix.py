@@ -43,9 +43,42 @@ def test_cells_score_an_early_end_as_the_worst_finished_cost_of_the_row():
     assert pid["event_peak_mean_m"] == pytest.approx(0.3)
     assert pid["event_recovery_mean_s"] == 2.0 and pid["event_unrecovered"] == 1
     assert old["steady_state_z_mean_m"] == pytest.approx(0.05)  # the finished seed only
+    # What the tables show: the cell's own finished runs only (old: seed 0's 0.10).
+    assert old["finished"] == 1 and old["finished_cost_mean_m"] == pytest.approx(0.10)
+    assert pid["finished"] == 2 and pid["finished_cost_mean_m"] == pytest.approx(0.03)
     table = markdown(cells, ["pid", "old"], ["square"], ["payload_60"], 2)
-    assert "| payload_60 | 0.030 ± 0.010 | 0.100 ± 0.000 (3.33×) [1/2 ended early] |" in table
-    assert "| square | payload_60 | 0.300 / 2.00 (1 not back) |" in table
+    # A crash reads as a crash: no ratio that could pass for a score, the mark in bold.
+    assert (
+        "| payload_60 | 0.030 ± 0.010 | 0.100 ± 0.000 **✗ 1/2 crashed** (cost of 1 finished) |"
+        in table
+    )
+    assert "| square | payload_60 | 0.300 / 2.00 (1 not back) | – |" in table
+
+
+def test_a_cell_whose_runs_all_crashed_shows_no_cost():
+    rows = [
+        _row("pid", 0.02, seed=0, events=[{"peak_deviation_m": 0.2, "recovery_s": 2.0}]),
+        _row("pid", 0.04, seed=1, events=[{"peak_deviation_m": 0.4, "recovery_s": 1.0}]),
+        _row("old", 0.50, seed=0, terminated=True),
+        _row("old", 0.70, seed=1, terminated=True),
+    ]
+    cells = summarize(rows, ["pid", "old"], ["square"], ["payload_60"])
+    _, old = cells
+    assert old["finished"] == 0 and old["finished_cost_mean_m"] is None
+    # matrix.json keeps the scored value for aggregates: the row's worst finished, 0.04
+    assert old["cost_mean_m"] == pytest.approx(0.04)
+    table = markdown(cells, ["pid", "old"], ["square"], ["payload_60"], 2)
+    assert "| payload_60 | 0.030 ± 0.010 | **✗ 2/2 crashed** |" in table
+    assert "| square | payload_60 | 0.300 / 1.50 | **✗ 2/2 crashed** |" in table
+    assert "0.04" not in table.split("**square**")[1].split("Scenario events")[0]
+    # Nor, beside a crashed reference, a ratio
+    rows = [{**r, "terminated": r["label"] == "pid" and r["seed"] == 0} for r in rows]
+    cells = summarize(rows, ["pid", "old"], ["square"], ["payload_60"])
+    table = markdown(cells, ["pid", "old"], ["square"], ["payload_60"], 2)
+    assert (
+        "| payload_60 | 0.040 ± 0.000 **✗ 1/2 crashed** (cost of 1 finished) | 0.600 ± 0.100 |"
+        in table
+    )
 
 
 def _mjpid(*args):

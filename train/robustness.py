@@ -47,6 +47,7 @@ import sys
 import time
 from pathlib import Path
 
+from mjpid.commands.matrix_cmd import CRASH_MARK
 from mjpid.errors import ConfigError, MjpidError
 
 HERE = Path(__file__).resolve().parent
@@ -423,8 +424,8 @@ def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
     ref = table[REFERENCE]
     lines = [
         f"**{backend}**: headline cost (m), mean ± std over training seeds (× static pid's; "
-        "[n crashed / runs]; a run that ended early is scored as its matrix row's worst "
-        "finished cost)",
+        f"{CRASH_MARK} n/N: n of N runs crashed (ended early), each such run scored as its "
+        "matrix row's worst finished cost, which the cell then says)",
         "",
         "| controller | " + " | ".join(scenarios) + " | mean × over held-out |",
         "|---|" + "---|" * (len(scenarios) + 1),
@@ -443,7 +444,7 @@ def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
                 if s != "nominal":
                     ratios.append(a["cost_mean_m"] / base)
             if a["terminated"]:
-                text += f" [{a['terminated']}/{a['runs']}]"
+                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed** (scored at the row's worst)"
             parts.append(text)
         mean_ratio = f"{sum(ratios) / len(ratios):.2f}×" if ratios else "–"
         lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean_ratio} |")
@@ -466,7 +467,7 @@ def _event_markdown(table, scenarios, backend) -> list[str]:
         for s in events:
             a, ref = row[s], table[REFERENCE][s]
             if a is None or "event_peak_m" not in a:
-                parts.append("–" if a is None else "all ended early")
+                parts.append("–" if a is None else f"**{CRASH_MARK} all crashed**")
                 continue
             peak, rec = a["event_peak_m"][0], a["event_recovery_s"][0]
             text = f"{peak:.3f} / " + ("–" if math.isnan(rec) else f"{rec:.2f}")
@@ -475,6 +476,8 @@ def _event_markdown(table, scenarios, backend) -> list[str]:
                 text += f"{_ratio(rec, ref['event_recovery_s'][0])})"
             if a["event_unrecovered"]:
                 text += f" ({a['event_unrecovered']} not back)"
+            if a["terminated"]:
+                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed**"
             parts.append(text)
         lines.append(f"| {name} | " + " | ".join(parts) + " |")
     return [*lines, ""]

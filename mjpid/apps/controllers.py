@@ -1,8 +1,22 @@
-"""Build a controller by name ("pid") or from a checkpoint file; one entry point for eval,
-render, validate and bench."""
+"""Build a controller by name ("pid"), from a checkpoint file or from a plug-in; one entry
+point for eval, render, validate, bench, matrix, check-controller and benchmark.
+
+How a spec is read, first match wins (docs/controllers.md):
+
+1. a built-in name (`CONTROLLER_NAMES`), then a name an installed package adds through the
+   entry-point group `mjpid.controllers` (`PLUGIN_GROUP`);
+2. `gains:FILE.json`, `sb3:PATH` (the reserved prefixes, `RESERVED_PREFIXES`);
+3. a plug-in `module.path:factory` or `path/to/file.py:factory` (`is_plugin_spec`): the
+   factory, called as factory(params, dt), returns the controller;
+4. anything else is a checkpoint path.
+"""
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import re
+import sys
 from pathlib import Path
 
 from mjpid.control import CascadeDesign, CascadePID
@@ -21,13 +35,122 @@ from mjpid.sim.vehicle import QuadrotorParams
 #: so that a trained identifier is credited only with what training adds.
 CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob", "pid_dob4")
 
+#: Entry-point group through which an installed package adds controller names: each entry
+#: point is a factory (params, dt) -> Controller, e.g. in the package's pyproject.toml
+#: `[project.entry-points."mjpid.controllers"] my_ctrl = "my_pkg.control:make"`.
+PLUGIN_GROUP = "mjpid.controllers"
+
+#: Spec prefixes that are not plug-in modules ("online:" is the matrix's; a plug-in module
+#: of one of these names must be given by a longer path, e.g. `mypkg.gains:make`).
+RESERVED_PREFIXES = ("gains", "sb3", "online")
+
+#: Module-name prefix of the plug-in files loaded by path (`FILE.py:factory`).
+PLUGIN_FILE_MODULE = "mjpid_plugin_"
+
+_DOTTED = r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*"
+_PLUGIN_MODULE = re.compile(rf"^({_DOTTED}):({_DOTTED})$")
+_PLUGIN_FILE = re.compile(rf"^(.+\.py):({_DOTTED})$")
+
+
+def is_plugin_spec(spec: str) -> bool:
+    """Whether `spec` names a plug-in factory: `module.path:factory` (the module not one of
+    `RESERVED_PREFIXES`) or `FILE.py:factory`."""
+    m = _PLUGIN_MODULE.match(spec)
+    if m:
+        return m.group(1) not in RESERVED_PREFIXES
+    return _PLUGIN_FILE.match(spec) is not None
+
+
+def installed_controllers() -> dict:
+    """Name -> entry point of every controller an installed package adds (`PLUGIN_GROUP`);
+    a built-in name is not overridden."""
+    from importlib.metadata import entry_points
+
+    return {
+        ep.name: ep for ep in entry_points(group=PLUGIN_GROUP) if ep.name not in CONTROLLER_NAMES
+    }
+
+
+def is_named(spec: str) -> bool:
+    """Whether `spec` is a controller name: built-in or added by an installed package."""
+    return spec in CONTROLLER_NAMES or spec in installed_controllers()
+
+
+def _load_factory(spec: str):
+    """The callable a plug-in spec names; `ConfigError` (one line) when it cannot be found."""
+    m = _PLUGIN_FILE.match(spec)
+    if m and not _PLUGIN_MODULE.match(spec):
+        path, attr = Path(m.group(1)), m.group(2)
+        if not path.is_file():
+            raise ConfigError(f"controller plug-in '{spec}': file not found: {path}")
+        name = PLUGIN_FILE_MODULE + re.sub(r"\W", "_", str(path.resolve()))
+        module = sys.modules.get(name)
+        if module is None:
+            loader_spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(loader_spec)
+            try:
+                loader_spec.loader.exec_module(module)
+            except Exception as exc:
+                raise ConfigError(
+                    f"controller plug-in '{spec}': importing {path} raised {_one_line(exc)}"
+                ) from None
+            sys.modules[name] = module
+    else:
+        m = _PLUGIN_MODULE.match(spec)
+        module_name, attr = m.group(1), m.group(2)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            raise ConfigError(
+                f"controller plug-in '{spec}': no module named '{exc.name}' "
+                "(is it installed, or on PYTHONPATH?)"
+            ) from None
+        except Exception as exc:
+            raise ConfigError(
+                f"controller plug-in '{spec}': importing {module_name} raised {_one_line(exc)}"
+            ) from None
+    factory = module
+    for part in attr.split("."):
+        if not hasattr(factory, part):
+            raise ConfigError(f"controller plug-in '{spec}': {module.__name__} has no '{attr}'")
+        factory = getattr(factory, part)
+    if not callable(factory):
+        raise ConfigError(f"controller plug-in '{spec}': '{attr}' is not callable")
+    return factory
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def build_plugin(spec: str, factory, params: QuadrotorParams, dt: float):
+    """factory(params, dt), checked to be a `Controller` (callable reset and act, a str
+    name); `ConfigError` (one line) when the factory raises or returns something else."""
+    try:
+        ctrl = factory(params, dt)
+    except Exception as exc:
+        raise ConfigError(
+            f"controller plug-in '{spec}': the factory raised {_one_line(exc)}"
+        ) from None
+    missing = [m for m in ("reset", "act") if not callable(getattr(ctrl, m, None))]
+    if missing or not isinstance(getattr(ctrl, "name", None), str):
+        lack = f"no {missing[0]}() method" if missing else "no str 'name'"
+        raise ConfigError(
+            f"controller plug-in '{spec}': the factory returned a {type(ctrl).__name__}, "
+            f"which is not a Controller ({lack}; see docs/controllers.md)"
+        )
+    return ctrl
+
 
 def make_controller(
     spec: str, params: QuadrotorParams, dt: float, *, online: bool = False, seed: int | None = None
 ):
-    """A controller for `spec`: a name in CONTROLLER_NAMES, a checkpoint path,
-    "gains:FILE.json" (fixed or scheduled gain multipliers, `mjpid.control.schedule`), or
-    "sb3:PATH" (a Stable-Baselines3 model saved by train/sb3_baselines.py).
+    """A controller for `spec`: a name in CONTROLLER_NAMES or added by an installed package
+    (`PLUGIN_GROUP`), "gains:FILE.json" (fixed or scheduled gain multipliers,
+    `mjpid.control.schedule`), "sb3:PATH" (a Stable-Baselines3 model saved by
+    train/sb3_baselines.py), a plug-in "module.path:factory" or "FILE.py:factory", or a
+    checkpoint path (the order in which they are tried: the module docstring).
 
     online: for learned controllers, keep learning during the episode (frozen otherwise).
     """
@@ -45,6 +168,20 @@ def make_controller(
         if spec == "pid_dob4":
             return untrained_identifier_feedforward(params, dt)
         return CascadePID(params, dt=dt)
+    plugin = installed_controllers().get(spec) if ":" not in spec else None
+    if plugin is not None or is_plugin_spec(spec):
+        if online:
+            raise ConfigError(f"--online applies to learned controllers, not '{spec}'")
+        if plugin is not None:
+            try:
+                factory = plugin.load()
+            except Exception as exc:
+                raise ConfigError(
+                    f"controller '{spec}' ({plugin.value}, installed): loading raised {_one_line(exc)}"
+                ) from None
+        else:
+            factory = _load_factory(spec)
+        return build_plugin(spec, factory, params, dt)
     if spec.startswith("gains:"):
         if online:
             raise ConfigError(f"--online applies to learned controllers, not '{spec}'")
@@ -63,7 +200,8 @@ def make_controller(
 
         return load_controller(path, params, dt, online=online, seed=seed)
     raise ConfigError(
-        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES)}, or a checkpoint path, gains:FILE.json or sb3:PATH"
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES + tuple(installed_controllers()))}, "
+        "or a checkpoint path, gains:FILE.json, sb3:PATH, module.path:factory or FILE.py:factory"
     )
 
 
@@ -75,7 +213,7 @@ def vehicle_for(spec: str, model: str | Path | None = None) -> Path:
     if model is not None:
         return Path(model)
     path = Path(spec)
-    if spec in CONTROLLER_NAMES or ":" in spec or not (path.is_dir() or path.exists()):
+    if is_named(spec) or ":" in spec or not (path.is_dir() or path.exists()):
         return DEFAULT_SCENE
     from mjpid.learning.checkpoint import load_checkpoint
 

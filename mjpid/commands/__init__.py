@@ -33,9 +33,9 @@ def _scenario_names() -> str:
 
 
 def _controller_names() -> str:
-    from mjpid.apps.controllers import CONTROLLER_NAMES
+    from mjpid.apps.controllers import CONTROLLER_NAMES, installed_controllers
 
-    return ", ".join(CONTROLLER_NAMES)
+    return ", ".join(CONTROLLER_NAMES + tuple(installed_controllers()))
 
 
 #: Placeholders in help strings, filled from the registries only when help is printed:
@@ -78,8 +78,9 @@ def add_flight_arguments(parser: argparse.ArgumentParser, backend_help: str = ""
         "--controller",
         default="pid",
         help="a named controller ({controllers}; 'pid' is the 2-DOF static PID), "
-        "gains:FILE.json, a checkpoint (file or run folder) or sb3:PATH (a Stable-Baselines3 "
-        "model) (default: %(default)s)",
+        "gains:FILE.json, a checkpoint (file or run folder), sb3:PATH (a Stable-Baselines3 "
+        "model), or a plug-in module.path:factory or FILE.py:factory (docs/controllers.md) "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--backend",

@@ -17,8 +17,12 @@ and feed-forward around each event, `mjpid.viz.plots.plot_gain_traces`). Several
 random initial state (seed s) and seeds the scenario's draws.
 
 The headline cost of a run is `headline_cost_m` (the position RMSE with the first 3 s
-after each waypoint jump left out; smooth references count whole); a run that ended
-early is scored as the worst cost of the runs that did not, in its (task, scenario) row.
+after each waypoint jump left out; smooth references count whole). A crash reads as a
+crash: a cell with runs that ended early is marked "✗ n/N crashed" (`CRASH_MARK`) in
+matrix.md and drawn in `CRASH_COLOUR` in matrix.png, and shows only its own finished
+runs' cost (none when all crashed), never another run's. matrix.json's cells keep, for
+aggregates, cost_mean_m with an early end scored as the worst finished cost of its
+(task, scenario) row, beside finished_cost_mean_m.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--controllers",
         default="pid",
         help="comma-separated controller specs ({controllers}, gains:FILE.json, checkpoints, "
-        "sb3:PATH) "
+        "sb3:PATH, module.path:factory, FILE.py:factory) "
         "or online:RUN (checkpoint RUN learning online); the first is the reference of the "
         "relative cost (default: %(default)s)",
     )
@@ -178,15 +182,20 @@ def parse_controller(controller: str) -> tuple[str, bool]:
 
 def controller_label(controller: str) -> str:
     """A short name for tables: names stay, files give their name (without a .json
-    suffix), `online:RUN` gives "RUN (online)"."""
+    suffix), plug-ins "module:factory" (the module's last part, a file's stem),
+    `online:RUN` gives "RUN (online)"."""
     spec, online = parse_controller(controller)
     if online:
         return f"{controller_label(spec)} (online)"
 
-    from mjpid.apps.controllers import CONTROLLER_NAMES
+    from mjpid.apps.controllers import is_named, is_plugin_spec
 
-    if spec in CONTROLLER_NAMES:
+    if is_named(spec):
         return spec
+    if is_plugin_spec(spec):  # module.path:factory -> path:factory, FILE.py:f -> FILE:f
+        module, factory = spec.rsplit(":", 1)
+        stem = Path(module).stem if module.endswith(".py") else module.rsplit(".", 1)[-1]
+        return f"{stem}:{factory}"
     path = spec.split(":", 1)[1] if ":" in spec else spec  # sb3:PATH, gains:FILE
     name = Path(path).name
     return name[: -len(".json")] if name.endswith(".json") else name
@@ -452,7 +461,9 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dict]:
     """Per (task, scenario, controller): mean and std of the headline cost with early ends
-    scored as the worst finished cost of the row, early-end count, event metrics."""
+    scored as the worst finished cost of the row (cost_*; for aggregates that need a
+    number), the same over the cell's own finished runs only (finished_cost_*; None
+    when none finished: what the tables show), early-end count, event metrics."""
     cells = []
     for t in tasks:
         for s in scenarios:
@@ -463,6 +474,8 @@ def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dic
                 runs = [r for r in row if r["label"] == label]
                 costs = [worst if r["terminated"] else r["headline_cost_m"] for r in runs]
                 mean, std = _mean_std(costs)
+                own = [r["headline_cost_m"] for r in runs if not r["terminated"]]
+                own_mean, own_std = _mean_std(own) if own else (None, None)
                 cell = {
                     "task": t,
                     "scenario": s,
@@ -471,6 +484,9 @@ def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dic
                     "terminated": sum(r["terminated"] for r in runs),
                     "cost_mean_m": mean,
                     "cost_std_m": std,
+                    "finished": len(own),
+                    "finished_cost_mean_m": own_mean,
+                    "finished_cost_std_m": own_std,
                     "rmse_xyz_mean_m": _mean_std([r["rmse_m"]["xyz"] for r in runs])[0],
                     "max_tilt_deg": max(r["max_tilt_deg"] for r in runs),
                     "control_effort_mean": _mean_std([r["control_effort"] for r in runs])[0],
@@ -495,13 +511,51 @@ def _cell(cells, t, s, label) -> dict:
     return next(c for c in cells if c["task"] == t and c["scenario"] == s and c["label"] == label)
 
 
+#: How a crashed run is marked in the tables and the figure (the benchmark's too).
+CRASH_MARK = "✗"
+#: The heat map's colour for a cell with a crashed run (not on the cost colour scale).
+CRASH_COLOUR = "#4b0082"
+
+
+def crash_mark(cell: dict) -> str:
+    """'✗ n/N crashed' for a cell with runs that ended early, '' else."""
+    n = cell["terminated"]
+    return f"{CRASH_MARK} {n}/{cell['runs']} crashed" if n else ""
+
+
+def relative_cost(cells, t, s, label, ref) -> float | None:
+    """Cost relative to the reference's, when neither cell has a crash (else None)."""
+    c, b = _cell(cells, t, s, label), _cell(cells, t, s, ref)
+    if c["terminated"] or b["terminated"]:
+        return None
+    return c["finished_cost_mean_m"] / max(b["finished_cost_mean_m"], 1e-12)
+
+
+def cost_text(cells, t, s, label, ref) -> str:
+    """One cell of the cost table: its own finished runs' cost, the ratio to the
+    reference when neither crashed, the crash mark."""
+    c = _cell(cells, t, s, label)
+    if not c["finished"]:
+        return f"**{crash_mark(c)}**"
+    text = f"{c['finished_cost_mean_m']:.3f} ± {c['finished_cost_std_m']:.3f}"
+    rel = relative_cost(cells, t, s, label, ref)
+    if label != ref and rel is not None:
+        text += f" ({rel:.2f}×)"
+    if c["terminated"]:
+        text += f" **{crash_mark(c)}** (cost of {c['finished']} finished)"
+    return text
+
+
 def markdown(cells, labels, tasks, scenarios, seeds) -> str:
     """The matrix as markdown: per task, headline cost mean +- std (m), early ends."""
     ref = labels[0]
     lines = [
         f"Headline cost (m): position RMSE without the first 3 s after each waypoint jump, "
-        f"mean ± std over {seeds} seed(s); a run that ended early is scored as the worst "
-        f"finished cost of its row and counted in brackets; ×: cost relative to {ref}.",
+        f"mean ± std over {seeds} seed(s); ×: cost relative to {ref}, shown only when "
+        f"neither cell has a crash. {CRASH_MARK} n/N: n of the cell's N runs crashed "
+        "(ended early: ground, attitude limit or non-finite state); the cost beside it is "
+        "the mean over the cell's finished runs only, and a cell whose runs all crashed "
+        "shows no cost.",
         "",
     ]
     for t in tasks:
@@ -510,16 +564,7 @@ def markdown(cells, labels, tasks, scenarios, seeds) -> str:
         lines.append("| scenario | " + " | ".join(labels) + " |")
         lines.append("|---|" + "---|" * len(labels))
         for s in scenarios:
-            base = _cell(cells, t, s, ref)["cost_mean_m"]
-            parts = []
-            for label in labels:
-                c = _cell(cells, t, s, label)
-                text = f"{c['cost_mean_m']:.3f} ± {c['cost_std_m']:.3f}"
-                if label != ref and base > 0:
-                    text += f" ({c['cost_mean_m'] / base:.2f}×)"
-                if c["terminated"]:
-                    text += f" [{c['terminated']}/{c['runs']} ended early]"
-                parts.append(text)
+            parts = [cost_text(cells, t, s, label, ref) for label in labels]
             lines.append(f"| {s} | " + " | ".join(parts) + " |")
         lines.append("")
     event_rows = [
@@ -535,12 +580,14 @@ def markdown(cells, labels, tasks, scenarios, seeds) -> str:
             for label in labels:
                 c = _cell(cells, t, s, label)
                 if "event_peak_mean_m" not in c:
-                    parts.append("all ended early")
+                    parts.append(f"**{crash_mark(c)}**" if not c["finished"] else "–")
                     continue
                 rec = c["event_recovery_mean_s"]
                 text = f"{c['event_peak_mean_m']:.3f} / " + ("–" if rec is None else f"{rec:.2f}")
                 if c["event_unrecovered"]:
                     text += f" ({c['event_unrecovered']} not back)"
+                if c["terminated"]:
+                    text += f" **{crash_mark(c)}**"
                 parts.append(text)
             lines.append(f"| {t} | {s} | " + " | ".join(parts) + " |")
         lines.append("")
@@ -566,19 +613,22 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.colors import ListedColormap
 
     ref = labels[0]
-    names = [f"{t} / {s}" for t in tasks for s in scenarios]
+    pairs = [(t, s) for t in tasks for s in scenarios]
+    names = [f"{t} / {s}" for t, s in pairs]
     rel = np.array(
         [
             [
-                _cell(cells, t, s, label)["cost_mean_m"]
-                / max(_cell(cells, t, s, ref)["cost_mean_m"], 1e-12)
+                np.nan if (r := relative_cost(cells, t, s, label, ref)) is None else r
                 for label in labels
             ]
-            for t in tasks
-            for s in scenarios
+            for t, s in pairs
         ]
+    )
+    crashed = np.array(
+        [[_cell(cells, t, s, lb)["terminated"] > 0 for lb in labels] for t, s in pairs]
     )
     traced = [r for r in rows if "traces" in r and r["task"] == tasks[0]]
     event_scenarios = [s for s in scenarios if any(r["scenario"] == s for r in traced)]
@@ -590,15 +640,24 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
         squeeze=False,
     )
     ax = axes[0, 0]
+    ax.set_facecolor("#d9d9d9")  # no ratio (the reference crashed): light grey
     im = ax.imshow(np.log2(rel), cmap="RdYlGn_r", vmin=-1, vmax=1, aspect="auto")
+    ax.imshow(  # crashed cells on top, in a colour of their own, off the cost scale
+        np.where(crashed, 1.0, np.nan), cmap=ListedColormap([CRASH_COLOUR]), aspect="auto"
+    )
     ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right")
     ax.set_yticks(range(len(names)), names, fontsize=7)
-    for i in range(rel.shape[0]):
-        for j in range(rel.shape[1]):
-            c = _cell(cells, names[i].split(" / ")[0], names[i].split(" / ")[1], labels[j])
-            mark = "*" if c["terminated"] else ""
-            ax.text(j, i, f"{rel[i, j]:.2f}{mark}", ha="center", va="center", fontsize=7)
-    ax.set_title(f"headline cost / {ref}'s (* ended early)")
+    for i, (t, s) in enumerate(pairs):
+        for j, label in enumerate(labels):
+            c = _cell(cells, t, s, label)
+            if c["terminated"]:
+                text, colour = f"{CRASH_MARK} {c['terminated']}/{c['runs']}", "white"
+            elif np.isnan(rel[i, j]):
+                text, colour = f"ref {CRASH_MARK}", "black"
+            else:
+                text, colour = f"{rel[i, j]:.2f}", "black"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7, color=colour)
+    ax.set_title(f"headline cost / {ref}'s ({CRASH_MARK} n/N, purple: n of N runs crashed)")
     fig.colorbar(im, ax=ax, label="log2 ratio")
     if event_scenarios:
         axes[1, 0].axis("off")

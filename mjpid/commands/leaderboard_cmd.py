@@ -1,0 +1,23 @@
+"""`mjpid leaderboard SCORECARD... --out FILE.md`: rank scorecards of the current
+benchmark protocol (docs/benchmark.md); a stale one is refused."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scorecards", nargs="+", metavar="SCORECARD", help="scorecard.json files (mjpid benchmark)"
+    )
+    parser.add_argument("--out", required=True, metavar="FILE.md", help="the leaderboard to write")
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjpid.apps.benchmark import write_leaderboard
+    from mjpid.files import check_output_file
+
+    out = check_output_file(args.out, "--out", suffixes=(".md",))
+    text = write_leaderboard(args.scorecards, out)
+    print(text + f"\nwrote {out}")
+    return 0
