@@ -5,7 +5,7 @@ docs/scorecards/ (docs/benchmark.md).
     python train/leaderboard.py --add SPEC ...   # benchmark each SPEC (mjpid benchmark, into
         # out/benchmark/<label>/), commit-ready: docs/scorecards/<label>.json, then regenerate
         # (make scorecard SPEC=...)
-    python train/leaderboard.py --all            # --add every controller in BUILT_IN (~4 min each
+    python train/leaderboard.py --all            # --add every controller in BUILT_IN (~3 min each
         # on the 2-core reference machine)
 """
 
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = p.parse_args(argv)
 
-    from mjpid.apps.benchmark import write_leaderboard
+    from mjpid.commands.benchmark import write_leaderboard
     from mjpid.errors import MjpidError
 
     try:

@@ -1,4 +1,4 @@
-"""`mjpid leaderboard SCORECARD... --out FILE.md`: rank scorecards of the current
+"""`mjpid leaderboard SCORECARD... --out FILE.md [--quick]`: rank scorecards of the current
 benchmark protocol (docs/benchmark.md); a stale one is refused."""
 
 from __future__ import annotations
@@ -11,13 +11,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "scorecards", nargs="+", metavar="SCORECARD", help="scorecard.json files (mjpid benchmark)"
     )
     parser.add_argument("--out", required=True, metavar="FILE.md", help="the leaderboard to write")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="rank scorecards of `mjpid benchmark --quick` (only those)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.apps.benchmark import write_leaderboard
+    from mjpid.commands.benchmark import write_leaderboard
     from mjpid.files import check_output_file
 
     out = check_output_file(args.out, "--out", suffixes=(".md",))
-    text = write_leaderboard(args.scorecards, out)
+    text = write_leaderboard(args.scorecards, out, quick=args.quick)
     print(text + f"\nwrote {out}")
     return 0

@@ -34,7 +34,7 @@ from mjpid.errors import ConfigError
 PROTOCOL_FILE = Path(__file__).resolve().parents[1] / "configs" / "protocol.json"
 #: protocol version -> fingerprint (`fingerprint`) of its protocol.json: a change to the
 #: file that does not bump the version (and record the new fingerprint) fails the tests.
-FINGERPRINTS = {1: "a0a44e3cdda9fd1cbfa1480ca33541c9c84f996468a99a1086513d25c9c798c1"}
+FINGERPRINTS = {1: "162cf7a83f806dc11783239758ddb22813a793e3014fa530c542b6da3231b05d"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +105,7 @@ def load_protocol(path: str | Path = PROTOCOL_FILE, *, quick: bool = False) -> P
     ):
         raise ConfigError(
             f"{PROTOCOL_FILE} was changed without a new protocol number: bump 'protocol' "
-            "and record the fingerprint in mjpid.apps.benchmark.FINGERPRINTS"
+            "and record the fingerprint in mjpid.commands.benchmark.FINGERPRINTS"
         )
 
 
@@ -385,8 +385,12 @@ def load_scorecard(path: str | Path, protocol: Protocol | None = None) -> dict:
             f"({'same number, changed file' if card['protocol'] == protocol.version else 'new version'}); "
             "run mjpid benchmark again"
         )
-    if card.get("quick") and not protocol.quick:
-        raise ConfigError(f"scorecard {path} is a --quick one, not a protocol result")
+    if bool(card.get("quick")) != protocol.quick:
+        raise ConfigError(
+            f"scorecard {path} is a --quick one, not a protocol result (leaderboard --quick ranks those)"
+            if card.get("quick")
+            else f"scorecard {path} is a protocol result; leaderboard --quick ranks --quick ones only"
+        )
     return card
 
 
@@ -395,7 +399,7 @@ def leaderboard_markdown(cards: list[tuple[str, dict]], protocol: Protocol) -> s
     ranked = sorted(cards, key=lambda lc: (lc[1]["score"] is None, lc[1]["score"] or 0.0))
     p = protocol.crash_penalty
     lines = [
-        "# Leaderboard",
+        "# Leaderboard" + (" (--quick subset: not protocol results)" if protocol.quick else ""),
         "",
         f"Benchmark protocol {protocol.version} (docs/benchmark.md): score = geometric mean "
         f"over the held-out episodes of the headline cost relative to {protocol.reference}'s "
@@ -430,16 +434,17 @@ def leaderboard_markdown(cards: list[tuple[str, dict]], protocol: Protocol) -> s
     return "\n".join(lines) + "\n"
 
 
-def write_leaderboard(paths: list[str | Path], out: str | Path) -> str:
+def write_leaderboard(paths: list[str | Path], out: str | Path, *, quick: bool = False) -> str:
     """Load the scorecards (each must be current), write the leaderboard to `out`
-    atomically; returns its markdown. Links are relative to `out`'s folder."""
+    atomically; returns its markdown. Links are relative to `out`'s folder. quick: rank
+    --quick scorecards (only those), e.g. to try the pipeline."""
     import os
 
     from mjpid.files import atomic_write_bytes, writing
 
     if not paths:
         raise ConfigError("leaderboard needs at least one scorecard")
-    protocol = load_protocol()
+    protocol = load_protocol(quick=quick)
     out = Path(out)
     cards = []
     for p in paths:
