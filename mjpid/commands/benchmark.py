@@ -76,11 +76,24 @@ def fingerprint(data: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
-def load_protocol(path: str | Path = PROTOCOL_FILE, *, quick: bool = False) -> Protocol:
-    """The protocol in `path` (the package's by default); quick: its `quick` subset."""
+def load_protocol(path: str | Path | None = None, *, quick: bool = False) -> Protocol:
+    """The protocol in `path` (default `PROTOCOL_FILE`, which must match its version's
+    fingerprint); quick: its `quick` subset."""
     from mjpid.files import read_json_file
 
+    path = PROTOCOL_FILE if path is None else path
+
     data = read_json_file(path, "benchmark protocol")
+    official = Path(path).resolve() == PROTOCOL_FILE
+    if (
+        official
+        and isinstance(data, dict)
+        and FINGERPRINTS.get(data.get("protocol")) != fingerprint(data)
+    ):
+        raise ConfigError(
+            f"{PROTOCOL_FILE} was changed without a new protocol number: bump 'protocol' "
+            "and record the fingerprint in mjpid.commands.benchmark.FINGERPRINTS"
+        )
     try:
         base = {k: data[k] for k in ("tasks", "seconds", "seeds", "splits")}
         if quick:
@@ -100,13 +113,6 @@ def load_protocol(path: str | Path = PROTOCOL_FILE, *, quick: bool = False) -> P
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"benchmark protocol {path} is malformed: {exc!r}") from None
-    if Path(path).resolve() == PROTOCOL_FILE and FINGERPRINTS.get(data["protocol"]) != fingerprint(
-        data
-    ):
-        raise ConfigError(
-            f"{PROTOCOL_FILE} was changed without a new protocol number: bump 'protocol' "
-            "and record the fingerprint in mjpid.commands.benchmark.FINGERPRINTS"
-        )
 
 
 # ------------------------------------------------------------------------------------
