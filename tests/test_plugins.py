@@ -73,7 +73,8 @@ def test_a_module_factory_builds_the_controller_it_returns(tmp_path, monkeypatch
     ctrl = make_controller("h24_ok_plugin:make", params, 0.01)
     import h24_ok_plugin
 
-    assert h24_ok_plugin.SEEN == [(params.mass, 0.01)]  # called with (params, dt)
+    seen = h24_ok_plugin.SEEN
+    assert seen == [(params.mass, 0.01)]  # called with (params, dt)
     assert ctrl.label == "mine"
 
 
