@@ -229,3 +229,28 @@ def test_frozen_and_online_checkpoints_on_two_backends_keep_gain_traces(tmp_path
     data = json.loads((out / "mujoco" / "matrix.json").read_text())
     frozen = next(r for r in data["runs"] if r["label"] == "a2c_tiny")
     np.testing.assert_allclose(frozen["traces"][0]["gain_multiplier"], traj.gains[window] / ks)
+
+
+def _purple_pixels(path) -> int:
+    import matplotlib.image
+    import numpy as np
+    from matplotlib.colors import to_rgb
+
+    from mjpid.commands.matrix_cmd import CRASH_COLOUR
+
+    img = matplotlib.image.imread(path)[..., :3]
+    return int((np.abs(img - np.array(to_rgb(CRASH_COLOUR))).max(axis=-1) < 0.02).sum())
+
+
+def test_a_crashed_cell_has_its_own_colour_in_the_figure(tmp_path):
+    from mjpid.commands.matrix_cmd import plot_matrix
+
+    labels, tasks, scenarios = ["pid", "old"], ["square"], ["payload_60"]
+    fine = [_row("pid", 0.02), _row("old", 0.02)]  # parity: 1.00x, the scale's middle
+    crashed = [_row("pid", 0.02), _row("old", 0.02, terminated=True)]
+    for name, rows in (("fine", fine), ("crashed", crashed)):
+        cells = summarize(rows, labels, tasks, scenarios)
+        plot_matrix(cells, rows, labels, tasks, scenarios, tmp_path / f"{name}.png")
+    # The crashed cell, once read as parity, is now a block of the crash colour
+    assert _purple_pixels(tmp_path / "fine.png") == 0
+    assert _purple_pixels(tmp_path / "crashed.png") > 1000
