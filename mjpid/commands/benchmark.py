@@ -276,7 +276,7 @@ def scorecard(runs: list[dict], label: str, ref_label: str, protocol: Protocol) 
                 "finished": len(ok),
                 "cost_m": _mean([r["headline_cost_m"] for r in ok]),
                 "rmse_m": _mean([r["rmse_m"]["xyz"] for r in ok]),
-                "max_overshoot_pct": _mean([r["max_overshoot_pct"] for r in ok]),
+                "overshoot_pct": _mean([r["waypoint_overshoot_pct"] for r in ok]),
                 "event_peak_m": _mean([e["peak_deviation_m"] for e in events]) if events else None,
                 "event_recovery_s": _mean(recov) if events else None,
                 "event_unrecovered": sum(v is None for v in recov) if events else None,
@@ -361,7 +361,7 @@ def scorecard_markdown(card: dict) -> str:
                 for v in (
                     _num(s["cost_m"], "{:.3f}"),
                     _num(s["rmse_m"], "{:.3f}"),
-                    _num(s["max_overshoot_pct"], "{:.1f}"),
+                    _num(s["overshoot_pct"], "{:.1f}"),
                     _num(s["event_peak_m"], "{:.3f}"),
                     rec if s["event_peak_m"] is not None else "–",
                 )

@@ -265,6 +265,9 @@ def _run_job(job: dict) -> dict:
     row["learning"] = "online" if online else "frozen"
     row.update({k: result[k] for k in keep})
     row["max_overshoot_pct"] = result["step_response"]["max_overshoot_pct"]
+    # the waypoint jumps only: a random start's jump of a few cm gives thousands of %
+    jumps = [s["overshoot_pct"] for s in result["step_response"]["steps"] if s["time_s"] > 0]
+    row["waypoint_overshoot_pct"] = max(jumps) if jumps else None
     if result["events"] and job["seed"] == job["trace_seed"]:
         traj = episode.trajectory
         err = traj.reference_position - traj.position
