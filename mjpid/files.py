@@ -268,36 +268,3 @@ def format_table(rows: Sequence[Sequence[Any]], headers: Sequence[str]) -> str:
     rule = "  ".join("-" * w for w in widths)
     body = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in cells]
     return "\n".join([line, rule, *body])
-
-
-#: Name of the lock file `one_writer` holds in a folder.
-LOCK_NAME = ".mjpid-lock"
-
-
-@contextlib.contextmanager
-def one_writer(folder: Path, what: str) -> Iterator[None]:
-    """Hold `folder` for one writer: an exclusive, non-blocking lock on FOLDER/.mjpid-lock
-    for as long as the block runs; `ConfigError` (one line) when another process holds it.
-    `what` names the writer in that message (e.g. "benchmark"). The lock goes with the
-    process, so a killed writer leaves none behind."""
-    import fcntl
-
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError as exc:
-        raise OutputError(f"cannot lock {folder}: {_reason(exc)}") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError(
-                f"another process is writing {folder} ({what}); wait for it or choose another folder"
-            ) from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-    finally:
-        os.close(fd)

@@ -192,7 +192,7 @@ def test_the_committed_leaderboard_is_regenerated_from_the_scorecards(tmp_path):
 
 
 def test_one_writer_per_folder(tmp_path):
-    busy = pytest.raises(ConfigError, match=r"another process is writing .* \(benchmark\)")
+    busy = pytest.raises(ConfigError, match=r"in use by another benchmark")
     with one_writer(tmp_path, "benchmark"), busy, one_writer(tmp_path, "benchmark"):
         pass
     with one_writer(tmp_path, "benchmark"):  # released after the block

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     protocol = load_protocol(quick=args.quick)
     plan_benchmark(args.spec, protocol)  # a bad spec costs no folder and no flight
     out = check_output_dir(args.out, "--out")
-    with one_writer(out, "benchmark"):
+    with one_writer(out, "mjpid benchmark"):
         card = run_benchmark(args.spec, out, protocol=protocol, workers=args.workers, progress=True)
     score = "–" if card["score"] is None else f"{card['score']:.3f}"
     print(
