@@ -215,7 +215,7 @@ def test_a_held_folder_is_refused_before_any_flight(tmp_path, monkeypatch, capsy
         holder.kill()
         holder.wait()
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "another process is writing" in err[0]
+    assert len(err) == 1 and "is in use by another" in err[0]
 
 
 def _mjpid(*args):

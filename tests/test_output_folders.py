@@ -75,8 +75,9 @@ def _rows(folder) -> list[dict]:
 def test_a_second_matrix_into_a_folder_in_use_is_refused_and_the_first_survives(tmp_path):
     out = tmp_path / "m"
     first = subprocess.Popen(
-        [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid", "--seeds", "6",
-         *MATRIX, "--seconds", "10", "--out", str(out)],
+        # long enough (16 episodes of 30 s) that the second starts while the first flies
+        [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid", "--seeds", "16",
+         *MATRIX, "--seconds", "30", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -93,7 +94,7 @@ def test_a_second_matrix_into_a_folder_in_use_is_refused_and_the_first_survives(
         first.kill()
     assert first.returncode == 0, err
     data = json.loads((out / "matrix.json").read_text())
-    assert data["controllers"] == ["pid"] and len(data["runs"]) == 6
+    assert data["controllers"] == ["pid"] and len(data["runs"]) == 16
     assert {e["row"]["controller"] for e in _episodes(out)} == {"pid"}
     assert "pid_band" not in (out / "matrix.md").read_text()
 
