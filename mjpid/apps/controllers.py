@@ -18,8 +18,17 @@ from mjpid.sim.vehicle import QuadrotorParams
 #: "pid_dob4": "pid" plus the identifier-driven feed-forward of the learned controllers
 #: with an untrained identifier (identifier_prior "nominal": the nominal plant), i.e. a
 #: classical disturbance observer on all four inner axes in the learned one's own form,
-#: so that a trained identifier is credited only with what training adds.
-CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob", "pid_dob4")
+#: so that a trained identifier is credited only with what training adds. The field's
+#: non-learned references (docs/baselines.md): "se3" (Lee's geometric controller,
+#: `mjpid.control.se3`), "indi" (incremental nonlinear dynamic inversion on its loops,
+#: `mjpid.control.indi`), "se3_l1" (se3 plus L1 adaptive augmentation, `mjpid.control.l1`).
+CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob", "pid_dob4", "se3", "indi", "se3_l1")
+#: The geometric baselines' factories, (params, dt) -> controller.
+_BASELINES = {
+    "se3": ("mjpid.control.se3", "SE3Controller"),
+    "indi": ("mjpid.control.indi", "INDIController"),
+    "se3_l1": ("mjpid.control.l1", "SE3L1Controller"),
+}
 
 
 def make_controller(
@@ -44,6 +53,11 @@ def make_controller(
             return DOBPID(params, dt=dt)
         if spec == "pid_dob4":
             return untrained_identifier_feedforward(params, dt)
+        if spec in _BASELINES:
+            import importlib
+
+            module, factory = _BASELINES[spec]
+            return getattr(importlib.import_module(module), factory)(params, dt=dt)
         return CascadePID(params, dt=dt)
     if spec.startswith("gains:"):
         if online:

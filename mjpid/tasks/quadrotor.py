@@ -305,6 +305,14 @@ def figure_eight(a=1.5, b=1.5, height=1.0, period=20.0, time_limit=40.0, **kwarg
     return _tracking(reference, tuple(reference.position(0.0)), time_limit=time_limit, **kwargs)
 
 
+@register("figure_eight_nf")
+def figure_eight_nf(a=1.25, b=1.5, height=1.0, period=2.0 * math.pi, time_limit=None, **kwargs):
+    """Neural-Fly's figure eight: 2.5 m x 1.5 m (a = 1.25, b = 1.5), a 6.28 s (2 pi) lap
+    (peak speed 1.95 m/s, peak acceleration 3.0 m/s^2), four laps by default."""
+    limit = 4.0 * period if time_limit is None else time_limit
+    return figure_eight(a=a, b=b, height=height, period=period, time_limit=limit, **kwargs)
+
+
 def load(
     task_name: str,
     *,

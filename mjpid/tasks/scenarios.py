@@ -154,8 +154,19 @@ class Wind:
     """Scale lengths (L_u, L_v, L_w), m; default from `altitude`."""
     drag_coefficient: float = 0.03
     """k = rho C_d A / 2, N s^2 / m^2 (rho 1.225 kg/m^3, C_d A 0.049 m^2)."""
+    oscillation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Amplitude of a sinusoidal wind added to the mean, world frame, m/s: the wind is
+    mean + oscillation sin(oscillation_frequency t) (Neural-Fly's 8.5 + 2.4 sin(t))."""
+    oscillation_frequency: float = 1.0
+    """Angular frequency of the sinusoidal part, rad/s."""
 
     def __post_init__(self):
+        if len(self.oscillation) != 3:
+            raise ConfigError(f"wind oscillation needs 3 numbers, got {self.oscillation}")
+        if not self.oscillation_frequency >= 0:
+            raise ConfigError(
+                f"wind oscillation_frequency must be >= 0, got {self.oscillation_frequency}"
+            )
         if self.turbulence not in TURBULENCE_W20_KNOTS and self.turbulence != "none":
             raise ConfigError(
                 f"wind turbulence must be none, {', '.join(TURBULENCE_W20_KNOTS)}; got "
@@ -425,8 +436,39 @@ PRESETS: dict[str, Scenario] = {
     "battery_sag": Scenario("battery_sag", (BatterySag(0.003, 0.7),)),
     "randomized": RandomizedScenario(),
 }
-#: What `--scenarios all` means: every preset but the training distribution.
-EVALUATION_PRESETS = tuple(n for n in PRESETS if n != "randomized")
+
+
+def _neural_fly_winds() -> dict[str, Scenario]:
+    """Neural-Fly's wind conditions (O'Connell et al., Science Robotics 2022, Table 1):
+    steady 4.2, 8.5, 12.1 m/s and 8.5 + 2.4 sin(t) m/s, along world x; and the same
+    conditions scaled to the same fractions of this vehicle's largest sustainable steady
+    wind, `NEURAL_FLY_SCALE` (docs/baselines.md)."""
+    out = {}
+    for tag, scale in (("wind", 1.0), ("scaled", NEURAL_FLY_SCALE)):
+        for name, (mean, amplitude) in NEURAL_FLY_CONDITIONS.items():
+            effect = Wind((scale * mean, 0.0, 0.0), oscillation=(scale * amplitude, 0.0, 0.0))
+            out[f"nf_{tag}_{name}"] = Scenario(f"nf_{tag}_{name}", (effect,))
+    return out
+
+
+#: Neural-Fly's conditions: name -> (steady wind, sinusoid amplitude), m/s.
+NEURAL_FLY_CONDITIONS = {
+    "4p2": (4.2, 0.0),
+    "8p5": (8.5, 0.0),
+    "12p1": (12.1, 0.0),
+    "8p5_sin": (8.5, 2.4),
+}
+#: The largest steady horizontal wind the reference vehicle (0.65 kg) can hold still in
+#: with the default drag (k = 0.03 N s^2/m^2) and the controllers' 25 deg tilt limit:
+#: k w^2 = m g tan(25 deg), w = 9.955 m/s; over Neural-Fly's largest (12.1 m/s) it
+#: scales their winds by 0.8227 (docs/baselines.md).
+LARGEST_SUSTAINABLE_WIND = math.sqrt(0.65 * 9.81 * math.tan(math.radians(25.0)) / 0.03)
+NEURAL_FLY_SCALE = LARGEST_SUSTAINABLE_WIND / 12.1
+NEURAL_FLY_PRESETS = _neural_fly_winds()
+PRESETS.update(NEURAL_FLY_PRESETS)
+#: What `--scenarios all` means: every preset but the training distribution and the
+#: Neural-Fly winds (a study of their own, on the figure_eight_nf task).
+EVALUATION_PRESETS = tuple(n for n in PRESETS if n != "randomized" and n not in NEURAL_FLY_PRESETS)
 
 
 def scenario_names() -> tuple[str, ...]:
@@ -711,6 +753,9 @@ class PlantRuntime:
         force = None
         if self.wind is not None:
             wind = np.asarray(self.wind.mean, float)
+            if any(self.wind.oscillation):
+                w = self.wind.oscillation_frequency
+                wind = wind + np.asarray(self.wind.oscillation, float) * math.sin(w * t)
             if self.gust is not None:
                 wind = wind + self.gust.step() @ self._gust_axes
             rel = physics.vehicle_velocity() - wind
