@@ -308,3 +308,54 @@ def test_they_fly_every_task_and_scenario(name, backend):
             if episode.termination != "time_limit":
                 failed.append((task, scenario, episode.termination))
     assert not failed
+
+
+# ------------------------------------------------------------------------------------
+# Neural-Fly's winds on this vehicle
+def test_largest_sustainable_wind_by_hand(reference):
+    # Holding still in a steady horizontal wind w takes a horizontal thrust equal to the
+    # drag k w^2, and the tilt limit allows at most m g tan(25 deg) of it.
+    p = reference[1]
+    k = sc.Wind().drag_coefficient
+    w_max = math.sqrt(p.mass * p.gravity * math.tan(math.radians(25.0)) / k)
+    assert sc.LARGEST_SUSTAINABLE_WIND == pytest.approx(w_max, rel=1e-12)
+    assert w_max == pytest.approx(9.955, abs=1e-3)
+    assert w_max < 12.1  # Neural-Fly's strongest wind is beyond it
+    assert sc.NEURAL_FLY_SCALE == pytest.approx(w_max / 12.1)
+    scaled = sc.get_scenario("nf_scaled_8p5_sin").effects[0]
+    assert scaled.mean[0] == pytest.approx(8.5 * w_max / 12.1)
+    assert scaled.oscillation[0] == pytest.approx(2.4 * w_max / 12.1)
+    assert "nf_wind_4p2" not in sc.EVALUATION_PRESETS  # a study of their own
+
+
+@pytest.mark.parametrize(("fraction", "holds"), [(0.97, True), (1.04, False)])
+def test_the_vehicle_holds_still_up_to_the_largest_sustainable_wind(fraction, holds):
+    # Hovering in a steady wind just below w_max the static PID comes to rest near the
+    # point (measured after 12 s: 0.15 m downwind, where its x/y integral clamp leaves
+    # it, at rest); just above it the tilt limit binds and the vehicle is blown away
+    # (measured: 4.7 m downwind and still going at 0.40 m/s).
+    wind = sc.Scenario("w", (sc.Wind((fraction * sc.LARGEST_SUSTAINABLE_WIND, 0.0, 0.0)),))
+    env = load("hover", seed=0, time_limit=12.0, scenario=wind)
+    episode = run_episode(env, make_controller("pid", env.physics.params, 0.01))
+    drift = np.linalg.norm(episode.trajectory.position[-1] - [0.0, 0.0, 1.0])
+    speed = episode.trajectory.velocity[-1, 0]
+    if holds:
+        assert drift < 0.3 and abs(speed) < 0.01
+    else:
+        assert drift > 2.0 and speed > 0.3
+
+
+def test_the_sinusoidal_wind_drags_as_written(reference):
+    # w(t) = (8.5 + 2.4 sin t, 0, 0); F = -k |v - w| (v - w), by hand at t = 1.3 s.
+    class Still:
+        def time(self):
+            return 1.3
+
+        def vehicle_velocity(self):
+            return np.array([0.5, -0.2, 0.1])
+
+    p = reference[1]
+    plant = sc.PlantRuntime(sc.get_scenario("nf_wind_8p5_sin"), p, np.random.default_rng(0))
+    _, force = plant.inputs(Still(), p.hover_thrust)
+    rel = np.array([0.5 - (8.5 + 2.4 * math.sin(1.3)), -0.2, 0.1])
+    np.testing.assert_allclose(force, -0.03 * np.linalg.norm(rel) * rel, rtol=1e-12)

@@ -15,8 +15,9 @@ The same rules as the static PID (`train/tune_static_pid.py`):
    indi:   x/y bandwidth x the synchronised filter's time constant, on se3's attitude
            loops, with a PD position loop (no integral: INDI is what removes a steady
            force);
-   se3_l1: the two low-pass cutoffs (thrust, moments), on se3's chosen design,
-           predictor pole a_s = -5 1/s.
+   se3_l1: the low-pass cutoffs (thrust and moments together), on se3's chosen
+           design, predictor pole a_s = -5 1/s.
+   (Kept this small to run in minutes on a shared 2-core machine.)
 3. Each candidate flies one lap (50 s) of the paper's square on MuJoCo under each of the
    static PID's tuning scenarios (`tune_static_pid.SCENARIOS`).
 4. Keep candidates that finish every scenario, with nominal max overshoot <= 5 %,
@@ -26,7 +27,7 @@ The same rules as the static PID (`train/tune_static_pid.py`):
 5. Write mjpid/configs/<controller>.json with the numbers and how they were found.
 
 Run: python train/tune_baselines.py [--controllers se3,indi,se3_l1] [--workers W] [--quick]
-About 10 minutes on a 2-core machine (--quick: one candidate each, 10 s laps, into
+Nine candidates, 63 laps: about 8 minutes on two free cores (--quick: one candidate each, 10 s laps, into
 --out-dir, to check the script runs).
 """
 
@@ -62,10 +63,10 @@ from mjpid.eval.rollout import run_episode
 from mjpid.paths import PACKAGE_DIR
 from mjpid.tasks import load
 
-SE3_XY_BANDWIDTHS = (2.5, 3.0, 3.5)  # rad/s
+SE3_XY_BANDWIDTHS = (2.5, 3.0)  # rad/s
 SE3_Z_INTEGRAL_RATIOS = (0.1, 0.25)
-SE3_ATTITUDE_BANDWIDTHS = (12.0, 16.0)  # rad/s
-INDI_XY_BANDWIDTHS = (2.5, 3.0)  # rad/s
+SE3_ATTITUDE_BANDWIDTHS = (12.0,)  # rad/s (the static PID's)
+INDI_XY_BANDWIDTHS = (3.0,)  # rad/s
 INDI_FILTER_TIME_CONSTANTS = (0.05, 0.1, 0.2)  # s
 L1_PREDICTOR_POLE = -5.0  # 1/s
 L1_THRUST_CUTOFFS = (5.0, 20.0)  # rad/s
@@ -123,10 +124,13 @@ def fly(factory, scenario: str, seconds: float) -> dict:
     )
 
 
-def _candidate(job: tuple) -> tuple:
-    kind, candidate, base, seconds, scenarios = job
-    factory = build(kind, candidate, base)
-    runs = {s: fly(factory, s, seconds) for s in scenarios}
+def _run(job: tuple) -> dict:
+    """One (candidate, scenario) lap: the pool's unit of work (balanced over workers)."""
+    kind, candidate, base, seconds, scenario = job
+    return fly(build(kind, candidate, base), scenario, seconds)
+
+
+def _judge(candidate: tuple, runs: dict) -> tuple:
     nominal = runs["nominal"]
     ok = (
         not any(m["terminated"] for m in runs.values())
@@ -148,7 +152,7 @@ GRIDS = {
     ),
     "se3_l1": (
         ("thrust_cutoff", "moment_cutoff"),
-        list(itertools.product(L1_THRUST_CUTOFFS, L1_MOMENT_CUTOFFS)),
+        list(zip(L1_THRUST_CUTOFFS, L1_MOMENT_CUTOFFS, strict=True)),
     ),
 }
 
@@ -158,9 +162,10 @@ def tune(kind: str, base, pool, seconds: float, scenarios, band_lap: float, quic
     if quick:
         grid = grid[:1]
     results = []
-    jobs = [(kind, c, base, seconds, scenarios) for c in grid]
-    for i, r in enumerate(pool.imap(_candidate, jobs), 1):
-        ok, score, candidate, runs = r
+    jobs = [(kind, c, base, seconds, s) for c in grid for s in scenarios]
+    flown = iter(pool.map(_run, jobs))
+    for i, c in enumerate(grid, 1):
+        ok, score, candidate, runs = _judge(c, {s: next(flown) for s in scenarios})
         n = runs["nominal"]
         ok = ok and n["rmse_m"]["xyz"] <= band_lap
         results.append((ok, score, candidate, runs))
