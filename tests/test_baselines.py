@@ -318,10 +318,11 @@ def test_largest_sustainable_wind_by_hand(reference):
     p = reference[1]
     k = sc.Wind().drag_coefficient
     w_max = math.sqrt(p.mass * p.gravity * math.tan(math.radians(25.0)) / k)
-    assert sc.LARGEST_SUSTAINABLE_WIND == pytest.approx(w_max, rel=1e-12)
+    largest, scale = sc.LARGEST_SUSTAINABLE_WIND, sc.NEURAL_FLY_SCALE
+    assert largest == pytest.approx(w_max, rel=1e-12)
     assert w_max == pytest.approx(9.955, abs=1e-3)
     assert w_max < 12.1  # Neural-Fly's strongest wind is beyond it
-    assert sc.NEURAL_FLY_SCALE == pytest.approx(w_max / 12.1)
+    assert scale == pytest.approx(w_max / 12.1)
     scaled = sc.get_scenario("nf_scaled_8p5_sin").effects[0]
     assert scaled.mean[0] == pytest.approx(8.5 * w_max / 12.1)
     assert scaled.oscillation[0] == pytest.approx(2.4 * w_max / 12.1)
