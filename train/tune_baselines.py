@@ -20,10 +20,15 @@ The same rules as the static PID (`train/tune_static_pid.py`):
    (Kept this small to run in minutes on a shared 2-core machine.)
 3. Each candidate flies one lap (50 s) of the paper's square on MuJoCo under each of the
    static PID's tuning scenarios (`tune_static_pid.SCENARIOS`).
-4. Keep candidates that finish every scenario, with nominal max overshoot <= 5 %,
-   <= 1 % saturated steps and a nominal 3-D RMSE no worse than `pid_band`'s; the score is
-   the mean headline cost over the scenarios; among the candidates within 5 % of the
-   best, pick the least nominal control effort.
+4. Keep candidates that finish every scenario, with nominal max overshoot <= 5 % and
+   <= 1 % saturated steps; the score is the mean headline cost over the scenarios; among
+   the candidates within 5 % of the best, pick the least nominal control effort. The
+   static PID's third constraint, a nominal 3-D RMSE no worse than `pid_band`'s, is
+   reported, not imposed: the square's RMSE is set by how fast the 2 m waypoint jumps
+   are flown, i.e. by the tilt limit, and these controllers limit the tilt of the
+   thrust vector (25 deg in all) where the PID limits roll and pitch separately (up to
+   ~35 deg on a diagonal): no gain of theirs can meet it (every se3 candidate flew
+   0.393-0.400 m against pid_band's 0.390 m).
 5. Write mjpid/configs/<controller>.json with the numbers and how they were found.
 
 Run: python train/tune_baselines.py [--controllers se3,indi,se3_l1] [--workers W] [--quick]
@@ -167,7 +172,6 @@ def tune(kind: str, base, pool, seconds: float, scenarios, band_lap: float, quic
     for i, c in enumerate(grid, 1):
         ok, score, candidate, runs = _judge(c, {s: next(flown) for s in scenarios})
         n = runs["nominal"]
-        ok = ok and n["rmse_m"]["xyz"] <= band_lap
         results.append((ok, score, candidate, runs))
         label = " ".join(f"{k}={v:<5}" for k, v in zip(names, candidate, strict=True))
         print(
@@ -187,14 +191,16 @@ def tune(kind: str, base, pool, seconds: float, scenarios, band_lap: float, quic
     source = (
         f"train/tune_baselines.py: grid {grid_text} on one {seconds:g} s lap of 'square' on "
         f"MuJoCo under {', '.join(scenarios)}; constraints: every scenario flown, nominal "
-        f"max overshoot <= {MAX_OVERSHOOT_PCT:g}%, saturation <= {100 * MAX_SATURATION:g}%, "
-        f"nominal RMSE xyz <= pid_band's ({band_lap:.4f} m); {len(feasible)}/{len(grid)} "
+        f"max overshoot <= {MAX_OVERSHOOT_PCT:g}%, saturation <= {100 * MAX_SATURATION:g}%; "
+        f"{len(feasible)}/{len(grid)} "
         f"feasible, best score (mean headline cost) {best:.4f} m; chose the least nominal "
         f"control effort ({runs['nominal']['control_effort']:.4f} N) within "
         f"{100 * SCORE_TOLERANCE:g}% of it: "
         + ", ".join(f"{k} {v}" for k, v in zip(names, candidate, strict=True))
         + f", score {score:.4f} m, nominal max overshoot "
-        f"{runs['nominal']['step_response']['max_overshoot_pct'] or 0:.1f}%."
+        f"{runs['nominal']['step_response']['max_overshoot_pct'] or 0:.1f}%, nominal RMSE "
+        f"xyz {runs['nominal']['rmse_m']['xyz']:.4f} m (pid_band's {band_lap:.4f} m: not a "
+        f"constraint here, module doc)."
     )
     return candidate, source
 
