@@ -163,9 +163,9 @@ def test_the_cascade_pid_does_not_right_it():
 
 # ------------------------------------------------------------------------------------
 # Disturbances injected at the rotors: the controller is told nothing
-def _fly_with_wrench(controller, wrench, seconds, scenario=None):
-    """Hover with a constant extra body wrench (T N, tau N m) added to whatever the
-    controller commands (through B^+: exactly that wrench on the body)."""
+def _fly_with_wrench(controller, wrench, seconds, scenario=None, at=0.0):
+    """Hover with a constant extra body wrench (T N, tau N m) added from `at` s on to
+    whatever the controller commands (through B^+: exactly that wrench on the body)."""
     env = load("hover", seed=0, time_limit=seconds, scenario=scenario)
     p = env.physics.params
     ctrl = controller(p, env.control_timestep())
@@ -174,7 +174,8 @@ def _fly_with_wrench(controller, wrench, seconds, scenario=None):
     ts = env.reset()
     errors = []
     while not ts.last():
-        ts = env.step(ctrl.act(ts.observation).thrusts + extra)
+        on = env.physics.time() >= at - 1e-9
+        ts = env.step(ctrl.act(ts.observation).thrusts + (extra if on else 0.0))
         k = env.physics.kinematics()
         errors.append((env.physics.time(), np.linalg.norm(k.position - [0, 0, 1]), k.euler[2]))
     return ctrl, np.array(errors), env.task.termination
@@ -184,26 +185,30 @@ TORQUE = np.array([0.0, 0.05, 0.0, 0.01])  # 0.05 N m roll, 0.01 N m yaw
 
 
 def test_indi_rejects_a_constant_torque_without_an_integrator():
-    # The loops have no integral (indi.json: integral ratios 0). Measured: with INDI,
-    # position error 0.1 mm and yaw 0.0000 deg after 1 s; with the increment off (plain
-    # dynamic inversion, the same loops), a standing 5.0 cm and 1.23 deg.
+    # A 0.05 N m roll and 0.01 N m yaw torque switched on at 1 s. The loops have no
+    # integral (indi.json: integral ratios 0). Measured with INDI: peak 1.4 cm, from
+    # 2 s after the step on within 0.9 mm and 0.0003 deg, 1e-5 m at 5 s; with the
+    # increment off (plain dynamic inversion, the same loops): a standing 5.05 cm and
+    # 1.23 deg.
     def indi(p, dt, increment=True):
         return INDIController(p, dt=dt, increment=increment)
 
-    ctrl, err, term = _fly_with_wrench(indi, TORQUE, 5.0)
+    ctrl, err, term = _fly_with_wrench(indi, TORQUE, 6.0, at=1.0)
     assert term is None
     design = ctrl.design
     assert design.xy.integral_ratio == 0 and design.z.integral_ratio == 0
-    after = err[err[:, 0] >= 2.0]
-    assert after[:, 1].max() < 1e-3 and np.degrees(np.abs(after[:, 2])).max() < 0.01
-    p = ctrl.params
+    assert design.roll_pitch.integral_ratio == 0 and design.yaw.integral_ratio == 0
+    after = err[err[:, 0] >= 3.0]
+    assert after[:, 1].max() < 1.5e-3 and np.degrees(np.abs(after[:, 2])).max() < 0.01
+    assert err[-1, 1] < 1e-4
     # ... because its residual is the torque per unit inertia, J^-1 tau (at rest).
+    p = ctrl.params
     np.testing.assert_allclose(
         ctrl.torque_estimate, np.linalg.solve(p.inertia_tensor, TORQUE[1:]), rtol=1e-3, atol=1e-9
     )
-    _, off, term = _fly_with_wrench(lambda p, dt: indi(p, dt, increment=False), TORQUE, 5.0)
+    _, off, term = _fly_with_wrench(lambda p, dt: indi(p, dt, increment=False), TORQUE, 6.0, at=1.0)
     assert term is None
-    assert off[-1, 1] > 0.03 and np.degrees(abs(off[-1, 2])) > 0.5
+    assert off[-1, 1] > 0.04 and np.degrees(abs(off[-1, 2])) > 1.0
     assert off[-1, 1] > 30 * after[:, 1].max()
 
 
