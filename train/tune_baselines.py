@@ -187,9 +187,9 @@ def tune(kind: str, base, pool, seconds: float, scenarios, band_lap: float, quic
     best = min(r[1] for r in feasible)
     near = [r for r in feasible if r[1] <= (1.0 + SCORE_TOLERANCE) * best]
     _, score, candidate, runs = min(near, key=lambda r: r[3]["nominal"]["control_effort"])
-    grid_text = ", ".join(f"{k} {sorted({c[j] for c in grid})}" for j, k in enumerate(names))
+    grid_text = "(" + ", ".join(names) + ") = " + ", ".join(str(c) for c in grid)
     source = (
-        f"train/tune_baselines.py: grid {grid_text} on one {seconds:g} s lap of 'square' on "
+        f"train/tune_baselines.py: candidates {grid_text} on one {seconds:g} s lap of 'square' on "
         f"MuJoCo under {', '.join(scenarios)}; constraints: every scenario flown, nominal "
         f"max overshoot <= {MAX_OVERSHOOT_PCT:g}%, saturation <= {100 * MAX_SATURATION:g}%; "
         f"{len(feasible)}/{len(grid)} "
