@@ -145,7 +145,8 @@ def _upended(name: str, roll_deg: float, seconds: float = 8.0):
 @pytest.mark.parametrize("name", BASELINES)
 def test_geometric_controllers_right_an_upended_vehicle(name):
     # 160 deg of roll (|e_R| = sin 160 deg = 0.34): measured upright (tilt < 10 deg) after
-    # 0.61 s, 3.2 m of height lost, back on the point (10 m up) within 8 s.
+    # 0.50 s (indi 0.62 s), 2.5 m of height lost (indi 3.7 m), back on the point (10 m up)
+    # within 8 s.
     env, t, tilt, z = _upended(name, 160.0)
     assert env.task.termination is None
     upright = t[np.argmax(tilt < 10.0)]
