@@ -177,8 +177,6 @@ def make_controller(
         if spec == "pid_dob4":
             return untrained_identifier_feedforward(params, dt)
         if spec in _BASELINES:
-            import importlib
-
             module, factory = _BASELINES[spec]
             return getattr(importlib.import_module(module), factory)(params, dt=dt)
         return CascadePID(params, dt=dt)
