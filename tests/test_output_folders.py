@@ -151,3 +151,26 @@ def test_a_retrained_checkpoint_is_a_new_controller_to_the_log(tmp_path):
     ckpt.write_bytes(b"second")
     assert episode_key(job) != before
     assert episode_key({**job, "seed": 1}) != episode_key(job)
+
+
+def test_a_run_folder_says_whether_a_run_of_a_config_is_finished(tmp_path):
+    import dataclasses
+
+    from mjpid.errors import CheckpointError
+    from mjpid.learning.run_folder import RunFolder
+    from mjpid.learning.train import train
+
+    from .test_train import small
+
+    config = small(algo="a2c", episodes=1, workers=1)
+    run = RunFolder(tmp_path / "run")
+    assert run.status(config) == "new"
+    train(config, run.path, progress=False)
+    assert run.status(config) == "finished"  # its checkpoint holds the episodes asked for
+    more = dataclasses.replace(config, episodes=2)
+    assert run.status(more) == "unfinished"  # train --resume goes on to 2
+    with pytest.raises(CheckpointError, match="another config"):
+        run.status(dataclasses.replace(config, seed=config.seed + 1))
+    # A run stopped before its first checkpoint: config.json only, to be started again.
+    run.checkpoint_path.unlink()
+    assert run.status(config) == "unfinished"
