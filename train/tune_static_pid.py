@@ -39,6 +39,7 @@ from mjpid.control import CascadeDesign, CascadePID, LoopDesign
 from mjpid.control.gains import BAND_PID_CONFIG, STATIC_PID_CONFIG
 from mjpid.eval.metrics import episode_metrics
 from mjpid.eval.rollout import run_episode
+from mjpid.files import write_text
 from mjpid.tasks import load
 
 XY_BANDWIDTHS = (2.5, 3.0, 3.5)  # rad/s
@@ -152,7 +153,7 @@ def main() -> None:
     chosen = dataclasses.replace(chosen, source=source).to_dict()
     for loop in ("xy", "z", "roll_pitch", "yaw"):
         del chosen[loop]["integral_band"]  # unused by the 2-DOF form (and inf is not JSON)
-    args.out.write_text(json.dumps(chosen, indent=2, allow_nan=False) + "\n")
+    write_text(args.out, json.dumps(chosen, indent=2, allow_nan=False) + "\n")  # never half
     print(
         f"\nchose w_xy={w_xy}, w_z={w_z}, w_att={w_att}, attitude weighting {weighted} -> "
         f"{args.out} ({time.time() - t0:.0f} s)"
