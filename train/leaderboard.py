@@ -28,6 +28,9 @@ BUILT_IN = (
     "gains:mjpid/configs/gains/best_fixed_pm50.json",
     "gains:mjpid/configs/gains/best_fixed_wide.json",
     "gains:mjpid/configs/gains/best_fixed_xy_pm50.json",
+    "se3",
+    "indi",
+    "se3_l1",
 )
 
 
