@@ -13,6 +13,7 @@ must be a whole number of physics steps.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import inspect
 import math
 from collections.abc import Callable
@@ -69,6 +70,20 @@ def tracking_tolerance(distance: float, margin: float) -> float:
     return math.exp(-0.5 * x * x)
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class EpisodeStart:
+    """What an episode starts from (`TrackingTask.draw_episode`)."""
+
+    scenario: scen.Scenario
+    """The scenario as drawn for the episode."""
+    plant: scen.PlantRuntime | None
+    """Its plant effects (None: the nominal plant); not started yet."""
+    sensor: scen.SensorRuntime | None
+    """Its sensor effects (None: exact measurements)."""
+    state: QuadState
+    """The initial state (batch of one), at rest."""
+
+
 class TrackingTask(base.Task):
     """Follow a reference trajectory; reward in [0, 1] for being on it and upright."""
 
@@ -116,24 +131,33 @@ class TrackingTask(base.Task):
         """The scenario as drawn for the current episode."""
         self._sensor: scen.SensorRuntime | None = None
 
-    def initialize_episode(self, physics):
-        drawn = self.scenario.realize(self._scenario_rng)
-        self.episode_scenario = drawn
+    def draw_episode(self, params, scenario_rng, random) -> EpisodeStart:
+        """The next episode's draws: the scenario (a randomized one drawn anew), its plant
+        and sensor runtimes and the initial state, from the scenario's generator and the
+        initial-state `random` (numpy RandomState). The one home of these draws: the
+        batched environments (`mjpid.tasks.batched`) make them per vehicle through it."""
+        drawn = self.scenario.realize(scenario_rng)
         plant = any(isinstance(e, scen.PLANT_EFFECTS) for e in drawn.effects)
-        physics.set_plant(
-            scen.PlantRuntime(drawn, physics.params, self._scenario_rng) if plant else None
-        )
+        runtime = scen.PlantRuntime(drawn, params, scenario_rng) if plant else None
         sensors = drawn.of_type(scen.SensorNoise)
-        self._sensor = scen.SensorRuntime(sensors[-1], self._scenario_rng) if sensors else None
+        sensor = scen.SensorRuntime(sensors[-1], scenario_rng) if sensors else None
         position = self.start_position.copy()
         euler = np.zeros(3)
         starts = drawn.of_type(scen.InitialState)
         if self.random_init or starts:
             noise = starts[-1].position if starts else self.init_position_noise
             a = math.radians(starts[-1].attitude_deg) if starts else self.init_attitude_noise
-            position += self.random.uniform(-noise, noise, 3)
-            euler = self.random.uniform([-a, -a, -2 * a], [a, a, 2 * a])
-        physics.set_vehicle_state(QuadState.from_euler(position, np.zeros(3), euler, np.zeros(3)))
+            position += random.uniform(-noise, noise, 3)
+            euler = random.uniform([-a, -a, -2 * a], [a, a, 2 * a])
+        state = QuadState.from_euler(position, np.zeros(3), euler, np.zeros(3))
+        return EpisodeStart(drawn, runtime, sensor, state)
+
+    def initialize_episode(self, physics):
+        start = self.draw_episode(physics.params, self._scenario_rng, self.random)
+        self.episode_scenario = start.scenario
+        physics.set_plant(start.plant)
+        self._sensor = start.sensor
+        physics.set_vehicle_state(start.state)
         self.termination = None
         self._ref_cache = (None, None)
         super().initialize_episode(physics)

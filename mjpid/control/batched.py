@@ -1,0 +1,305 @@
+"""The static cascaded PID over E vehicles at once: `CascadePID`'s 2-DOF form on (E, ...) arrays.
+
+The same loops, limits and anti-windup as `mjpid.control.pid.CascadePID` (its docstring
+gives the equations), written once more in numpy over a leading batch dimension so that
+one call serves E environments: what costs 30 us per vehicle in scalar Python costs a
+few microseconds per vehicle here at E >= 16. Vehicle i of a batch gets the numbers it
+gets in a batch of one (every operation is elementwise along the batch), and the scalar
+controller's to round-off (`tests/test_batched.py` flies both).
+
+Only the committed 2-DOF design (`integral_mode="back_calculation"`) is batched; the
+original band form (`pid_band`) stays scalar, and a design asking for it is refused.
+
+Observations are the batched tasks' (`mjpid.tasks.batched`): named arrays of shape
+(E, k), world frame, ZYX Euler angles, SI units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from mjpid.control.gains import CascadeDesign
+from mjpid.errors import ConfigError
+from mjpid.sim.mixer import Mixer
+from mjpid.sim.vehicle import QuadrotorParams
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BatchControlOutput:
+    """One control step of E vehicles (`ControlOutput`'s fields with a batch axis)."""
+
+    thrusts: np.ndarray
+    """Rotor thrust commands after saturation, N, shape=(E, n_rotors): the actions."""
+    inputs: np.ndarray
+    """Requested wrenches (T N, tau_x, tau_y, tau_z N m) before saturation, shape=(E, 4)."""
+    saturated: np.ndarray
+    """Whether the mixer changed the request, shape=(E,)."""
+    references: np.ndarray
+    """Per-axis setpoints (phi_d, theta_d, psi_d rad, z_d m), shape=(E, 4)."""
+    measurements: np.ndarray
+    """Per-axis measured states (phi, theta, psi rad, z m), shape=(E, 4)."""
+    errors: np.ndarray
+    """Per-axis PID errors (e_p, e_i, e_d), shape=(E, 4, 3)."""
+    commands: np.ndarray
+    """Per-axis accelerations (rad/s^2 roll, pitch, yaw; m/s^2 z), shape=(E, 4)."""
+    gains: np.ndarray
+    """Per-axis gains (Kp, Ki, Kd) used, shape=(E, 4, 3)."""
+    feedforward: np.ndarray | None = None
+    """Per-axis feed-forward accelerations, shape=(E, 4), or None."""
+
+
+class BatchedCascadePID:
+    """Static cascaded PID (2-DOF form) for E vehicles of one model."""
+
+    name = "pid"
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        num_envs: int,
+        design: CascadeDesign | None = None,
+        dt: float = 0.01,
+    ):
+        """params: the (nominal) vehicle; num_envs: E; design: loop designs and limits
+        (default the committed static design); dt: control period, s."""
+        self.params = params
+        self.num_envs = num_envs
+        self.design = design or CascadeDesign.load()
+        if self.design.integral_mode != "back_calculation":
+            raise ConfigError(
+                "the batched PID implements the 2-DOF design (integral_mode "
+                f"'back_calculation'), not '{self.design.integral_mode}'"
+            )
+        self.dt = dt
+        self.mixer = Mixer(params)
+        self.static_gains = self.design.axis_gains()
+        self.static_xy_gains = np.tile(self.design.xy.gains(), (2, 1))
+        self._xy_limit = self.design.xy.integral_limit
+        loops = self.design.axis_loops()
+        self._axis_limits = np.array([d.integral_limit for d in loops])
+        xy, rp = self.design.xy, self.design.roll_pitch
+        weighted = (xy, xy, rp, rp, self.design.z)  # x, y, roll, pitch, z
+        w = [d.setpoint_weight() for d in weighted]
+        if not self.design.attitude_weighting:
+            w[2] = w[3] = 1.0
+        self._weights = np.array(w)
+        self._lp_gains = np.array([1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted])
+        self._xy_tt = xy.tracking_time()
+        self._axis_tt = np.array([d.tracking_time() for d in loops])
+        tensor = np.asarray(params.inertia_tensor, dtype=float)
+        self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
+        self._inertia = np.diag(tensor).copy() if self._diagonal else tensor
+        self._inertia_inv = None if self._diagonal else np.linalg.inv(tensor)
+        inv = self.mixer.allocation_inv
+        self._cap_rows = [
+            (float(r[0]), float(r[1]), float(r[2]), float(h))
+            for r, h in zip(inv, self.mixer.thrust_max, strict=True)
+            if r[0] > 0.0
+        ]
+        e = num_envs
+        self._xy_integral = np.zeros((e, 2))
+        self._axis_integral = np.zeros((e, 4))
+        self._lp = np.zeros((e, 5))
+        self._started = np.zeros(e, dtype=bool)
+        self._last_ki = np.zeros((e, 4))
+        self._has_last = np.zeros(e, dtype=bool)
+        self._last_xy_ki = np.zeros((e, 2))
+        self._has_last_xy = np.zeros(e, dtype=bool)
+        self.reset()
+
+    def reset(self, indices=None) -> None:
+        """Forget the state of these vehicles (all when None) before their episodes."""
+        idx = slice(None) if indices is None else np.asarray(indices, dtype=int)
+        self._xy_integral[idx] = 0.0
+        self._axis_integral[idx] = 0.0
+        self._started[idx] = False
+        self._has_last[idx] = False
+        self._has_last_xy[idx] = False
+
+    # --------------------------------------------------------------------------------
+    def _weighted(self, i: int, r, y, rate=None):
+        """2-DOF weighted error of filter i: b r + (1 - b) LP(r) - y, shape=(E,)."""
+        lp = self._lp[:, i]
+        if rate is not None:
+            lp += rate * self.dt
+        lp += self._lp_gains[i] * (r - lp)
+        b = self._weights[i]
+        return b * r + (1.0 - b) * lp - y
+
+    def axis_errors(
+        self,
+        obs: Mapping[str, np.ndarray],
+        xy_gains: np.ndarray | None = None,
+        xy_feedforward: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outer loop; per-axis (references (E, 4), measurements (E, 4), errors
+        (E, 4, 3)). xy_gains: (Kp, Ki, Kd) of x and y, shape=(E, 2, 3) (default static);
+        xy_feedforward: world-frame accelerations (x, y), m/s^2, shape=(E, 2)."""
+        g, dt = self.params.gravity, self.dt
+        pos, vel = obs["position"], obs["velocity"]
+        euler, rates = obs["euler"], obs["euler_rates"]
+        ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
+        gains = self._outer_gains(xy_gains)
+        new = ~self._started
+        if new.any():  # LP starts at the measured state (one rate step back)
+            self._lp[new, 0] = pos[new, 0] - ref_vel[new, 0] * dt
+            self._lp[new, 1] = pos[new, 1] - ref_vel[new, 1] * dt
+            self._lp[new, 2] = euler[new, 0]
+            self._lp[new, 3] = euler[new, 1]
+            self._lp[new, 4] = pos[new, 2] - ref_vel[new, 2] * dt
+            self._started[new] = True
+        e_w = np.empty((self.num_envs, 2))
+        e_w[:, 0] = self._weighted(0, ref_pos[:, 0], pos[:, 0], ref_vel[:, 0])
+        e_w[:, 1] = self._weighted(1, ref_pos[:, 1], pos[:, 1], ref_vel[:, 1])
+        e_d = ref_vel[:, :2] - vel[:, :2]
+        acc = gains[..., 0] * e_w + gains[..., 1] * self._xy_integral + gains[..., 2] * e_d
+        if xy_feedforward is not None:
+            acc = acc + xy_feedforward
+        psi = euler[:, 2]
+        c, s = np.cos(psi), np.sin(psi)
+        a_fwd = c * acc[:, 0] + s * acc[:, 1]
+        a_left = -s * acc[:, 0] + c * acc[:, 1]
+        limit = self.design.max_tilt
+        theta_d = np.clip(np.arctan2(a_fwd, g), -limit, limit)
+        cos_theta = np.cos(theta_d)
+        phi_d = np.clip(np.arctan2(-a_left, g / cos_theta), -limit, limit)
+        fwd = g * np.tan(theta_d)
+        left = -g / cos_theta * np.tan(phi_d)
+        applied = np.stack([c * fwd - s * left, s * fwd + c * left], axis=1)
+        ki = gains[..., 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            back = np.where(ki > 0, (applied - acc) / (ki * self._xy_tt), 0.0)
+        stepped = self._xy_integral + dt * (e_w + back)
+        stepped = np.clip(stepped, -self._xy_limit, self._xy_limit)
+        self._xy_integral = np.where(ki > 0, stepped, self._xy_integral)
+        psi_d = obs["reference_yaw"][:, 0]
+
+        references = np.stack([phi_d, theta_d, psi_d, ref_pos[:, 2]], axis=1)
+        measurements = np.stack([euler[:, 0], euler[:, 1], psi, pos[:, 2]], axis=1)
+        errors = np.empty((self.num_envs, 4, 3))
+        errors[:, 0, 0] = self._weighted(2, phi_d, euler[:, 0])
+        errors[:, 1, 0] = self._weighted(3, theta_d, euler[:, 1])
+        errors[:, 2, 0] = (psi_d - psi + math.pi) % (2.0 * math.pi) - math.pi
+        errors[:, 3, 0] = self._weighted(4, ref_pos[:, 2], pos[:, 2], ref_vel[:, 2])
+        errors[:, :, 1] = self._axis_integral
+        errors[:, :3, 2] = -rates
+        errors[:, 3, 2] = ref_vel[:, 2] - vel[:, 2]
+        return references, measurements, errors
+
+    def _outer_gains(self, xy_gains: np.ndarray | None) -> np.ndarray:
+        """(E, 2, 3) gains of x and y; a Ki change rescales that loop's integral."""
+        if xy_gains is None:
+            gains = np.broadcast_to(self.static_xy_gains, (self.num_envs, 2, 3))
+        else:
+            gains = np.asarray(xy_gains, dtype=float)
+            if gains.shape != (self.num_envs, 2, 3):
+                raise ConfigError(f"xy_gains must have shape (E, 2, 3), got {gains.shape}")
+        ki = gains[..., 1]
+        changed = self._has_last_xy[:, None] & (ki != self._last_xy_ki) & (ki > 0)
+        if changed.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scaled = np.where(changed, self._xy_integral * self._last_xy_ki / ki, 0.0)
+            scaled = np.clip(scaled, -self._xy_limit, self._xy_limit)
+            self._xy_integral = np.where(changed, scaled, self._xy_integral)
+        self._last_xy_ki = ki.copy()
+        self._has_last_xy[:] = True
+        return gains
+
+    def max_total_thrust(self, tau_x: np.ndarray, tau_y: np.ndarray) -> np.ndarray:
+        """`Mixer.max_total_thrust` over E (tau_x, tau_y N m, shape=(E,)), N."""
+        cap = np.full(len(tau_x), math.inf)
+        for r0, r1, r2, hi in self._cap_rows:
+            cap = np.minimum(cap, (hi - np.abs(r1 * tau_x + r2 * tau_y)) / r0)
+        return cap
+
+    def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]):
+        """Per-axis accelerations (E, 4) -> wrenches (E, 4) (`CascadePID.commands_to_inputs`)."""
+        p, d = self.params, self.design
+        euler = obs["euler"]
+        a_z = np.clip(commands[:, 3], -d.max_vertical_accel, d.max_vertical_accel)
+        tilt_cos = np.maximum(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), d.min_tilt_cos)
+        u = np.empty((self.num_envs, 4))
+        u[:, 0] = p.mass * (p.gravity + a_z) / tilt_cos
+        if self._diagonal:
+            u[:, 1:] = self._inertia * commands[:, :3]
+        else:
+            u[:, 1:] = commands[:, :3] @ self._inertia.T
+        u[:, 0] = np.minimum(u[:, 0], self.max_total_thrust(u[:, 1], u[:, 2]))
+        return u
+
+    def applied_accelerations(self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]):
+        """Thrusts (E, n) -> per-axis accelerations delivered on the nominal model (E, 4)."""
+        p = self.params
+        achieved = self.mixer.inputs(thrusts)
+        euler = obs["euler"]
+        tilt_cos = np.maximum(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), self.design.min_tilt_cos)
+        applied = np.empty((self.num_envs, 4))
+        if self._diagonal:
+            applied[:, :3] = achieved[:, 1:] / self._inertia
+        else:
+            applied[:, :3] = achieved[:, 1:] @ self._inertia_inv.T
+        applied[:, 3] = achieved[:, 0] * tilt_cos / p.mass - p.gravity
+        return applied
+
+    def act(
+        self, obs: Mapping[str, np.ndarray], gains: np.ndarray | None = None
+    ) -> BatchControlOutput:
+        """One control step of every vehicle. gains: (E, 4, 3) of the inner loops, or
+        (E, 6, 3) with x and y after them; default static."""
+        xy = None
+        if gains is None:
+            k = np.broadcast_to(self.static_gains, (self.num_envs, 4, 3))
+        else:
+            k = np.asarray(gains, dtype=float)
+            if k.shape[1] == 6:
+                k, xy = k[:, :4], k[:, 4:]
+        references, measurements, errors = self.axis_errors(obs, xy)
+        return self.apply_gains(obs, k, references, measurements, errors)
+
+    def apply_gains(
+        self,
+        obs: Mapping[str, np.ndarray],
+        gains: np.ndarray,
+        references: np.ndarray,
+        measurements: np.ndarray,
+        errors: np.ndarray,
+        feedforward: np.ndarray | None = None,
+    ) -> BatchControlOutput:
+        """The inner loops for gains (E, 4, 3), through the mixer (`CascadePID.apply_gains`)."""
+        ki = gains[..., 1]
+        changed = self._has_last[:, None] & (ki != self._last_ki) & (ki > 0)
+        if changed.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                factor = np.where(changed, self._last_ki / ki, 1.0)
+            rescaled = np.clip(errors[:, :, 1] * factor, -self._axis_limits, self._axis_limits)
+            rows = changed.any(axis=1)
+            errors[rows, :, 1] = rescaled[rows]
+            self._axis_integral[rows] = rescaled[rows]
+        self._last_ki = ki.copy()
+        self._has_last[:] = True
+        commands = (gains * errors).sum(axis=2)
+        if feedforward is not None:
+            commands = commands + feedforward
+        inputs = self.commands_to_inputs(commands, obs)
+        mixed = self.mixer.mix(inputs)
+        thrusts = mixed.thrusts
+        applied = self.applied_accelerations(thrusts, obs)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
+        stepped = self._axis_integral + self.dt * (errors[:, :, 0] + back)
+        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+        return BatchControlOutput(
+            thrusts=thrusts,
+            inputs=inputs,
+            saturated=mixed.saturated,
+            references=references,
+            measurements=measurements,
+            errors=errors,
+            commands=commands,
+            gains=gains,
+            feedforward=feedforward,
+        )

@@ -1,0 +1,180 @@
+"""Batched experience: an episode flown in a batch equals the same episode flown alone.
+
+Two independent references: (1) the same batched code at E = 1, vehicle by vehicle, and
+(2) the single dm_control environment (`mjpid.tasks.load`) with the scalar `CascadePID`,
+a separate implementation of the task, scenario plumbing and controller. Both to
+<= 1e-12 on every backend, under scenarios with per-vehicle draws and events at their
+own times, so no result depends on E.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjpid.control import CascadePID
+from mjpid.control.batched import BatchedCascadePID
+from mjpid.errors import ConfigError
+from mjpid.sim.batched import make_batched_plant
+from mjpid.sim.physics import make_physics
+from mjpid.sim.state import QuadState
+from mjpid.tasks import load
+from mjpid.tasks import scenarios as scen
+from mjpid.tasks.batched import BatchedTrackingEnv
+
+BACKENDS = ("mujoco", "eq1", "rigid_body")
+TOL = 1e-12
+# Events at their own times (a payload picked up, a rotor weakening), plus a wind and
+# sensor noise drawn per vehicle from each one's seed.
+EVENTS = scen.Scenario(
+    "events",
+    (
+        scen.Payload(0.4, at=0.35),
+        scen.RotorFault((2,), 0.7, at=0.62),
+        scen.Wind((2.0, 1.0, 0.0), turbulence="light"),
+        scen.SensorNoise(position_std=0.01, rate_std=0.02, latency_steps=1),
+        scen.InitialState(),
+    ),
+)
+
+
+def fly_batched(backend, seeds, scenario, seconds=0.7, task="square"):
+    """Fly a batch with the batched static PID: per step (true position (E, 3), reward
+    (E,), thrusts (E, n)), and each vehicle's termination."""
+    env = BatchedTrackingEnv(
+        task, len(seeds), backend=backend, seeds=seeds, scenario=scenario, time_limit=seconds
+    )
+    pid = BatchedCascadePID(env.params, len(seeds), dt=env.control_timestep)
+    obs = env.reset()
+    rows = [(obs["true_position"].copy(), np.zeros(len(seeds)), None)]
+    done = np.zeros(len(seeds), dtype=bool)
+    while not done.all():
+        out = pid.act(obs)
+        step = env.step(out.thrusts, ~done)
+        obs = step.observation
+        rows.append((obs["true_position"].copy(), step.reward.copy(), out.thrusts.copy()))
+        done |= step.done
+    env.close()
+    return rows, list(env.termination)
+
+
+SLOW_ANALYTIC = pytest.mark.slow  # per-physics-step effects in numpy: ~10 s each
+
+
+@pytest.mark.parametrize(
+    "backend, scenario",
+    [
+        ("mujoco", "randomized"),
+        ("mujoco", EVENTS),
+        ("eq1", "randomized"),
+        ("rigid_body", "randomized"),
+        pytest.param("eq1", EVENTS, marks=SLOW_ANALYTIC),
+        pytest.param("rigid_body", EVENTS, marks=SLOW_ANALYTIC),
+    ],
+)
+def test_batch_equals_each_vehicle_alone(backend, scenario):
+    seeds = [3, 11, 12]
+    together, term = fly_batched(backend, seeds, scenario)
+    for i, seed in enumerate(seeds):
+        alone, term_alone = fly_batched(backend, [seed], scenario)
+        assert len(alone) == len(together)
+        for (p, r, f), (p1, r1, f1) in zip(together, alone, strict=True):
+            assert np.abs(p[i] - p1[0]).max() <= TOL
+            assert abs(r[i] - r1[0]) <= TOL
+            if f is not None:
+                assert np.abs(f[i] - f1[0]).max() <= TOL
+        assert term[i] == term_alone[0]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("scenario", ["randomized", EVENTS])
+def test_batch_equals_the_single_environment(backend, scenario):
+    """Against the dm_control environment and the scalar PID, step by step."""
+    seeds = [4, 9]
+    together, term = fly_batched(backend, seeds, scenario)
+    for i, seed in enumerate(seeds):
+        env = load("square", backend=backend, seed=seed, scenario=scenario, time_limit=0.7)
+        pid = CascadePID(env.physics.params, dt=env.control_timestep())
+        ts = env.reset()
+        worst = np.abs(ts.observation["true_position"] - together[0][0][i]).max()
+        k = 0
+        while not ts.last():
+            thrusts = pid.act(ts.observation).thrusts
+            ts = env.step(thrusts)
+            k += 1
+            p, r, f = together[k]
+            worst = max(worst, np.abs(ts.observation["true_position"] - p[i]).max())
+            worst = max(worst, abs(ts.reward - r[i]), np.abs(thrusts - f[i]).max())
+        assert k == len(together) - 1
+        assert worst <= TOL
+        assert env.task.termination == term[i]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_crash_ends_the_same_step_as_alone(backend):
+    """Rotors off from 0.5 m: the floor (MuJoCo's contacts, the analytic hull check)
+    ends each vehicle's episode when it ends alone; the other flies on."""
+    env = BatchedTrackingEnv("hover", 2, backend=backend, seed=0, point=(0, 0, 0.5))
+    single = load("hover", backend=backend, seed=0, point=(0, 0, 0.5))
+    env.reset()
+    single.reset()
+    hover = np.tile(env.params.hover_thrust, (2, 1))
+    hover[0] = 0.0
+    k = 0
+    while True:
+        step = env.step(hover)
+        ts = single.step(np.zeros(4))
+        k += 1
+        assert step.terminated[0] == ts.last()
+        assert not step.done[1]
+        if ts.last():
+            break
+    assert env.termination[0] == single.task.termination == "crash"
+    assert env.termination[1] is None and k > 5
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_plant_steps_like_the_single_physics(backend):
+    """The bare plant contract: random thrusts, E vehicles against E single physics."""
+    rng = np.random.default_rng(1)
+    e = 4
+    plant = make_batched_plant(backend, num_envs=e)
+    start = QuadState.from_euler(
+        rng.normal(size=(e, 3)) + np.array([0.0, 0.0, 3.0]),
+        0.2 * rng.normal(size=(e, 3)),
+        0.2 * rng.normal(size=(e, 3)),
+        0.2 * rng.normal(size=(e, 3)),
+    )
+    plant.set_states(np.arange(e), start)
+    singles = []
+    for i in range(e):
+        ph = make_physics(backend)
+        ph.reset()
+        ph.set_vehicle_state(
+            QuadState(
+                *(a[i : i + 1] for a in (start.position, start.velocity)),
+                start.quaternion[i : i + 1],
+                start.body_rates[i : i + 1],
+            )
+        )
+        singles.append(ph)
+    for _ in range(30):
+        thrusts = 1.6 + 0.3 * rng.normal(size=(e, 4))
+        plant.advance(thrusts, None, 10)
+        for i, ph in enumerate(singles):
+            ph.set_control(thrusts[i])
+            ph.step(10)
+    s = plant.vehicle_state()
+    for i, ph in enumerate(singles):
+        assert np.abs(s.position[i] - ph.vehicle_position()).max() <= TOL
+        assert np.abs(s.quaternion[i] - ph.quaternion()).max() <= TOL
+        assert np.abs(s.body_rates[i] - ph.body_rates()).max() <= TOL
+        assert plant.time[i] == ph.time()
+    plant.close()
+
+
+def test_bad_sizes_are_refused():
+    with pytest.raises(ConfigError, match="num_envs"):
+        make_batched_plant("mujoco", num_envs=0)
+    with pytest.raises(ConfigError, match="backend"):
+        make_batched_plant("warp", num_envs=2)
