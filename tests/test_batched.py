@@ -178,3 +178,27 @@ def test_bad_sizes_are_refused():
         make_batched_plant("mujoco", num_envs=0)
     with pytest.raises(ConfigError, match="backend"):
         make_batched_plant("warp", num_envs=2)
+
+
+def test_a2c_envs_fly_the_same_run_as_lockstep_workers(tmp_path):
+    """W x E = 1 x 2 and 2 x 1: the same environments, seeds and updates, bit for bit."""
+    import torch
+
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.train import train
+
+    base = {"algo": "a2c", "episodes": 2, "episode_seconds": 1.0, "seed": 3}
+    a = train(TrainConfig(workers=2, envs=1, **base), tmp_path / "a", progress=False)
+    b = train(TrainConfig(workers=1, envs=2, **base), tmp_path / "b", progress=False)
+    for (name, x), y in zip(a.nets.state_dict().items(), b.nets.state_dict().values(), strict=True):
+        assert torch.equal(x, y), name
+    assert a.updates == b.updates > 0
+
+
+def test_envs_config_is_checked():
+    from mjpid.learning.config import TrainConfig
+
+    with pytest.raises(ConfigError, match="envs must be >= 1"):
+        TrainConfig(algo="a2c", envs=0)
+    with pytest.raises(ConfigError, match="A2C only"):
+        TrainConfig(algo="a3c", envs=4)

@@ -154,6 +154,161 @@ def bench_batched(model_cls, sizes, seconds: float, reps: int) -> dict:
     return out
 
 
+def _physics_rate(model, data, steps: int) -> float:
+    """mj_step on one MjData, one core: the physics-only reference, real-time factor."""
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, steps)
+    return steps * model.opt.timestep / (time.perf_counter() - t0)
+
+
+def _interleaved(fn, reference, cores: int, reps: int) -> dict:
+    """A B A B: reference() (physics-only real-time factor of one core), then fn()
+    (aggregate real-time factor), `reps` times; efficiency = median over the pairs of
+    fn / (cores x reference)."""
+    pairs = [(reference(), fn()) for _ in range(reps)]
+    ratios = [b / (cores * a) for a, b in pairs]
+    return {
+        "realtime_factor": statistics.median(b for _, b in pairs),
+        "physics_realtime_factor": statistics.median(a for a, _ in pairs),
+        "cores": cores,
+        "efficiency": statistics.median(ratios),
+    }
+
+
+def bench_batched_physics(sizes, vehicle_seconds: float, reps: int, nthread: int = 2) -> dict:
+    """E vehicles at hover thrust, 10 physics steps per control period, no controller:
+    the batched plant (`mujoco.rollout`, `nthread` threads) against a Python loop over
+    E MjData (one core), each interleaved with the one-core physics reference."""
+    from mjpid.sim.batched import BatchedMujocoPlant
+
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out = {}
+    for e in sizes:
+        periods = max(5, round(vehicle_seconds / e / CONTROL_DT))
+        plant = BatchedMujocoPlant(DEFAULT_SCENE, e, nthread=nthread)
+        plant.set_states(np.arange(e), QuadState.hover(e))
+        thrusts = np.tile(plant.params.hover_thrust, (e, 1))
+        datas = [mujoco.MjData(plant.nominal) for _ in range(e)]
+        for d in datas:
+            mujoco.mj_resetDataKeyframe(plant.nominal, d, 0)
+
+        def rollout(plant=plant, thrusts=thrusts, periods=periods, e=e):
+            plant.set_states(np.arange(e), QuadState.hover(e))
+            t0 = time.perf_counter()
+            for _ in range(periods):
+                plant.advance(thrusts, None, 10)
+            return e * periods * CONTROL_DT / (time.perf_counter() - t0)
+
+        def loop(plant=plant, datas=datas, thrusts=thrusts, periods=periods, e=e):
+            m = plant.nominal
+            t0 = time.perf_counter()
+            for _ in range(periods):
+                for i, d in enumerate(datas):
+                    d.ctrl[:] = thrusts[i]
+                    mujoco.mj_step(m, d, 10)
+            return e * periods * CONTROL_DT / (time.perf_counter() - t0)
+
+        steps = max(2000, round(e * periods * 10 / max(1, min(nthread, e))))
+        ref = lambda steps=steps: _physics_rate(ref_model, ref_data, steps)  # noqa: E731
+        out[str(e)] = {
+            "rollout": _interleaved(rollout, ref, max(1, min(nthread, e)), reps),
+            "python_loop": _interleaved(loop, ref, 1, reps),
+        }
+        plant.close()
+    return out
+
+
+def load_scene_model():
+    return make_physics("mujoco", DEFAULT_SCENE).model.ptr
+
+
+def bench_batched_env(
+    sizes, vehicle_seconds: float, reps: int, nthread: int = 2, profile_size: int = 64
+) -> dict:
+    """The batched static PID flying the square on E MuJoCo vehicles (the batched task,
+    `BatchedCascadePID`, the rollout plant on `nthread` threads), vehicles restarted as
+    their episodes end; each size's rate interleaved with the one-core physics
+    reference. Efficiency = aggregate real-time factor / (cores x physics).
+
+    profile: where a control step's time goes at E = profile_size, us per vehicle.
+    """
+    from mjpid.control.batched import BatchedCascadePID
+    from mjpid.tasks.batched import BatchedTrackingEnv
+
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out: dict = {"nthread": nthread, "sizes": {}}
+    for e in sizes:
+        env = BatchedTrackingEnv("square", e, seed=0, nthread=nthread)
+        pid = BatchedCascadePID(env.params, e, dt=env.control_timestep)
+        steps = max(20, round(vehicle_seconds / e / env.control_timestep))
+        state = {"obs": env.reset()}
+
+        def fly(env=env, pid=pid, steps=steps, e=e, state=state):
+            obs = state["obs"]
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step = env.step(pid.act(obs).thrusts)
+                obs = step.observation
+                if step.done.any():
+                    ended = np.nonzero(step.done)[0]
+                    obs = env.reset(ended)
+                    pid.reset(ended)
+            state["obs"] = obs
+            return e * steps * env.control_timestep / (time.perf_counter() - t0)
+
+        fly()  # warm up (allocations, the first rollout)
+        cores = max(1, min(nthread, e))
+        ref_steps = max(2000, round(e * steps * 10 / cores))
+        ref = lambda n=ref_steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
+        out["sizes"][str(e)] = _interleaved(fly, ref, cores, reps)
+        if e == profile_size:
+            out["profile"] = _profile_batched_step(env, pid, state["obs"], steps)
+        env.close()
+    return out
+
+
+def _profile_batched_step(env, pid, obs, steps: int) -> dict:
+    """Wall time per control step and vehicle, us: controller, physics (the plant's
+    advance), task (reward, termination, observation: the rest of `step`)."""
+    plant = env.plant
+    advance = plant.advance
+    spent = {"controller": 0.0, "physics": 0.0, "step": 0.0}
+
+    def timed_advance(*args):
+        t = time.perf_counter()
+        advance(*args)
+        spent["physics"] += time.perf_counter() - t
+
+    plant.advance = timed_advance
+    try:
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            thrusts = pid.act(obs).thrusts
+            t1 = time.perf_counter()
+            step = env.step(thrusts)
+            spent["controller"] += t1 - t0
+            spent["step"] += time.perf_counter() - t1
+            obs = step.observation
+            if step.done.any():
+                ended = np.nonzero(step.done)[0]
+                obs = env.reset(ended)
+                pid.reset(ended)
+    finally:
+        del plant.advance
+    scale = 1e6 / (steps * env.num_envs)
+    physics = spent["physics"] * scale
+    return {
+        "num_envs": env.num_envs,
+        "controller_us": spent["controller"] * scale,
+        "physics_us": physics,
+        "task_us": spent["step"] * scale - physics,
+        "physics_share": spent["physics"] / (spent["controller"] + spent["step"]),
+    }
+
+
 def bench_controllers(seconds: float, reps: int) -> dict:
     """Per control step, on observations recorded from a static-PID flight (no physics)."""
     env = load("square", seed=0)

@@ -31,6 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"A3C worker processes / A2C lockstep environments (default: {TrainConfig.workers})",
     )
     parser.add_argument(
+        "--envs",
+        type=int,
+        help="environments per worker, stepped together on one batched plant (A2C: W x E "
+        f"lockstep environments; default: {TrainConfig.envs})",
+    )
+    parser.add_argument(
         "--episodes",
         type=int,
         help=f"total episodes over all workers (default: {TrainConfig.episodes})",
@@ -149,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         base,
         algo=args.algo,
         workers=args.workers,
+        envs=args.envs,
         episodes=args.episodes,
         task=args.task,
         episode_seconds=args.episode_seconds,

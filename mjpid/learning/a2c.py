@@ -1,8 +1,11 @@
-"""A2C: W environments stepped in lockstep in one process, one update per rollout.
+"""A2C: W x E environments stepped in lockstep in one process, one update per rollout.
 
-Every L control steps the transitions of all W environments form one batch and one
-optimiser step; W = 1 is the paper's single-agent A2C. Everything runs in one process
-with one torch thread and seeded generators, so a run is bit-for-bit reproducible.
+Every L control steps the transitions of all W x E environments form one batch and one
+optimiser step; W = E = 1 is the paper's single-agent A2C. The environments are one
+batched task on one batched plant (`mjpid.tasks.batched`: MuJoCo's threaded rollout
+steps them together); environment i flies the episodes a single environment seeded
+seed + episodes + i flies, so W x 1 and 1 x W give the same run. Everything runs with
+one torch thread and seeded generators, so a run is bit-for-bit reproducible.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import torch
 from mjpid.eval.rollout import EpisodeRecorder
 from mjpid.learning.agent import AdaptivePID, apply_update
 from mjpid.learning.episodes import EpisodeStats, Stopped, episode_summary
-from mjpid.learning.run_folder import RunState, make_env
+from mjpid.learning.run_folder import RunState, make_batched_env
 
 
 def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
@@ -26,17 +29,19 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
     """
     config = state.config
     torch.set_num_threads(1)
-    envs = [make_env(config, seed=config.seed + state.episodes + i) for i in range(config.workers)]
-    dt = envs[0].control_timestep()
+    lockstep = config.workers * config.envs
+    batch = make_batched_env(config, seed=config.seed + state.episodes, num_envs=lockstep)
+    dt = batch.control_timestep
     agent = AdaptivePID(
-        envs[0].physics.params,
+        batch.params,
         state.nets,
         config.agent,
         dt,
-        n_envs=config.workers,
+        n_envs=lockstep,
         design=state.design,
         seed=config.seed + state.episodes,
     )
+    views = [batch.episode_view(i) for i in range(lockstep)]
 
     def update(flush: bool):
         terms = agent.next_losses(flush)
@@ -46,38 +51,49 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
         state.updates += 1
         return terms
 
-    while state.episodes < config.episodes:
-        n = min(config.workers, config.episodes - state.episodes)
-        agent.reset()
-        stats = EpisodeStats()
-        timesteps = [env.reset() for env in envs[:n]]
-        recorders = [EpisodeRecorder(ts.observation["position"]) for ts in timesteps]
-        active = np.zeros(config.workers, dtype=bool)
-        active[:n] = True
-        episodes = [None] * n
-        t0 = time.perf_counter()
-        while active.any():
-            obs = [ts.observation for ts in timesteps] + [None] * (config.workers - n)
-            outs = agent.act_batch(obs, active)
-            for i in np.nonzero(active)[0]:
-                now = envs[i].physics.time()
-                timesteps[i] = envs[i].step(outs[i].thrusts)
-                recorders[i].add(now, obs[i], outs[i], timesteps[i].reward)
-                if timesteps[i].last():
-                    failed = envs[i].task.termination is not None
-                    agent.finish_episode(i, timesteps[i].observation, failed)
-                    active[i] = False
-                    episodes[i] = recorders[i].episode(
-                        envs[i].task.termination, time.perf_counter() - t0
-                    )
-            if agent.ready():
-                stats.add(update(False))
-                if should_stop():
-                    raise Stopped
-        if agent.pending():
-            stats.add(update(True))
-        for i in range(n):
-            state.episodes += 1
-            log(i, episode_summary(episodes[i], envs[i], stats))
-        if state.episodes - state.last_checkpoint >= config.checkpoint_every:
-            checkpoint()
+    zeros = np.zeros((lockstep, batch.params.n_rotors))
+    try:
+        while state.episodes < config.episodes:
+            n = min(lockstep, config.episodes - state.episodes)
+            agent.reset()
+            stats = EpisodeStats()
+            first = batch.reset(range(n))
+            rows = [batch.row(first, i) for i in range(n)]
+            recorders = [EpisodeRecorder(row["position"]) for row in rows]
+            active = np.zeros(lockstep, dtype=bool)
+            active[:n] = True
+            episodes = [None] * n
+            t0 = time.perf_counter()
+            while active.any():
+                obs = rows + [None] * (lockstep - n)
+                outs = agent.act_batch(obs, active)
+                thrusts = zeros.copy()
+                live = np.nonzero(active)[0]
+                for i in live:
+                    thrusts[i] = outs[i].thrusts
+                now = batch.plant.time.copy()
+                step = batch.step(thrusts, active)
+                for i in live:
+                    row = batch.row(step.observation, i)
+                    recorders[i].add(float(now[i]), obs[i], outs[i], float(step.reward[i]))
+                    rows[i] = row
+                    if step.done[i]:
+                        failed = batch.termination[i] is not None
+                        agent.finish_episode(i, row, failed)
+                        active[i] = False
+                        episodes[i] = recorders[i].episode(
+                            batch.termination[i], time.perf_counter() - t0
+                        )
+                if agent.ready():
+                    stats.add(update(False))
+                    if should_stop():
+                        raise Stopped
+            if agent.pending():
+                stats.add(update(True))
+            for i in range(n):
+                state.episodes += 1
+                log(i, episode_summary(episodes[i], views[i], stats))
+            if state.episodes - state.last_checkpoint >= config.checkpoint_every:
+                checkpoint()
+    finally:
+        batch.close()

@@ -296,6 +296,10 @@ class TrainConfig:
     "a2c": W environments stepped in lockstep in one process, one update per rollout."""
     workers: int = 2
     """W: worker processes (A3C) or lockstep environments (A2C); A2C with 1 is the paper's."""
+    envs: int = 1
+    """E: environments per worker stepped together on one batched plant
+    (`mjpid.sim.batched`); A2C flies W x E lockstep environments in one process (the
+    same episodes as W x E workers of 1). A3C takes 1 for now."""
     episodes: int = 10
     """Total episodes to collect, over all workers (the experience budget)."""
     task: str = "square"
@@ -326,6 +330,13 @@ class TrainConfig:
             raise ConfigError(f"algo must be one of {', '.join(ALGOS)}, got '{self.algo}'")
         if self.workers < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        if self.envs < 1:
+            raise ConfigError(f"envs must be >= 1, got {self.envs}")
+        if self.envs > 1 and self.algo != "a2c":
+            raise ConfigError(
+                f"--envs {self.envs} (environments per worker) is built for A2C only; "
+                "A3C workers fly one environment each"
+            )
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.checkpoint_every < 1:
@@ -340,7 +351,7 @@ class TrainConfig:
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
         # Workers and episodes derive their seeds from this one (see a3c.py, a2c.py).
-        span = self.workers + 1000 * self.episodes
+        span = self.workers * self.envs + 1000 * self.episodes
         if self.seed + span > SEED_MAX:
             raise ConfigError(
                 f"seed {self.seed} is too large: this run derives seeds up to seed + {span}, "

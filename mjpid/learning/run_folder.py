@@ -39,6 +39,25 @@ def make_env(config: TrainConfig, seed: int):
     )
 
 
+def make_batched_env(config: TrainConfig, seed: int, num_envs: int):
+    """`num_envs` training environments in lockstep on one batched plant; environment i
+    flies the episodes `make_env(config, seed + i)` flies."""
+    from mjpid.tasks.batched import BatchedTrackingEnv
+
+    kwargs = {"random_init": config.random_init}
+    if config.episode_seconds is not None:
+        kwargs["time_limit"] = config.episode_seconds
+    return BatchedTrackingEnv(
+        config.task,
+        num_envs,
+        backend=config.backend,
+        seed=seed,
+        model_path=config.model or DEFAULT_SCENE,
+        scenario=config.scenario,
+        **kwargs,
+    )
+
+
 def read_metrics_log(path: str | Path) -> list[dict]:
     """The episode records of a metrics.jsonl; [] when there is none.
 

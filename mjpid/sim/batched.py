@@ -95,7 +95,8 @@ class BatchedPlant:
     def vehicle_state(self) -> QuadState:
         raise NotImplementedError
 
-    def ground_contact(self) -> np.ndarray:
+    def ground_contact(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """Whether each vehicle touches the ground (rows: a mask of the ones that matter)."""
         raise NotImplementedError
 
     def set_mass_properties(self, i: int, props) -> None:
@@ -220,19 +221,20 @@ class BatchedMujocoPlant(BatchedPlant):
             body_rates=s[:, self._omega].copy(),
         )
 
-    def ground_contact(self) -> np.ndarray:
+    def ground_contact(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Whether a vehicle geom touched anything at the start of the last physics step
         (what `MjData.contact` holds after `mj_step`), or the hull is below z = 0.
 
         The collision check runs only for vehicles low enough to touch the floor (the
-        scene's only other collidable, when that holds; otherwise for every vehicle).
+        scene's only other collidable, when that holds; otherwise for every vehicle),
+        and only for `rows` (a mask, default all; the others' answer is the hull check).
         """
         height = self.state[:, self._pos][:, 2]
         out = height < self.params.ground_clearance
         before = self._before_last[:, self._pos][:, 2]
-        check = np.ones(self.num_envs, dtype=bool)
+        check = np.ones(self.num_envs, dtype=bool) if rows is None else rows.copy()
         if self._contact_height is not None:
-            check = before < self._contact_height
+            check &= before < self._contact_height
         d = self._scratch
         for i in np.nonzero(check & ~out)[0]:
             m = self.models[i]
@@ -373,7 +375,7 @@ class BatchedAnalyticPlant(BatchedPlant):
                 self._state = QuadState(pos, vel, quat, omega)
         return self._state
 
-    def ground_contact(self) -> np.ndarray:
+    def ground_contact(self, rows: np.ndarray | None = None) -> np.ndarray:
         """No floor: the hull below z = 0."""
         return self.vehicle_state().position[:, 2] < self.params.ground_clearance
 

@@ -48,6 +48,17 @@ class BatchStep:
         return self.terminated | self.truncated
 
 
+@dataclasses.dataclass(frozen=True)
+class _Params:
+    params: object
+
+
+@dataclasses.dataclass(frozen=True)
+class _EpisodeEnv:
+    task: object
+    physics: _Params
+
+
 class _VehicleView:
     """What a `PlantRuntime` asks of its physics, for vehicle i of the batch."""
 
@@ -116,6 +127,15 @@ class BatchedTrackingEnv:
         self._kin: dict[str, np.ndarray] | None = None
 
     # --------------------------------------------------------------------------------
+    @staticmethod
+    def row(observation: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
+        """Vehicle i's observation as the single environment gives it (views, shape=(k,))."""
+        return {key: value[i] for key, value in observation.items()}
+
+    def episode_view(self, i: int) -> _EpisodeEnv:
+        """What episode metrics read of a single environment (`task`, `physics.params`)."""
+        return _EpisodeEnv(self.task, _Params(self.params))
+
     def reset(self, indices=None) -> dict[str, np.ndarray]:
         """Start new episodes for these vehicles (all when None); the observation of all E."""
         idx = range(self.num_envs) if indices is None else [int(i) for i in indices]
@@ -310,7 +330,7 @@ class BatchedTrackingEnv:
         )
         pending = check & np.array([t is None for t in self.termination])
         if pending.any():
-            contact = self.plant.ground_contact()
+            contact = self.plant.ground_contact(pending)
             tilted = k["tilt"] > self.task.max_tilt
             for i in np.nonzero(pending)[0]:
                 if not finite[i]:
