@@ -231,6 +231,8 @@ def bench_batched_env(
     `BatchedCascadePID`, the rollout plant on `nthread` threads), vehicles restarted as
     their episodes end; each size's rate interleaved with the one-core physics
     reference. Efficiency = aggregate real-time factor / (cores x physics).
+    one_core: the same on the calling thread alone (rollout nthread=0), E > 1: the
+    per-core efficiency, which a loaded machine cannot take from a second thread.
 
     profile: where a control step's time goes at E = profile_size, us per vehicle.
     """
@@ -239,9 +241,10 @@ def bench_batched_env(
 
     ref_model = load_scene_model()
     ref_data = mujoco.MjData(ref_model)
-    out: dict = {"nthread": nthread, "sizes": {}}
-    for e in sizes:
-        env = BatchedTrackingEnv("square", e, seed=0, nthread=nthread)
+    out: dict = {"nthread": nthread, "sizes": {}, "one_core": {}}
+    runs = [(e, nthread, "sizes") for e in sizes] + [(e, 0, "one_core") for e in sizes if e > 1]
+    for e, threads, key in runs:
+        env = BatchedTrackingEnv("square", e, seed=0, nthread=threads)
         pid = BatchedCascadePID(env.params, e, dt=env.control_timestep)
         steps = max(20, round(vehicle_seconds / e / env.control_timestep))
         state = {"obs": env.reset()}
@@ -260,11 +263,11 @@ def bench_batched_env(
             return e * steps * env.control_timestep / (time.perf_counter() - t0)
 
         fly()  # warm up (allocations, the first rollout)
-        cores = max(1, min(nthread, e))
+        cores = max(1, min(threads, e))
         ref_steps = max(2000, round(e * steps * 10 / cores))
         ref = lambda n=ref_steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
-        out["sizes"][str(e)] = _interleaved(fly, ref, cores, reps)
-        if e == profile_size:
+        out[key][str(e)] = _interleaved(fly, ref, cores, reps)
+        if e == profile_size and key == "sizes":
             out["profile"] = _profile_batched_step(env, pid, state["obs"], steps)
         env.close()
     return out
@@ -390,6 +393,39 @@ def bench_training(
     }
 
 
+def bench_batched_training(sizes, seconds: float, reps: int, nthread: int = 2) -> dict:
+    """A2C with E lockstep environments on one batched plant (`train --algo a2c --envs E`):
+    one round of E episodes of `seconds`, for real (temporary folder); aggregate
+    real-time factor = the round's simulated seconds over its wall time, interleaved
+    with the one-core physics reference. Efficiency = aggregate / (cores x physics)."""
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out = {}
+    for e in sizes:
+        config = TrainConfig(
+            algo="a2c",
+            workers=1,
+            envs=e,
+            episodes=e,
+            episode_seconds=seconds,
+            seed=0,
+            checkpoint_every=e,
+        )
+
+        def run(config=config):
+            with tempfile.TemporaryDirectory() as tmp:
+                train(config, Path(tmp) / "run", progress=False)
+                lines = read_metrics_log(Path(tmp) / "run" / "metrics.jsonl")
+            sim = sum(m["charts/sim_seconds"] for m in lines)
+            return sim / max(m["charts/wall_s"] for m in lines)
+
+        cores = max(1, min(nthread, e))
+        steps = max(2000, round(e * seconds * 1000 / cores))
+        ref = lambda n=steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
+        out[str(e)] = _interleaved(run, ref, cores, reps)
+    return out
+
+
 class _EchoWorker:
     """A worker actor with no environment: answers every weights message at once with
     the same gradient, so the driver's loop is all that is timed."""
@@ -479,7 +515,32 @@ def bench_ray(seconds: float, episodes: int, mp_a3c2: dict) -> dict:
     }
 
 
-def run_bench(quick: bool = False) -> dict:
+BATCH_SIZES = (1, 16, 64, 256)
+
+
+def run_batched_bench(quick: bool = False) -> dict:
+    """The batched rows alone (`mjpid bench --only batched`)."""
+    torch.set_num_threads(1)
+    reps = 3 if quick else 5
+    vehicle_seconds = 4.0 if quick else 20.0
+    t0 = time.perf_counter()
+    physics = bench_batched_physics(BATCH_SIZES, vehicle_seconds, reps)
+    env = bench_batched_env(BATCH_SIZES, vehicle_seconds, reps)
+    training = bench_batched_training(
+        (1, 16) if quick else BATCH_SIZES, 1.0 if quick else 2.0, 2 if quick else 3
+    )
+    return {
+        "quick": quick,
+        "batched_physics": physics,
+        "batched_env_static_pid": env,
+        "train_a2c_batched": training,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run_bench(quick: bool = False, only: str | None = None) -> dict:
+    if only == "batched":
+        return run_batched_bench(quick)
     torch.set_num_threads(1)
     reps = 3 if quick else 5
     sim = 5.0 if quick else 20.0
@@ -499,8 +560,10 @@ def run_bench(quick: bool = False) -> dict:
     ray = None
     if not quick and importlib.util.find_spec("ray") is not None:
         ray = bench_ray(25.0, 8, a3c2)
+    batched = run_batched_bench(quick)
     physics_rtf = physics["realtime_factor"]
     return {
+        **{k: v for k, v in batched.items() if k not in ("quick", "wall_s")},
         "quick": quick,
         "physics_only": physics,
         "env_static_pid": {**env, "ratio_to_physics": env["realtime_factor"] / physics_rtf},
@@ -527,9 +590,67 @@ def run_bench(quick: bool = False) -> dict:
     }
 
 
+def _batched_rows(r: dict) -> list[list[str]]:
+    rows = []
+    for e, v in r["batched_physics"].items():
+        ro, lo = v["rollout"], v["python_loop"]
+        rows.append(
+            [
+                f"physics only, {e} vehicles, mujoco.rollout ({ro['cores']} cores)",
+                f"loop over MjData {lo['efficiency']:.2f}",
+                f"{ro['realtime_factor']:.0f}x vehicle-s/s",
+                f"{ro['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    env = r["batched_env_static_pid"]
+    for e, v in env["sizes"].items():
+        rows.append(
+            [
+                f"static PID, square, batched env, E = {e} ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.0f}x vehicle-s/s",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    for e, v in env.get("one_core", {}).items():
+        rows.append(
+            [
+                f"static PID, square, batched env, E = {e}, one thread",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.0f}x vehicle-s/s",
+                f"{v['efficiency']:.2f} of physics",
+            ]
+        )
+    prof = env.get("profile")
+    if prof is not None:
+        rows.append(
+            [
+                f"  per vehicle and step at E = {prof['num_envs']}",
+                f"PID {prof['controller_us']:.1f} us, task {prof['task_us']:.1f} us",
+                f"physics {prof['physics_us']:.1f} us",
+                f"physics share {prof['physics_share']:.2f}",
+            ]
+        )
+    for e, v in r["train_a2c_batched"].items():
+        rows.append(
+            [
+                f"train A2C, E = {e} lockstep envs ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.1f}x",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    return rows
+
+
 def format_bench(r: dict) -> str:
     from mjpid.files import format_table
 
+    if "physics_only" not in r:  # --only batched
+        return (
+            format_table(_batched_rows(r), ["what", "rate", "real-time factor", "ratio"])
+            + f"\n({r['wall_s']:.0f} s, A B A B with the one-core physics, median of ratios)"
+        )
     p = r["physics_only"]
     rows = [
         [
@@ -595,6 +716,7 @@ def format_bench(r: dict) -> str:
         ],
         ["train A2C, 1 environment", "", f"{a2c['realtime_factor']:.1f}x", ""],
     ]
+    rows += _batched_rows(r)
     ray = r.get("train_ray")
     if ray is not None:
         ps = ray["parameter_server"]
