@@ -120,6 +120,26 @@ class BatchedCascadePID:
         self._has_last[idx] = False
         self._has_last_xy[idx] = False
 
+    _STATE = (
+        "_xy_integral",
+        "_axis_integral",
+        "_lp",
+        "_started",
+        "_last_ki",
+        "_has_last",
+        "_last_xy_ki",
+        "_has_last_xy",
+    )
+
+    def state(self) -> dict[str, np.ndarray]:
+        """A copy of every vehicle's controller state (integrators, filters, last gains)."""
+        return {name: getattr(self, name).copy() for name in self._STATE}
+
+    def restore(self, state: dict[str, np.ndarray], rows) -> None:
+        """Put these vehicles' controller state back from `state` (`state()`'s)."""
+        for name in self._STATE:
+            getattr(self, name)[rows] = state[name][rows]
+
     # --------------------------------------------------------------------------------
     def _weighted(self, i: int, r, y, rate=None):
         """2-DOF weighted error of filter i: b r + (1 - b) LP(r) - y, shape=(E,)."""
