@@ -426,6 +426,45 @@ def bench_batched_training(sizes, seconds: float, reps: int, nthread: int = 2) -
     return out
 
 
+def bench_gym_vector(num_envs: int, seconds: float, reps: int) -> dict:
+    """GainTuning-v0 over `num_envs` environments, action 0: the native vector env
+    (`gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`, one process,
+    the batched plant) against `AsyncVectorEnv` over single environments (one process
+    each), repetitions alternating; aggregate real-time factors and their ratio."""
+    import gymnasium
+
+    import mjpid.gym  # noqa: F401  (registers the environments)
+
+    kwargs = {"task": "square"}
+    native = gymnasium.make_vec(
+        "mjpid/GainTuning-v0", num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+    spread = gymnasium.make_vec(
+        "mjpid/GainTuning-v0", num_envs, vectorization_mode="async", **kwargs
+    )
+    steps = max(10, round(seconds / CONTROL_DT))
+
+    def fly(venv):
+        venv.reset(seed=0)
+        zero = np.zeros(venv.action_space.shape, dtype=np.float32)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            venv.step(zero)
+        return num_envs * steps * CONTROL_DT / (time.perf_counter() - t0)
+
+    try:
+        pairs = [(fly(native), fly(spread)) for _ in range(reps)]
+    finally:
+        native.close()
+        spread.close()
+    return {
+        "num_envs": num_envs,
+        "realtime_factor": statistics.median(a for a, _ in pairs),
+        "async_realtime_factor": statistics.median(b for _, b in pairs),
+        "ratio_to_async": statistics.median(a / b for a, b in pairs),
+    }
+
+
 class _EchoWorker:
     """A worker actor with no environment: answers every weights message at once with
     the same gradient, so the driver's loop is all that is timed."""
@@ -529,7 +568,9 @@ def run_batched_bench(quick: bool = False) -> dict:
     training = bench_batched_training(
         (1, 16) if quick else BATCH_SIZES, 1.0 if quick else 2.0, 2 if quick else 3
     )
+    vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
     return {
+        "gym_vector": vector,
         "quick": quick,
         "batched_physics": physics,
         "batched_env_static_pid": env,
@@ -640,6 +681,15 @@ def _batched_rows(r: dict) -> list[list[str]]:
                 f"{v['efficiency']:.2f} of cores x physics",
             ]
         )
+    v = r["gym_vector"]
+    rows.append(
+        [
+            f"GainTuning-v0, {v['num_envs']} envs, native VectorEnv",
+            f"AsyncVectorEnv {v['async_realtime_factor']:.0f}x",
+            f"{v['realtime_factor']:.0f}x vehicle-s/s",
+            f"{v['ratio_to_async']:.2f} of async",
+        ]
+    )
     return rows
 
 
