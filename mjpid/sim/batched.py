@@ -136,9 +136,10 @@ class BatchedMujocoPlant(BatchedPlant):
         self.models = [m] * num_envs
         self._mass_keys: list[tuple] = [()] * num_envs
         self._model_cache: dict[tuple, mujoco.MjModel] = {(): m}
-        self.nthread = nthread
-        self._rollout = rollout.Rollout(nthread=nthread)
-        self._datas = [mujoco.MjData(m) for _ in range(max(nthread, 1))]
+        # One vehicle gains nothing from a pool; the calling thread skips its hand-offs.
+        self.nthread = nthread if num_envs > 1 else 0
+        self._rollout = rollout.Rollout(nthread=self.nthread)
+        self._datas = [mujoco.MjData(m) for _ in range(max(self.nthread, 1))]
         self._scratch = mujoco.MjData(m)
         self.state = np.zeros((num_envs, self.nstate))
         qa, va = self.layout.qpos_adr, self.layout.qvel_adr

@@ -26,6 +26,7 @@ import numpy as np
 
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.batched import make_batched_plant
+from mjpid.sim.physics import Kinematics
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
 from mjpid.tasks.quadrotor import _GAUSSIAN_SCALE, REWARD_BOUND, load
 
@@ -125,6 +126,7 @@ class BatchedTrackingEnv:
         self._velocity: np.ndarray | None = None
         self._obs: dict[str, np.ndarray] | None = None
         self._kin: dict[str, np.ndarray] | None = None
+        self._ref: tuple | None = None
 
     # --------------------------------------------------------------------------------
     @staticmethod
@@ -226,10 +228,26 @@ class BatchedTrackingEnv:
     def _changed(self) -> None:
         self._kin = None
         self._velocity = None
+        self._ref = None
 
     def kinematics(self) -> dict[str, np.ndarray]:
         """True position, velocity (world, m, m/s), quaternion, body rates (rad/s), Euler
-        angles and rates (rad, rad/s), tilt (rad), shape=(E, k) or (E,) (cached)."""
+        angles and rates (rad, rad/s), tilt (rad), finite (bool), shape=(E, k) or (E,)
+        (cached)."""
+        if self._kin is None and self.num_envs == 1:
+            # One vehicle: the single environment's own scalar derivation (no numpy
+            # per-call overhead on three numbers); the same values.
+            k = Kinematics.from_state(self.plant.vehicle_state())
+            self._kin = {
+                "position": k.position[None],
+                "velocity": k.velocity[None],
+                "quaternion": k.quaternion[None],
+                "body_rates": k.body_rates[None],
+                "euler": k.euler[None],
+                "euler_rates": k.euler_rates[None],
+                "tilt": np.array([k.tilt]),
+                "finite": np.array([k.finite]),
+            }
         if self._kin is None:
             s = self.plant.vehicle_state()
             euler = quat_to_euler(s.quaternion)
@@ -245,24 +263,34 @@ class BatchedTrackingEnv:
                 "euler": euler,
                 "euler_rates": euler_rates_from_body_rates(euler, s.body_rates),
                 "tilt": tilt,
+                "finite": np.isfinite(
+                    s.position.sum(1) + s.velocity.sum(1) + q.sum(1) + s.body_rates.sum(1)
+                ),
             }
         return self._kin
 
     def _reference(self):
-        """Reference (position (E, 3), velocity (E, 3), yaw (E,)) at each vehicle's time."""
+        """Reference (position (E, 3), velocity (E, 3), yaw (E,)) at each vehicle's time
+        (cached for the current state)."""
+        if self._ref is not None:
+            return self._ref
         t = self.plant.time
         ref = self.task.reference
-        pos, vel, yaw = (
-            np.empty((self.num_envs, 3)),
-            np.empty((self.num_envs, 3)),
-            np.empty(self.num_envs),
-        )
-        for time in np.unique(t):  # lockstep vehicles share one time
-            rows = t == time
-            pos[rows] = ref.position(float(time))
-            vel[rows] = ref.velocity(float(time))
-            yaw[rows] = ref.yaw(float(time))
-        return pos, vel, yaw
+        e = self.num_envs
+        first = float(t[0])
+        if (t == first).all():  # lockstep vehicles share one time
+            pos = np.broadcast_to(ref.position(first), (e, 3)).copy()
+            vel = np.broadcast_to(ref.velocity(first), (e, 3)).copy()
+            yaw = np.full(e, ref.yaw(first))
+        else:
+            pos, vel, yaw = np.empty((e, 3)), np.empty((e, 3)), np.empty(e)
+            for time in np.unique(t):
+                rows = t == time
+                pos[rows] = ref.position(float(time))
+                vel[rows] = ref.velocity(float(time))
+                yaw[rows] = ref.yaw(float(time))
+        self._ref = (pos, vel, yaw)
+        return self._ref
 
     def observation(self, measured=None) -> dict[str, np.ndarray]:
         """`TrackingTask.get_observation` over E. Sensor noise draws for `measured`
@@ -320,14 +348,8 @@ class BatchedTrackingEnv:
     def _termination(self, check: np.ndarray) -> np.ndarray:
         """`TrackingTask.get_termination` for the `check` vehicles; whether each has ended."""
         k = self.kinematics()
-        s = self.plant.vehicle_state()
-        finite = (
-            np.isfinite(s.position).all(axis=1)
-            & np.isfinite(s.velocity).all(axis=1)
-            & np.isfinite(s.quaternion).all(axis=1)
-            & np.isfinite(s.body_rates).all(axis=1)
-            & ~self.plant.diverged
-        )
+        # A NaN or inf anywhere makes the plain sum non-finite (inf - inf is NaN).
+        finite = k["finite"] & ~self.plant.diverged
         pending = check & np.array([t is None for t in self.termination])
         if pending.any():
             contact = self.plant.ground_contact(pending)
