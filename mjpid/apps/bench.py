@@ -154,6 +154,164 @@ def bench_batched(model_cls, sizes, seconds: float, reps: int) -> dict:
     return out
 
 
+def _physics_rate(model, data, steps: int) -> float:
+    """mj_step on one MjData, one core: the physics-only reference, real-time factor."""
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, steps)
+    return steps * model.opt.timestep / (time.perf_counter() - t0)
+
+
+def _interleaved(fn, reference, cores: int, reps: int) -> dict:
+    """A B A B: reference() (physics-only real-time factor of one core), then fn()
+    (aggregate real-time factor), `reps` times; efficiency = median over the pairs of
+    fn / (cores x reference)."""
+    pairs = [(reference(), fn()) for _ in range(reps)]
+    ratios = [b / (cores * a) for a, b in pairs]
+    return {
+        "realtime_factor": statistics.median(b for _, b in pairs),
+        "physics_realtime_factor": statistics.median(a for a, _ in pairs),
+        "cores": cores,
+        "efficiency": statistics.median(ratios),
+    }
+
+
+def bench_batched_physics(sizes, vehicle_seconds: float, reps: int, nthread: int = 2) -> dict:
+    """E vehicles at hover thrust, 10 physics steps per control period, no controller:
+    the batched plant (`mujoco.rollout`, `nthread` threads) against a Python loop over
+    E MjData (one core), each interleaved with the one-core physics reference."""
+    from mjpid.sim.batched import BatchedMujocoPlant
+
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out = {}
+    for e in sizes:
+        periods = max(5, round(vehicle_seconds / e / CONTROL_DT))
+        plant = BatchedMujocoPlant(DEFAULT_SCENE, e, nthread=nthread)
+        plant.set_states(np.arange(e), QuadState.hover(e))
+        thrusts = np.tile(plant.params.hover_thrust, (e, 1))
+        datas = [mujoco.MjData(plant.nominal) for _ in range(e)]
+        for d in datas:
+            mujoco.mj_resetDataKeyframe(plant.nominal, d, 0)
+
+        def rollout(plant=plant, thrusts=thrusts, periods=periods, e=e):
+            plant.set_states(np.arange(e), QuadState.hover(e))
+            t0 = time.perf_counter()
+            for _ in range(periods):
+                plant.advance(thrusts, None, 10)
+            return e * periods * CONTROL_DT / (time.perf_counter() - t0)
+
+        def loop(plant=plant, datas=datas, thrusts=thrusts, periods=periods, e=e):
+            m = plant.nominal
+            t0 = time.perf_counter()
+            for _ in range(periods):
+                for i, d in enumerate(datas):
+                    d.ctrl[:] = thrusts[i]
+                    mujoco.mj_step(m, d, 10)
+            return e * periods * CONTROL_DT / (time.perf_counter() - t0)
+
+        steps = max(2000, round(e * periods * 10 / max(1, min(nthread, e))))
+        ref = lambda steps=steps: _physics_rate(ref_model, ref_data, steps)  # noqa: E731
+        out[str(e)] = {
+            "rollout": _interleaved(rollout, ref, max(1, min(nthread, e)), reps),
+            "python_loop": _interleaved(loop, ref, 1, reps),
+        }
+        plant.close()
+    return out
+
+
+def load_scene_model():
+    return make_physics("mujoco", DEFAULT_SCENE).model.ptr
+
+
+def bench_batched_env(
+    sizes, vehicle_seconds: float, reps: int, nthread: int = 2, profile_size: int = 64
+) -> dict:
+    """The batched static PID flying the square on E MuJoCo vehicles (the batched task,
+    `BatchedCascadePID`, the rollout plant on `nthread` threads), vehicles restarted as
+    their episodes end; each size's rate interleaved with the one-core physics
+    reference. Efficiency = aggregate real-time factor / (cores x physics).
+    one_core: the same on the calling thread alone (rollout nthread=0), E > 1: the
+    per-core efficiency, which a loaded machine cannot take from a second thread.
+
+    profile: where a control step's time goes at E = profile_size, us per vehicle.
+    """
+    from mjpid.control.batched import BatchedCascadePID
+    from mjpid.tasks.batched import BatchedTrackingEnv
+
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out: dict = {"nthread": nthread, "sizes": {}, "one_core": {}}
+    runs = [(e, nthread, "sizes") for e in sizes] + [(e, 0, "one_core") for e in sizes if e > 1]
+    for e, threads, key in runs:
+        env = BatchedTrackingEnv("square", e, seed=0, nthread=threads)
+        pid = BatchedCascadePID(env.params, e, dt=env.control_timestep)
+        steps = max(20, round(vehicle_seconds / e / env.control_timestep))
+        state = {"obs": env.reset()}
+
+        def fly(env=env, pid=pid, steps=steps, e=e, state=state):
+            obs = state["obs"]
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step = env.step(pid.act(obs).thrusts)
+                obs = step.observation
+                if step.done.any():
+                    ended = np.nonzero(step.done)[0]
+                    obs = env.reset(ended)
+                    pid.reset(ended)
+            state["obs"] = obs
+            return e * steps * env.control_timestep / (time.perf_counter() - t0)
+
+        fly()  # warm up (allocations, the first rollout)
+        cores = max(1, min(threads, e))
+        ref_steps = max(2000, round(e * steps * 10 / cores))
+        ref = lambda n=ref_steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
+        out[key][str(e)] = _interleaved(fly, ref, cores, reps)
+        if e == profile_size and key == "sizes":
+            out["profile"] = _profile_batched_step(env, pid, state["obs"], steps)
+        env.close()
+    return out
+
+
+def _profile_batched_step(env, pid, obs, steps: int) -> dict:
+    """Wall time per control step and vehicle, us: controller, physics (the plant's
+    advance), task (reward, termination, observation: the rest of `step`)."""
+    plant = env.plant
+    advance = plant.advance
+    spent = {"controller": 0.0, "physics": 0.0, "step": 0.0}
+
+    def timed_advance(*args):
+        t = time.perf_counter()
+        advance(*args)
+        spent["physics"] += time.perf_counter() - t
+
+    plant.advance = timed_advance
+    try:
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            thrusts = pid.act(obs).thrusts
+            t1 = time.perf_counter()
+            step = env.step(thrusts)
+            spent["controller"] += t1 - t0
+            spent["step"] += time.perf_counter() - t1
+            obs = step.observation
+            if step.done.any():
+                ended = np.nonzero(step.done)[0]
+                obs = env.reset(ended)
+                pid.reset(ended)
+    finally:
+        del plant.advance
+    scale = 1e6 / (steps * env.num_envs)
+    physics = spent["physics"] * scale
+    return {
+        "num_envs": env.num_envs,
+        "controller_us": spent["controller"] * scale,
+        "physics_us": physics,
+        "task_us": spent["step"] * scale - physics,
+        "physics_share": spent["physics"] / (spent["controller"] + spent["step"]),
+    }
+
+
 def bench_controllers(seconds: float, reps: int) -> dict:
     """Per control step, on observations recorded from a static-PID flight (no physics)."""
     env = load("square", seed=0)
@@ -232,6 +390,78 @@ def bench_training(
         "end_to_end_realtime_factor": sim / wall,
         "episodes": episodes,
         "episode_seconds": seconds,
+    }
+
+
+def bench_batched_training(sizes, seconds: float, reps: int, nthread: int = 2) -> dict:
+    """A2C with E lockstep environments on one batched plant (`train --algo a2c --envs E`):
+    one round of E episodes of `seconds`, for real (temporary folder); aggregate
+    real-time factor = the round's simulated seconds over its wall time, interleaved
+    with the one-core physics reference. Efficiency = aggregate / (cores x physics)."""
+    ref_model = load_scene_model()
+    ref_data = mujoco.MjData(ref_model)
+    out = {}
+    for e in sizes:
+        config = TrainConfig(
+            algo="a2c",
+            workers=1,
+            envs=e,
+            episodes=e,
+            episode_seconds=seconds,
+            seed=0,
+            checkpoint_every=e,
+        )
+
+        def run(config=config):
+            with tempfile.TemporaryDirectory() as tmp:
+                train(config, Path(tmp) / "run", progress=False)
+                lines = read_metrics_log(Path(tmp) / "run" / "metrics.jsonl")
+            sim = sum(m["charts/sim_seconds"] for m in lines)
+            return sim / max(m["charts/wall_s"] for m in lines)
+
+        cores = max(1, min(nthread, e))
+        steps = max(2000, round(e * seconds * 1000 / cores))
+        ref = lambda n=steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
+        out[str(e)] = _interleaved(run, ref, cores, reps)
+    return out
+
+
+def bench_gym_vector(num_envs: int, seconds: float, reps: int) -> dict:
+    """GainTuning-v0 over `num_envs` environments, action 0: the native vector env
+    (`gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`, one process,
+    the batched plant) against `AsyncVectorEnv` over single environments (one process
+    each), repetitions alternating; aggregate real-time factors and their ratio."""
+    import gymnasium
+
+    import mjpid.gym  # noqa: F401  (registers the environments)
+
+    kwargs = {"task": "square"}
+    native = gymnasium.make_vec(
+        "mjpid/GainTuning-v0", num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+    spread = gymnasium.make_vec(
+        "mjpid/GainTuning-v0", num_envs, vectorization_mode="async", **kwargs
+    )
+    steps = max(10, round(seconds / CONTROL_DT))
+
+    def fly(venv):
+        venv.reset(seed=0)
+        zero = np.zeros(venv.action_space.shape, dtype=np.float32)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            venv.step(zero)
+        return num_envs * steps * CONTROL_DT / (time.perf_counter() - t0)
+
+    try:
+        pairs = [(fly(native), fly(spread)) for _ in range(reps)]
+    finally:
+        native.close()
+        spread.close()
+    return {
+        "num_envs": num_envs,
+        "realtime_factor": statistics.median(a for a, _ in pairs),
+        "async_realtime_factor": statistics.median(b for _, b in pairs),
+        "ratio_to_async": statistics.median(a / b for a, b in pairs),
     }
 
 
@@ -324,7 +554,34 @@ def bench_ray(seconds: float, episodes: int, mp_a3c2: dict) -> dict:
     }
 
 
-def run_bench(quick: bool = False) -> dict:
+BATCH_SIZES = (1, 16, 64, 256)
+
+
+def run_batched_bench(quick: bool = False) -> dict:
+    """The batched rows alone (`mjpid bench --only batched`)."""
+    torch.set_num_threads(1)
+    reps = 3 if quick else 5
+    vehicle_seconds = 4.0 if quick else 20.0
+    t0 = time.perf_counter()
+    physics = bench_batched_physics(BATCH_SIZES, vehicle_seconds, reps)
+    env = bench_batched_env(BATCH_SIZES, vehicle_seconds, reps)
+    training = bench_batched_training(
+        (1, 16) if quick else BATCH_SIZES, 1.0 if quick else 2.0, 2 if quick else 3
+    )
+    vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
+    return {
+        "gym_vector": vector,
+        "quick": quick,
+        "batched_physics": physics,
+        "batched_env_static_pid": env,
+        "train_a2c_batched": training,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run_bench(quick: bool = False, only: str | None = None) -> dict:
+    if only == "batched":
+        return run_batched_bench(quick)
     torch.set_num_threads(1)
     reps = 3 if quick else 5
     sim = 5.0 if quick else 20.0
@@ -344,8 +601,10 @@ def run_bench(quick: bool = False) -> dict:
     ray = None
     if not quick and importlib.util.find_spec("ray") is not None:
         ray = bench_ray(25.0, 8, a3c2)
+    batched = run_batched_bench(quick)
     physics_rtf = physics["realtime_factor"]
     return {
+        **{k: v for k, v in batched.items() if k not in ("quick", "wall_s")},
         "quick": quick,
         "physics_only": physics,
         "env_static_pid": {**env, "ratio_to_physics": env["realtime_factor"] / physics_rtf},
@@ -372,9 +631,76 @@ def run_bench(quick: bool = False) -> dict:
     }
 
 
+def _batched_rows(r: dict) -> list[list[str]]:
+    rows = []
+    for e, v in r["batched_physics"].items():
+        ro, lo = v["rollout"], v["python_loop"]
+        rows.append(
+            [
+                f"physics only, {e} vehicles, mujoco.rollout ({ro['cores']} cores)",
+                f"loop over MjData {lo['efficiency']:.2f}",
+                f"{ro['realtime_factor']:.0f}x vehicle-s/s",
+                f"{ro['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    env = r["batched_env_static_pid"]
+    for e, v in env["sizes"].items():
+        rows.append(
+            [
+                f"static PID, square, batched env, E = {e} ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.0f}x vehicle-s/s",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    for e, v in env.get("one_core", {}).items():
+        rows.append(
+            [
+                f"static PID, square, batched env, E = {e}, one thread",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.0f}x vehicle-s/s",
+                f"{v['efficiency']:.2f} of physics",
+            ]
+        )
+    prof = env.get("profile")
+    if prof is not None:
+        rows.append(
+            [
+                f"  per vehicle and step at E = {prof['num_envs']}",
+                f"PID {prof['controller_us']:.1f} us, task {prof['task_us']:.1f} us",
+                f"physics {prof['physics_us']:.1f} us",
+                f"physics share {prof['physics_share']:.2f}",
+            ]
+        )
+    for e, v in r["train_a2c_batched"].items():
+        rows.append(
+            [
+                f"train A2C, E = {e} lockstep envs ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.1f}x",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    v = r["gym_vector"]
+    rows.append(
+        [
+            f"GainTuning-v0, {v['num_envs']} envs, native VectorEnv",
+            f"AsyncVectorEnv {v['async_realtime_factor']:.0f}x",
+            f"{v['realtime_factor']:.0f}x vehicle-s/s",
+            f"{v['ratio_to_async']:.2f} of async",
+        ]
+    )
+    return rows
+
+
 def format_bench(r: dict) -> str:
     from mjpid.files import format_table
 
+    if "physics_only" not in r:  # --only batched
+        return (
+            format_table(_batched_rows(r), ["what", "rate", "real-time factor", "ratio"])
+            + f"\n({r['wall_s']:.0f} s, A B A B with the one-core physics, median of ratios)"
+        )
     p = r["physics_only"]
     rows = [
         [
@@ -440,6 +766,7 @@ def format_bench(r: dict) -> str:
         ],
         ["train A2C, 1 environment", "", f"{a2c['realtime_factor']:.1f}x", ""],
     ]
+    rows += _batched_rows(r)
     ray = r.get("train_ray")
     if ray is not None:
         ps = ray["parameter_server"]
