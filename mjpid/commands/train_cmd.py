@@ -100,6 +100,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"episodes between checkpoints (default: {TrainConfig.checkpoint_every})",
     )
     parser.add_argument(
+        "--validate-every",
+        type=int,
+        metavar="STEPS",
+        help="control steps between validation flights of the frozen weights, kept in "
+        "DIR/best.pt when best (default: 0, none; docs/learning.md)",
+    )
+    parser.add_argument(
+        "--plateau-min-steps",
+        type=int,
+        metavar="STEPS",
+        help="stop at the validation plateau from this many steps on (default: 0, never)",
+    )
+    parser.add_argument(
         "--config", metavar="FILE", help="JSON config (TrainConfig fields); flags override it"
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="run folder")
@@ -157,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario,
         seed=args.seed,
         checkpoint_every=args.checkpoint_every,
+        validate_every=args.validate_every,
+        plateau_min_steps=args.plateau_min_steps,
         objective=args.objective,
         rollout_length=args.rollout_length,
         gain_bounds=None if args.gain_bounds is None else tuple(args.gain_bounds),
@@ -187,6 +202,8 @@ def run(args: argparse.Namespace) -> int:
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)
         return exc.exit_code
+    if state.stop_reason and state.stop_reason.startswith("plateau"):
+        print(f"mjpid train: stopped at the {state.stop_reason}", file=sys.stderr)
     print(
         f"trained {state.episodes} episodes ({state.updates} updates, {state.sim_seconds:.0f} s simulated) "
         f"-> {args.out}/checkpoint.pt; fly it with: mjpid eval --controller {args.out}"

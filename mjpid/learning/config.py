@@ -32,6 +32,15 @@ ALGOS = ("a3c", "a2c")
 ENGINES = ("mp", "ray")
 #: The agents' axes with outer_agents: the inner four, then the x/y outer loop.
 LEARNING_AXES = ("roll", "pitch", "yaw", "z", "x", "y")
+#: The default validation set (`mjpid.tasks.scenarios.VALIDATION_PRESETS`, repeated here
+#: so the config does not import the plant; a test keeps the two equal).
+VALIDATION_SET = (
+    "val_payload_50_step",
+    "val_rotor_70",
+    "val_inertia_170",
+    "val_wind_2",
+    "val_lag_sag",
+)
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
 
@@ -186,6 +195,18 @@ class AgentConfig:
     """Largest feed-forward, in units of command_scale."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
+    lr_decay_steps: int = 0
+    """Learning-rate schedule (A2C): both learning rates fall linearly with the run's
+    control steps, lr (1 - steps / lr_decay_steps), to lr_final_fraction lr and stay
+    there; set when each episode ends. 0: constant (the paper's)."""
+    lr_final_fraction: float = 0.1
+    """The schedule's last learning rate, a fraction of the first."""
+    normalize_advantages: bool = False
+    """return objective: standardise the GAE advantages per axis over each update's batch
+    (`objectives.normalized_advantages`) before the policy loss."""
+    anchor_weight: float = 0.0
+    """return objective: weight of the penalty anchor_weight |f_mean|^2 on the policy's
+    mean pre-tanh output, which pulls the mean gains toward K^s (0: none)."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
     """Normalisation of the states s and proportional errors e_p (rad, rad, rad, m)."""
     rate_scale: tuple[float, float, float, float] = (2.0, 2.0, 1.0, 1.0)
@@ -270,6 +291,11 @@ class AgentConfig:
             values = getattr(self, name)
             if len(values) != 4 or any(v <= 0 for v in values):
                 raise ConfigError(f"{name} needs four positive numbers, got {values}")
+        if self.lr_decay_steps < 0 or not 0.0 < self.lr_final_fraction <= 1.0:
+            raise ConfigError(
+                "lr_decay_steps must be >= 0 and lr_final_fraction in (0, 1], got "
+                f"{self.lr_decay_steps}, {self.lr_final_fraction}"
+            )
         for name in ("lr_tuner", "lr_sysid", "grad_clip"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
@@ -281,6 +307,7 @@ class AgentConfig:
             "entropy_weight",
             "value_coef",
             "kappa_du",
+            "anchor_weight",
         ):
             values = getattr(self, name)
             if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):
@@ -315,6 +342,25 @@ class TrainConfig:
     """Perturb each episode's initial state (so workers see different starts)."""
     checkpoint_every: int = 5
     """Episodes between checkpoints (and one at the end)."""
+    validate_every: int = 0
+    """Control steps between validations (0: none), checked at episode ends: the current
+    weights, frozen, fly `validation_scenarios` (`mjpid.learning.validation`); the
+    metrics log records the costs, DIR/best.pt keeps the best-on-validation weights."""
+    validation_scenarios: tuple[str, ...] = VALIDATION_SET
+    """The validation set (docs/scenarios.md); it must not overlap `scenario`."""
+    validation_seconds: float = 20.0
+    """Length of each validation flight, s (> 3: the headline cost leaves out the first
+    3 s after the start and after each waypoint jump)."""
+    validation_seed: int = 0
+    """Seed of the validation flights (initial state, turbulence, sensor noise)."""
+    plateau_min_steps: int = 0
+    """Train to a plateau: from this many control steps on (0: never), stop when the
+    best validation mean improved by less than `plateau_tolerance` over the last
+    `plateau_fraction` of the steps; `episodes` stays the maximum budget."""
+    plateau_fraction: float = 0.25
+    """The plateau rule's window, as a fraction of the steps so far."""
+    plateau_tolerance: float = 0.02
+    """The plateau rule's least relative improvement of the best validation mean."""
     agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
     """The agents' networks and objective."""
 
@@ -330,6 +376,25 @@ class TrainConfig:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.checkpoint_every < 1:
             raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+        if self.validate_every < 0:
+            raise ConfigError(f"validate_every must be >= 0, got {self.validate_every}")
+        if not self.validation_seconds > 3.0:  # the headline cost leaves out the first 3 s
+            raise ConfigError(
+                f"validation_seconds must be > 3 (the settling window), got {self.validation_seconds}"
+            )
+        if self.validation_seed < 0 or self.plateau_min_steps < 0:
+            raise ConfigError("validation_seed and plateau_min_steps must be >= 0")
+        if not 0.0 < self.plateau_fraction < 1.0 or self.plateau_tolerance < 0:
+            raise ConfigError(
+                "plateau_fraction must be in (0, 1) and plateau_tolerance >= 0, got "
+                f"{self.plateau_fraction}, {self.plateau_tolerance}"
+            )
+        if self.agent.lr_decay_steps and self.algo != "a2c":
+            raise ConfigError(
+                "agent.lr_decay_steps (the learning-rate schedule) is implemented for A2C only"
+            )
+        if self.plateau_min_steps and not self.validate_every:
+            raise ConfigError("plateau_min_steps needs validations: set validate_every > 0")
         if self.episode_seconds is not None and not self.episode_seconds > 0:
             raise ConfigError(f"episode_seconds must be positive, got {self.episode_seconds}")
         if self.workers > self.episodes:
@@ -349,6 +414,10 @@ class TrainConfig:
         from mjpid.tasks.scenarios import get_scenario
 
         get_scenario(self.scenario)  # a bad name or file is refused here, not in a worker
+        if self.validate_every:
+            from mjpid.tasks.scenarios import check_disjoint
+
+            check_disjoint([self.scenario], self.validation_scenarios, [])
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -369,6 +438,7 @@ class TrainConfig:
         ]
         if unknown:
             raise ConfigError(f"unknown config field(s): {', '.join(unknown)}")
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         try:
             return cls(agent=agent, **data)
         except TypeError as exc:

@@ -54,6 +54,11 @@ class EpisodeStats:
         for a in range(len(AXES), gains.shape[0]):  # x, y: not in the trajectory
             for g, name in enumerate(("kp", "ki", "kd")):
                 out[f"gains/{LEARNING_AXES[a]}/{name}"] = float(gains[a, g])
+        if self.terms[0].diag is not None:  # diag/<name>/<axis>: mean over the updates
+            for name in self.terms[0].diag:
+                d = np.stack([t.diag[name].numpy() for t in self.terms])  # (U, A)
+                for a, axis in enumerate(LEARNING_AXES[: d.shape[1]]):
+                    out[f"diag/{name}/{axis}"] = float(d[:, a].mean())
         per_update = totals.sum(axis=1)
         out["losses/total"] = float(per_update.mean())
         blocks = [

@@ -259,6 +259,9 @@ class LossTerms:
     """return objective: the value loss per axis (part of `tuner`)."""
     entropy: torch.Tensor | None = None
     """return objective: the policy's entropy per axis (nats, three gains)."""
+    diag: dict[str, torch.Tensor] | None = None
+    """return objective: diagnostics per axis (shape=(A,), detached), logged as `diag/...`
+    (`return_diagnostics`)."""
 
 
 def compute_losses(
@@ -460,8 +463,44 @@ def compute_return_losses(
     adv, returns = gae_advantages(
         reward, v.detach(), v_next, batch.bootstrap, batch.segments, config.gamma, config.gae_lambda
     )
+    raw_adv = adv
+    if config.normalize_advantages:
+        adv = normalized_advantages(adv)
     l_policy = -log_prob * adv - config.entropy_weight * entropy
+    if config.anchor_weight > 0:  # keep the mean gains near K^s (multiplier 1 at f = 0)
+        l_policy = l_policy + config.anchor_weight * (mean**2).sum(-1)
     l_value = config.value_coef * (v - returns) ** 2
     l_tuner = l_policy + l_value
     gains = static_gains[:, None, :] * gain_multiplier(torch.tanh(batch.action), config.gain_bounds)
-    return _loss_terms(l_actor, l_critic, l_tuner, reward, gains, value=l_value, entropy=entropy)
+    terms = _loss_terms(l_actor, l_critic, l_tuner, reward, gains, value=l_value, entropy=entropy)
+    diag = return_diagnostics(raw_adv, returns, v.detach(), mean.detach(), nets.log_std.detach())
+    return dataclasses.replace(terms, diag=diag)
+
+
+def normalized_advantages(adv: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Advantages shape=(A, B) standardised per axis over the batch: (A - mean) / (std + eps)
+    (population std; SB3's `normalize_advantage` does the same per mini-batch)."""
+    mean = adv.mean(dim=1, keepdim=True)
+    std = adv.std(dim=1, unbiased=False, keepdim=True)
+    return (adv - mean) / (std + eps)
+
+
+#: |tanh(f)| above this counts as a gain at its bound (diag/saturated).
+SATURATION = 0.95
+
+
+def return_diagnostics(adv, returns, v, mean, log_std) -> dict[str, torch.Tensor]:
+    """Per-axis (shape=(A,)) diagnostics of one return-objective update: the raw GAE
+    advantages' std and mean, the value's explained variance 1 - Var(G - V) / Var(G),
+    the mean |f| of the policy mean (pre-tanh), the fraction of its gains at their bound
+    (|tanh f| > SATURATION) and the mean log-std."""
+    var_g = returns.var(dim=1, unbiased=False)
+    explained = 1.0 - (returns - v).var(dim=1, unbiased=False) / var_g.clamp_min(1e-12)
+    return {
+        "adv_std": adv.std(dim=1, unbiased=False),
+        "adv_mean": adv.mean(dim=1),
+        "value_explained_var": explained,
+        "policy_mean_abs_f": mean.abs().mean(dim=(1, 2)),
+        "saturated": (torch.tanh(mean).abs() > SATURATION).double().mean(dim=(1, 2)),
+        "log_std": log_std.mean(dim=(1, 2)),
+    }

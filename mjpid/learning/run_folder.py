@@ -88,6 +88,8 @@ class RunState:
     sim_seconds: float = 0.0
     """Simulated seconds flown, over all workers."""
     last_checkpoint: int = 0
+    stop_reason: str | None = None
+    """Why the run ended ("budget: ...", "plateau: ..."), once it has (DIR/stopped.json)."""
 
     def progress(self, session_start: float) -> dict:
         return {

@@ -32,12 +32,14 @@ import torch
 
 from mjpid.control import CascadeDesign
 from mjpid.errors import CheckpointError, ConfigError
+from mjpid.files import write_json
 from mjpid.learning.a2c import train_a2c
 from mjpid.learning.a3c import make_shared_optimizer, train_a3c
 from mjpid.learning.agent import make_optimizer
 from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint
 from mjpid.learning.config import TrainConfig, usable_cpus
 from mjpid.learning.episodes import Stopped
+from mjpid.learning.lr_schedule import set_learning_rates
 from mjpid.learning.nets import AgentNets
 from mjpid.learning.ray_engine import (
     DEFAULT_MAX_RESTARTS,
@@ -47,9 +49,18 @@ from mjpid.learning.ray_engine import (
     train_ray,
 )
 from mjpid.learning.run_folder import Progress, RunFolder, RunState, make_env
+from mjpid.learning.validation import Validator
+from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
 
 #: Config fields a resumed run may change (the rest must match the checkpoint).
-RESUMABLE_CHANGES = ("episodes", "checkpoint_every")
+RESUMABLE_CHANGES = (
+    "episodes",
+    "checkpoint_every",
+    "validate_every",
+    "plateau_min_steps",
+    "plateau_fraction",
+    "plateau_tolerance",
+)
 #: Signals that stop a run: save, then exit with 128 + the signal. They set a flag that
 #: the trainers read between episodes and updates, so the episode count, the metrics log
 #: and the checkpoint never disagree (an exception raised mid-bookkeeping could leave a
@@ -280,31 +291,62 @@ def _run(
     session_start = time.perf_counter()
     bar = Progress(config.episodes, enabled=progress)
     t_run = state.wall_s
+    validator = None
+    if config.validate_every:
+        validator = Validator(run.path, config, state.design)
+        validator.resume(run.read_metrics())
 
     def log(worker: int, metrics: dict) -> None:
         state.sim_seconds += metrics["charts/sim_seconds"]
-        elapsed = t_run + (time.perf_counter() - session_start)
+        steps = round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
         line = {
             "episode": state.episodes,
             "worker": worker,
             "algo": config.algo,
             "objective": config.agent.objective,
             "charts/updates_total": state.updates,
-            "charts/elapsed_s": elapsed,
+            "charts/env_steps_total": steps,
             "charts/sim_seconds_total": state.sim_seconds,
             **metrics,
         }
+        if validator is not None:  # the one hook: validation, best.pt, the plateau rule
+            line.update(validator.step(state, steps))
+        if config.agent.lr_decay_steps:  # for the next episode's updates
+            line["charts/lr_factor"] = set_learning_rates(state.optimizer, config.agent, steps)
+        line["charts/elapsed_s"] = t_run + (time.perf_counter() - session_start)
         run.append_metrics(line)
         bar.update(state.episodes, metrics)
 
     def checkpoint() -> None:
         run.save(state, session_start)
 
+    if config.agent.lr_decay_steps:
+        set_learning_rates(
+            state.optimizer, config.agent, round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
+        )
+
+    def stop() -> bool:
+        return should_stop() or (validator is not None and validator.stop_reason is not None)
+
     try:
-        trainer(state, log=log, checkpoint=checkpoint, should_stop=should_stop)
+        trainer(state, log=log, checkpoint=checkpoint, should_stop=stop)
+    except Stopped:
+        if should_stop() or validator is None or validator.stop_reason is None:
+            raise
+        state.stop_reason = validator.stop_reason  # the plateau: a normal end
     finally:  # keep what was learned; an error or interruption still propagates
         if state.episodes > 0:
             checkpoint()
+    if state.stop_reason is None:
+        state.stop_reason = f"budget: {state.episodes} episodes"
+    write_json(
+        run.path / "stopped.json",
+        {
+            "reason": state.stop_reason,
+            "episodes": state.episodes,
+            "env_steps": round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP),
+        },
+    )
 
 
 @dataclasses.dataclass(frozen=True)

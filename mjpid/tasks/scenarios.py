@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -424,9 +426,60 @@ PRESETS: dict[str, Scenario] = {
     "motor_lag": Scenario("motor_lag", (MotorLag(0.05),)),
     "battery_sag": Scenario("battery_sag", (BatterySag(0.003, 0.7),)),
     "randomized": RandomizedScenario(),
+    # The validation set (docs/scenarios.md): values between the training ranges and the
+    # held-out test presets, events at 8 s (inside a 20 s validation flight).
+    "val_payload_50_step": Scenario("val_payload_50_step", (Payload(0.5, at=8.0),)),
+    "val_rotor_70": Scenario("val_rotor_70", (RotorFault((3,), 0.7, at=8.0),)),
+    "val_inertia_170": Scenario("val_inertia_170", (InertiaScale(1.7),)),
+    "val_wind_2": Scenario("val_wind_2", (Wind((0.0, -2.75, 0.0), turbulence="light"),)),
+    "val_lag_sag": Scenario("val_lag_sag", (MotorLag(0.04), BatterySag(0.0025, 0.7))),
 }
-#: What `--scenarios all` means: every preset but the training distribution.
-EVALUATION_PRESETS = tuple(n for n in PRESETS if n != "randomized")
+#: The three scenario sets, kept apart (`check_disjoint`): training draws from
+#: TRAINING_PRESETS, checkpoint selection and the plateau rule fly VALIDATION_PRESETS,
+#: reports fly the held-out test presets (EVALUATION_PRESETS), which nothing selects on.
+TRAINING_PRESETS = ("randomized",)
+VALIDATION_PRESETS = (
+    "val_payload_50_step",
+    "val_rotor_70",
+    "val_inertia_170",
+    "val_wind_2",
+    "val_lag_sag",
+)
+#: What `--scenarios all` means: every preset but the training and validation sets.
+EVALUATION_PRESETS = tuple(
+    n for n in PRESETS if n not in TRAINING_PRESETS and n not in VALIDATION_PRESETS
+)
+
+
+def _set_keys(spec: str) -> set[str]:
+    """What identifies a scenario for `check_disjoint`: its preset names (the parts of a
+    '+' composition, a file's scenario name) and its effects as JSON."""
+    keys = {f"name:{p}" for p in str(spec).split("+")} if not str(spec).endswith(".json") else set()
+    scenario = get_scenario(spec)
+    keys.add(f"name:{scenario.name}")
+    if not isinstance(scenario, RandomizedScenario):
+        effects = [effect_to_dict(e) for e in scenario.effects]
+        if effects:
+            keys.add("effects:" + json.dumps(effects, sort_keys=True))
+    return keys
+
+
+def check_disjoint(training: Sequence[str], validation: Sequence[str], test: Sequence[str]) -> None:
+    """`ConfigError` (one line) when a scenario is in two of the three sets: the same
+    preset (also as part of a '+' composition) or the same effects under another name."""
+    sets = {"training": training, "validation": validation, "test": test}
+    keys = {name: {s: _set_keys(s) for s in specs} for name, specs in sets.items()}
+    names = list(sets)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            for sa, ka in keys[a].items():
+                for sb, kb in keys[b].items():
+                    if ka & kb:
+                        raise ConfigError(
+                            f"scenario sets overlap: {a} scenario '{sa}' and {b} scenario "
+                            f"'{sb}' overlap (a preset or its effects in both); the training, validation and test sets "
+                            "must be kept apart"
+                        )
 
 
 def scenario_names() -> tuple[str, ...]:
