@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -241,3 +242,24 @@ def test_plateau_needs_validation_and_flights_need_a_settled_part():
         TrainConfig(plateau_min_steps=100)
     with pytest.raises(ConfigError, match="settling window"):
         TrainConfig(validate_every=100, validation_seconds=2.0)
+
+
+def test_the_robustness_study_refuses_overlapping_sets(tmp_path):
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness_sets", script)
+    robustness = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(robustness)
+
+    plan = json.loads((robustness.DEFAULT_CONFIG).read_text())
+    robustness.check_scenario_sets(plan)  # the committed plan is clean
+    plan["scenarios"] = [*plan["scenarios"], "val_wind_2"]
+    bad = tmp_path / "plan.json"
+    bad.write_text(json.dumps(plan))
+    with pytest.raises(ConfigError, match="overlap"):
+        robustness.load_plan(bad, quick=False, seeds=None, episodes=None)
+    plan["scenarios"], plan["oracles"] = ["nominal", "randomized"], {}
+    bad.write_text(json.dumps(plan))
+    with pytest.raises(ConfigError, match="training scenario 'randomized'"):
+        robustness.load_plan(bad, quick=False, seeds=None, episodes=None)

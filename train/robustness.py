@@ -186,7 +186,20 @@ def load_plan(
     for s in plan["oracles"]:
         if s not in plan["scenarios"]:
             raise ConfigError(f"oracle scenario '{s}' is not among the scenarios")
+    check_scenario_sets(plan)
     return plan
+
+
+def check_scenario_sets(plan: dict) -> None:
+    """The training scenario, the validation set its runs select on (the train section's
+    `validation_scenarios`, default the `val_*` presets) and the held-out scenarios must
+    not overlap (docs/scenarios.md); `ConfigError` (one line) if they do."""
+    from mjpid.learning.config import VALIDATION_SET
+    from mjpid.tasks.scenarios import check_disjoint
+
+    train = plan["train"]
+    validation = train.get("validation_scenarios", VALIDATION_SET)
+    check_disjoint([train.get("scenario", "nominal")], validation, plan["scenarios"])
 
 
 def _rooted(spec: str) -> str:

@@ -1,0 +1,207 @@
+"""Why does more experience make the learned PID worse? Measurements behind
+docs/robustness/diagnosis.md.
+
+    python train/diagnose.py curve --out curve.json CKPT...   # validation + drift per checkpoint
+    python train/diagnose.py snr --out snr.json --batches 120 CKPT...  # policy-gradient SNR
+    python train/diagnose.py figure --out fig.png CURVE.json RUN...    # the figure
+
+`curve`: each checkpoint (a file or a run folder), frozen, flies the validation set
+(`mjpid.learning.validation`, the run's own validation settings); beside it the
+checkpoint's control steps, the mean log-std, and the drift of the tuner's weights from
+the first checkpoint given (L2 norm of the difference).
+
+`snr`: with the checkpoint's weights held fixed, fly its training distribution (the
+policy sampling, as in training) for `--batches` rollouts of L steps and compute, per
+rollout, the gradient of the return objective's tuner loss with respect to the policy
+mean net's weights (what one A2C update follows). Reported: the norm of the mean
+gradient over the norm one rollout's gradient has (`signal_fraction`: 1 for a noiseless
+gradient, about 1/sqrt(batches) for pure noise: `noise_floor`), the fraction of weights
+whose mean gradient is two standard errors from zero (`significant_frac`, 4.6 % by
+chance), and the value net's explained variance of the returns.
+
+`figure`: validation mean ratio against control steps, from `curve` JSONs and from the
+`validation/*` keys of run folders' metrics logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def _load(path):
+    from mjpid.learning.checkpoint import checkpoint_path, load_checkpoint, nets_from_checkpoint
+
+    payload = load_checkpoint(path)
+    return payload, nets_from_checkpoint(payload, checkpoint_path(path))
+
+
+def curve(paths: list[str]) -> list[dict]:
+    from mjpid.learning.validation import frozen_costs, pid_costs, ratio
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+
+    rows, first, pid = [], None, None
+    for p in paths:
+        payload, nets = _load(p)
+        config, design = payload["config"], payload["design"]
+        if pid is None:
+            pid = pid_costs(config, design)
+        tuner = torch.cat([w.detach().flatten() for w in nets.tuner.parameters()])
+        first = tuner if first is None else first
+        flights = frozen_costs(config, design, nets)
+        ratios = {s: ratio(r["cost_m"], pid[s], r["terminated"]) for s, r in flights.items()}
+        rows.append(
+            {
+                "checkpoint": str(p),
+                "steps": round(payload["progress"]["sim_seconds"] / DEFAULT_CONTROL_TIMESTEP),
+                "updates": payload["progress"]["updates"],
+                "mean_ratio": float(np.mean(list(ratios.values()))),
+                "ratios": ratios,
+                "crashes": sum(r["terminated"] for r in flights.values()),
+                "log_std_mean": float(nets.log_std.mean()) if nets.log_std is not None else None,
+                "tuner_drift_l2": float((tuner - first).norm()),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def snr(path: str, batches: int, seed: int) -> dict:
+    from mjpid.learning.agent import AdaptivePID
+    from mjpid.learning.run_folder import make_env
+
+    torch.set_num_threads(1)
+    payload, nets = _load(path)
+    config = payload["config"]
+    env = make_env(config, seed=seed)
+    agent = AdaptivePID(
+        env.physics.params,
+        nets,
+        config.agent,
+        env.control_timestep(),
+        design=payload["design"],
+        seed=seed,
+    )
+    params = list(nets.tuner.mlp.parameters())
+    grads, diags = [], []
+    ts = env.reset()
+    agent.reset()
+    while len(grads) < batches:
+        out = agent.act(ts.observation)  # no optimiser: the weights stay fixed
+        ts = env.step(out.thrusts)
+        if ts.last():
+            agent.finish_episode(0, ts.observation, env.task.termination is not None)
+            agent.take_batch(flush=True)  # drop the episode's tail: keep full rollouts only
+            ts = env.reset()
+            agent.reset()
+            continue
+        if agent.ready():
+            terms = agent.next_losses()
+            g = torch.autograd.grad(terms.tuner_total, params)
+            grads.append(torch.cat([x.flatten() for x in g]).numpy())
+            diags.append({k: v.numpy() for k, v in terms.diag.items()})
+    g = np.stack(grads)  # (N, P)
+    mean = g.mean(axis=0)
+    se = g.std(axis=0, ddof=1) / math.sqrt(len(g))
+    one = float(np.mean(np.linalg.norm(g, axis=1)))
+    return {
+        "checkpoint": str(path),
+        "steps": round(payload["progress"]["sim_seconds"] / 0.01),
+        "batches": len(g),
+        "signal_fraction": float(np.linalg.norm(mean)) / one,
+        "noise_floor": 1.0 / math.sqrt(len(g)),
+        "significant_frac": float(np.mean(np.abs(mean) > 2 * se)),
+        "value_explained_var": np.mean([d["value_explained_var"] for d in diags], axis=0).tolist(),
+        "adv_std": np.mean([d["adv_std"] for d in diags], axis=0).tolist(),
+        "adv_mean": np.mean([d["adv_mean"] for d in diags], axis=0).tolist(),
+        "policy_mean_abs_f": np.mean([d["policy_mean_abs_f"] for d in diags], axis=0).tolist(),
+    }
+
+
+def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjpid.learning.run_folder import read_metrics_log
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    for c in curves:
+        rows = json.loads(Path(c).read_text())
+        steps = [r["steps"] for r in rows]
+        ax.plot(steps, [r["mean_ratio"] for r in rows], "o-", label=Path(c).stem)
+        bx.plot(steps, [r["tuner_drift_l2"] for r in rows], "o-", label=Path(c).stem)
+    for run in runs:
+        lines = [x for x in read_metrics_log(Path(run) / "metrics.jsonl")]
+        val = [x for x in lines if "validation/mean_ratio" in x]
+        ax.plot(
+            [x["validation/steps"] for x in val],
+            [x["validation/mean_ratio"] for x in val],
+            "s--",
+            label=Path(run).name,
+        )
+        with_diag = [x for x in lines if "diag/policy_mean_abs_f/roll" in x]
+        bx.plot(
+            [x["charts/env_steps_total"] for x in with_diag],
+            [x["diag/policy_mean_abs_f/roll"] for x in with_diag],
+            ".",
+            alpha=0.5,
+            label=f"{Path(run).name}: |f| roll",
+        )
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xlabel("control steps")
+    ax.set_ylabel("validation mean cost / static pid's")
+    ax.legend(fontsize=7)
+    bx.set_xlabel("control steps")
+    bx.set_ylabel("tuner weight drift (L2) / policy mean |f|")
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="what", required=True)
+    c = sub.add_parser("curve")
+    c.add_argument("--out", type=Path, required=True)
+    c.add_argument("checkpoints", nargs="+")
+    s = sub.add_parser("snr")
+    s.add_argument("--out", type=Path, required=True)
+    s.add_argument("--batches", type=int, default=120)
+    s.add_argument("--seed", type=int, default=100)
+    s.add_argument("checkpoints", nargs="+")
+    f = sub.add_parser("figure")
+    f.add_argument("--out", type=Path, required=True)
+    f.add_argument("--curves", type=Path, nargs="*", default=[])
+    f.add_argument("--runs", type=Path, nargs="*", default=[])
+    args = p.parse_args(argv)
+    from mjpid.errors import MjpidError
+
+    try:
+        if args.what == "curve":
+            args.out.write_text(json.dumps(curve(args.checkpoints), indent=1))
+        elif args.what == "snr":
+            if args.batches < 2:
+                raise SystemExit("train/diagnose.py: error: --batches must be >= 2")
+            rows = []
+            for ck in args.checkpoints:
+                rows.append(snr(ck, args.batches, args.seed))
+                print(json.dumps(rows[-1]), flush=True)
+            args.out.write_text(json.dumps(rows, indent=1))
+        else:
+            figure(args.out, args.curves, args.runs)
+    except MjpidError as exc:
+        print(f"train/diagnose.py: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
