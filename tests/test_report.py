@@ -94,3 +94,29 @@ def test_bad_run_folders_are_refused_clearly(tmp_path):
         and len(proc.stderr.strip().splitlines()) == 1
         and "no config.json" in proc.stderr
     )
+
+
+def test_validation_curve_is_the_mean_and_std_over_seeds_by_hand(tmp_path):
+    """Two seeds' validation points on different steps: interpolated onto the union of
+    steps within each run's range, then mean ± std (ddof 1) over the runs there."""
+    import numpy as np
+
+    from mjpid.viz.report import Run, plot_validation_curves, validation_curve
+
+    def run(points):
+        lines = [{"validation/steps": s, "validation/mean_ratio": v, "charts/elapsed_s": 2 * s}
+                 for s, v in points]  # fmt: skip
+        return Run(tmp_path, "trained", {}, [{"episode": 1}, *lines], {})
+
+    a, b = run([(100, 2.0), (300, 1.0)]), run([(200, 1.0), (400, 3.0)])
+    c = validation_curve([a, b])
+    assert c["x"].tolist() == [100, 200, 300, 400]
+    assert c["count"].tolist() == [1, 2, 2, 1]
+    # at 200: a interpolates to 1.5, b is 1.0; at 300: a 1.0, b 2.0
+    assert c["mean"].tolist() == pytest.approx([2.0, 1.25, 1.5, 3.0])
+    expected = [np.std([1.5, 1.0], ddof=1), np.std([1.0, 2.0], ddof=1)]
+    assert c["std"][1:3].tolist() == pytest.approx(expected)
+    assert validation_curve([a, b], "charts/elapsed_s")["x"].tolist() == [200, 400, 600, 800]
+    assert validation_curve([run([])]) is None
+    assert plot_validation_curves({"A2C": [a, b]}, tmp_path / "v.png", "t")
+    assert (tmp_path / "v.png").stat().st_size > 0

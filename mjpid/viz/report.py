@@ -198,6 +198,69 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
     return dict(sorted(groups.items()))
 
 
+def validation_curve(runs: list[Run], x_key: str = "validation/steps") -> dict | None:
+    """The validation mean ratio (`validation/mean_ratio`) of `runs` against `x_key`
+    (control steps, or "charts/elapsed_s" for wall time): every run's curve linearly
+    interpolated onto the union of their x values, within its own range; at each x the
+    mean and std (ddof 1; 0 for one run) over the runs that reach it and their count.
+    None when no run validated."""
+    curves = []
+    for r in runs:
+        pts = [
+            (m[x_key], m["validation/mean_ratio"])
+            for m in r.metrics
+            if "validation/mean_ratio" in m
+        ]
+        if pts:
+            curves.append((np.array([p[0] for p in pts], float), np.array([p[1] for p in pts])))
+    if not curves:
+        return None
+    grid = np.unique(np.concatenate([x for x, _ in curves]))
+    mean, std, count = [], [], []
+    for g in grid:
+        vals = [np.interp(g, x, y) for x, y in curves if x[0] <= g <= x[-1]]
+        m, sd = mean_std(vals)
+        mean.append(m)
+        std.append(sd)
+        count.append(len(vals))
+    return {"x": grid, "mean": np.array(mean), "std": np.array(std), "count": np.array(count)}
+
+
+def plot_validation_curves(groups: dict[str, list[Run]], path: Path, title: str) -> bool:
+    """Validation mean ratio ± std over seeds against control steps and wall time, one
+    line per group; False (nothing drawn) when no run validated."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    drawn = False
+    for name, rs in groups.items():
+        for ax, key, xlabel in (
+            (axes[0], "validation/steps", "control steps"),
+            (axes[1], "charts/elapsed_s", "wall time, s"),
+        ):
+            c = validation_curve(rs, key)
+            if c is None:
+                continue
+            drawn = True
+            (line,) = ax.plot(c["x"], c["mean"], label=f"{name} ({len(rs)} seed(s))")
+            ax.fill_between(c["x"], c["mean"] - c["std"], c["mean"] + c["std"], alpha=0.2,
+                            color=line.get_color())  # fmt: skip
+            ax.set_xlabel(xlabel)
+    if drawn:
+        for ax in axes:
+            ax.axhline(1.0, color="k", lw=0.8)
+            ax.set_ylabel("validation cost / static PID's (mean over the set)")
+        axes[0].legend(fontsize=8)
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -291,6 +354,11 @@ def build_report(paths: list[str | Path], out: str | Path, command: str = "") ->
             title=f"PID gains over training ({objective} objective)",
         )
         figs.append(("Mean PID gains per episode over training", f.name))
+        f = out / f"validation_{objective}.png"
+        by_algo = {members[a][0].label: members[a] for a in ("a2c", "a3c") if a in members}
+        title = f"Validation cost over training ({objective} objective), mean ± std over seeds"
+        if plot_validation_curves(by_algo, f, title):
+            figs.append(("Validation cost against control steps and wall time", f.name))
         figures[objective] = figs
     report = out / "report.md"
     with writing(report):
