@@ -263,3 +263,37 @@ def test_the_robustness_study_refuses_overlapping_sets(tmp_path):
     bad.write_text(json.dumps(plan))
     with pytest.raises(ConfigError, match="training scenario 'randomized'"):
         robustness.load_plan(bad, quick=False, seeds=None, episodes=None)
+
+
+def test_feedforward_washout_drops_a_standing_bias_by_hand():
+    """A constant residual on z (an identifier biased by B m/s^2) feeds forward -B without
+    a washout; with one, -(d_hat - d_slow), both first-order lags computed by hand, which
+    tends to 0; a step in the residual is fed forward at once."""
+    from mjpid.learning.disturbance import ResidualFilter
+
+    dt, tau_f, tau_w, bias = 0.01, 0.2, 2.0, 0.5
+    scale = [30.0, 30.0, 10.0, 5.0]
+    plain = ResidualFilter(scale, dt, 0.1, tau_f, 10.0)
+    washed = ResidualFilter(scale, dt, 0.1, tau_f, 10.0, washout_tau=tau_w)
+    a_f, a_w = 1 - math.exp(-dt / tau_f), 1 - math.exp(-dt / tau_w)
+
+    def step(f, b):
+        f.predict(np.zeros(4))
+        f.observe(np.array([0.0, 0.0, 0.0, b * dt * dt]))  # measured minus predicted
+
+    d = slow = 0.0
+    for f in (plain, washed):
+        f.predict(np.zeros(4))  # the first observation has no prediction to compare
+    for _ in range(3000):  # 30 s
+        for f in (plain, washed):
+            f.observe(np.array([0.0, 0.0, 0.0, bias * dt * dt]))
+            f.predict(np.zeros(4))
+        d += a_f * (bias - d)
+        slow += a_w * (d - slow)
+    assert plain.feedforward()[3] == pytest.approx(-bias, rel=1e-9)
+    assert washed.feedforward()[3] == pytest.approx(-(d - slow), rel=1e-9, abs=1e-15)
+    assert abs(washed.feedforward()[3]) < 1e-4 * bias
+    assert washed.feedforward()[:3].tolist() == [0.0, 0.0, 0.0]
+    for _ in range(50):  # a new 1 m/s^2 deficit: 0.5 s later most of it is fed forward
+        step(washed, bias + 1.0)
+    assert -washed.feedforward()[3] == pytest.approx(1.0, abs=0.3)

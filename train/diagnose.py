@@ -3,7 +3,8 @@ docs/robustness/diagnosis.md.
 
     python train/diagnose.py curve --out curve.json CKPT...   # validation + drift per checkpoint
     python train/diagnose.py snr --out snr.json --batches 120 CKPT...  # policy-gradient SNR
-    python train/diagnose.py figure --out fig.png CURVE.json RUN...    # the figure
+    python train/diagnose.py feedforward --out ff.json [--washout 0] CKPT...  # standing bias
+    python train/diagnose.py figure --out fig.png --curves C.json --runs RUN...  # the figure
 
 `curve`: each checkpoint (a file or a run folder), frozen, flies the validation set
 (`mjpid.learning.validation`, the run's own validation settings); beside it the
@@ -18,6 +19,9 @@ gradient over the norm one rollout's gradient has (`signal_fraction`: 1 for a no
 gradient, about 1/sqrt(batches) for pure noise: `noise_floor`), the fraction of weights
 whose mean gradient is two standard errors from zero (`significant_frac`, 4.6 % by
 chance), and the value net's explained variance of the returns.
+
+`feedforward`: the frozen checkpoint's feed-forward on the nominal square, mean per
+axis (issue 23 item 5), with the config's washout or `--washout S` (0: none).
 
 `figure`: validation mean ratio against control steps, from `curve` JSONs and from the
 `validation/*` keys of run folders' metrics logs.
@@ -64,7 +68,9 @@ def curve(paths: list[str]) -> list[dict]:
                 "mean_ratio": float(np.mean(list(ratios.values()))),
                 "ratios": ratios,
                 "crashes": sum(r["terminated"] for r in flights.values()),
-                "log_std_mean": float(nets.log_std.mean()) if nets.log_std is not None else None,
+                "log_std_mean": float(nets.log_std.detach().mean())
+                if nets.log_std is not None
+                else None,
                 "tuner_drift_l2": float((tuner - first).norm()),
             }
         )
@@ -124,6 +130,39 @@ def snr(path: str, batches: int, seed: int) -> dict:
     }
 
 
+def feedforward(path: str, seconds: float, washout: float | None) -> dict:
+    """The frozen checkpoint's feed-forward on the nominal square (seed 0, nominal start):
+    its mean per axis over the flight (rad/s^2 roll, pitch, yaw; m/s^2 z) and the
+    headline cost beside the static PID's; washout: override the config's washout time
+    constant (0 shows the same weights' bias without it)."""
+    import dataclasses
+
+    from mjpid.apps.evaluate import evaluate
+    from mjpid.learning.agent import AdaptivePID
+
+    payload, nets = _load(path)
+    agent = payload["config"].agent
+    if washout is not None:
+        agent = dataclasses.replace(agent, feedforward_washout_tau=washout)
+
+    def build(params, dt):
+        return AdaptivePID(params, nets, agent, dt, design=payload["design"], record=False)
+
+    result, episode = evaluate("square", build, "mujoco", seed=0, seconds=seconds)
+    pid, _ = evaluate("square", "pid", "mujoco", seed=0, seconds=seconds)
+    ff = episode.trajectory.feedforward
+    return {
+        "checkpoint": str(path),
+        "washout_tau_s": agent.feedforward_washout_tau,
+        "mean_feedforward": dict(
+            zip(("roll", "pitch", "yaw", "z"), ff.mean(axis=0).tolist(), strict=True)
+        ),
+        "headline_cost_m": result["headline_cost_m"],
+        "pid_headline_cost_m": pid["headline_cost_m"],
+        "terminated": result["terminated"],
+    }
+
+
 def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
     import matplotlib
 
@@ -177,6 +216,11 @@ def main(argv=None) -> int:
     s.add_argument("--batches", type=int, default=120)
     s.add_argument("--seed", type=int, default=100)
     s.add_argument("checkpoints", nargs="+")
+    w = sub.add_parser("feedforward")
+    w.add_argument("--out", type=Path, required=True)
+    w.add_argument("--seconds", type=float, default=40.0)
+    w.add_argument("--washout", type=float, help="override the washout time constant, s")
+    w.add_argument("checkpoints", nargs="+")
     f = sub.add_parser("figure")
     f.add_argument("--out", type=Path, required=True)
     f.add_argument("--curves", type=Path, nargs="*", default=[])
@@ -194,6 +238,10 @@ def main(argv=None) -> int:
             for ck in args.checkpoints:
                 rows.append(snr(ck, args.batches, args.seed))
                 print(json.dumps(rows[-1]), flush=True)
+            args.out.write_text(json.dumps(rows, indent=1))
+        elif args.what == "feedforward":
+            rows = [feedforward(ck, args.seconds, args.washout) for ck in args.checkpoints]
+            print(json.dumps(rows, indent=1))
             args.out.write_text(json.dumps(rows, indent=1))
         else:
             figure(args.out, args.curves, args.runs)

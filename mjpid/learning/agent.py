@@ -199,6 +199,7 @@ class AdaptivePID:
                 c.residual_tau,
                 c.feedforward_tau,
                 c.feedforward_limit,
+                c.feedforward_washout_tau,
             )
         return _Slot(self.config.rollout_length + 2, self._fields, residual, self.axes)
 

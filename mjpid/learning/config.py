@@ -193,6 +193,11 @@ class AgentConfig:
     """Time constant of the disturbance estimate d_hat, s."""
     feedforward_limit: float = 1.0
     """Largest feed-forward, in units of command_scale."""
+    feedforward_washout_tau: float = 0.0
+    """Washout of the feed-forward, s (0: none): the feed-forward is -(d_hat - d_slow),
+    d_slow = d_hat low-passed with this time constant, so a standing bias of the
+    identifier (what it learned of the randomized plants' average) is not fed forward
+    and a change is, fading over this time while the integral takes it over."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     lr_decay_steps: int = 0
@@ -266,6 +271,10 @@ class AgentConfig:
             )
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        if self.feedforward_washout_tau < 0:
+            raise ConfigError(
+                f"feedforward_washout_tau must be >= 0, got {self.feedforward_washout_tau}"
+            )
         for name in ("residual_tau", "feedforward_tau", "feedforward_limit"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")

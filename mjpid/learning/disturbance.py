@@ -51,11 +51,19 @@ class ResidualFilter:
     """One environment's low-passed identifier residual and disturbance estimate."""
 
     def __init__(
-        self, command_scale, dt: float, residual_tau: float, feedforward_tau: float, limit: float
+        self,
+        command_scale,
+        dt: float,
+        residual_tau: float,
+        feedforward_tau: float,
+        limit: float,
+        washout_tau: float = 0.0,
     ):
         """command_scale: c per axis (A,: 4, or 6 with the x/y agents, whose deficit is a
         world-frame acceleration, m/s^2); dt: control period, s; residual_tau,
-        feedforward_tau: time constants, s; limit: largest feed-forward in units of c."""
+        feedforward_tau: time constants, s; limit: largest feed-forward in units of c;
+        washout_tau: time constant of the slow part of d_hat that the feed-forward leaves
+        out, s (0: none; `AgentConfig.feedforward_washout_tau`)."""
         self.command = np.asarray(command_scale, dtype=float)
         self.prediction = dt * dt * self.command
         self.dt = dt
@@ -65,6 +73,8 @@ class ResidualFilter:
         self.mu: np.ndarray | None = None
         self.residual = np.zeros(len(self.command))
         self.d_hat = np.zeros(len(self.command))
+        self.alpha_washout = 1.0 - math.exp(-dt / washout_tau) if washout_tau > 0 else None
+        self.d_slow = np.zeros(len(self.command))
 
     def observe(self, s: np.ndarray) -> None:
         """Take the measured s(t): compare it with the prediction made at t-1 (nothing at
@@ -75,11 +85,17 @@ class ResidualFilter:
         error[2] = (error[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
         self.residual += self.alpha_residual * (error / self.prediction - self.residual)
         self.d_hat += self.alpha_feedforward * (error / (self.dt * self.dt) - self.d_hat)
+        if self.alpha_washout is not None:
+            self.d_slow += self.alpha_washout * (self.d_hat - self.d_slow)
 
     def predict(self, mu: np.ndarray) -> None:
         """The identifier's prediction of s(t+1), made once u(t) is known."""
         self.mu = np.array(mu, dtype=float)
 
     def feedforward(self) -> np.ndarray:
-        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,)."""
-        return np.clip(-self.d_hat, -self.limit, self.limit)
+        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,). With a washout,
+        -(d_hat - d_slow), d_slow = LP_washout_tau(d_hat): a standing bias of the
+        identifier (a constant d_hat) is not fed forward, a change is at once and fades
+        over washout_tau while the PID's integral takes it over."""
+        d = self.d_hat if self.alpha_washout is None else self.d_hat - self.d_slow
+        return np.clip(-d, -self.limit, self.limit)
