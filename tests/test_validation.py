@@ -297,3 +297,46 @@ def test_feedforward_washout_drops_a_standing_bias_by_hand():
     for _ in range(50):  # a new 1 m/s^2 deficit: 0.5 s later most of it is fed forward
         step(washed, bias + 1.0)
     assert -washed.feedforward()[3] == pytest.approx(1.0, abs=0.3)
+
+
+def _robustness():
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness_converged", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_converged_study_plan_loads_and_every_run_validates():
+    robustness = _robustness()
+    plan = robustness.load_plan(
+        robustness.HERE / "configs" / "converged.json", quick=False, seeds=None, episodes=None
+    )
+    assert robustness.check_buildable(plan) == {}
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            config = robustness.train_config(plan, variant, algo, 0)
+            assert config.validate_every == 100_000 and config.plateau_min_steps == 1_000_000
+            assert config.episodes * config.episode_seconds * 100 == 10_000_000
+    assert robustness.learned_specs([{"path": "/nowhere/run"}], False) == ["/nowhere/run"]
+
+
+@pytest.mark.slow
+def test_the_converged_study_runs_quick(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
+    out = tmp_path / "c"
+    done = subprocess.run(
+        [sys.executable, str(script), "--config", str(script.parent / "configs" / "converged.json"),
+         "--quick", "--variants", "return_ff", "--baselines", "pid", "--out", str(out),
+         "--workers", "1"],
+        capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert {r["variant"] for r in summary["runs"]} == {"return_ff"}
+    assert (out / "report.md").exists()

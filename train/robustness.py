@@ -312,7 +312,10 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
 
 
 def learned_specs(runs: list[dict], online: bool) -> list[str]:
-    specs = [r["path"] for r in runs]
+    """Each run's checkpoint to fly: its best-on-validation DIR/best.pt when it validated
+    (docs/learning.md), else its last one (the folder)."""
+    specs = [str(Path(r["path"]) / "best.pt") if (Path(r["path"]) / "best.pt").exists() else r["path"]
+             for r in runs]  # fmt: skip
     return specs + ([f"online:{r['path']}" for r in runs] if online else [])
 
 
