@@ -78,13 +78,18 @@ def curve(paths: list[str]) -> list[dict]:
     return rows
 
 
-def snr(path: str, batches: int, seed: int) -> dict:
+def snr(path: str, batches: int, seed: int, normalize: bool | None = None) -> dict:
+    import dataclasses
+
     from mjpid.learning.agent import AdaptivePID
     from mjpid.learning.run_folder import make_env
 
     torch.set_num_threads(1)
     payload, nets = _load(path)
     config = payload["config"]
+    if normalize is not None:  # the same weights, the other advantage
+        agent = dataclasses.replace(config.agent, normalize_advantages=normalize)
+        config = dataclasses.replace(config, agent=agent)
     env = make_env(config, seed=seed)
     agent = AdaptivePID(
         env.physics.params,
@@ -120,6 +125,7 @@ def snr(path: str, batches: int, seed: int) -> dict:
         "checkpoint": str(path),
         "steps": round(payload["progress"]["sim_seconds"] / 0.01),
         "batches": len(g),
+        "normalize_advantages": config.agent.normalize_advantages,
         "signal_fraction": float(np.linalg.norm(mean)) / one,
         "noise_floor": 1.0 / math.sqrt(len(g)),
         "significant_frac": float(np.mean(np.abs(mean) > 2 * se)),
@@ -195,6 +201,7 @@ def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
             label=f"{Path(run).name}: |f| roll",
         )
     ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_yscale("log")
     ax.set_xlabel("control steps")
     ax.set_ylabel("validation mean cost / static pid's")
     ax.legend(fontsize=7)
@@ -215,6 +222,12 @@ def main(argv=None) -> int:
     s.add_argument("--out", type=Path, required=True)
     s.add_argument("--batches", type=int, default=120)
     s.add_argument("--seed", type=int, default=100)
+    s.add_argument(
+        "--normalize",
+        choices=["config", "yes", "no"],
+        default="config",
+        help="advantages as the checkpoint's config says, or normalised, or raw",
+    )
     s.add_argument("checkpoints", nargs="+")
     w = sub.add_parser("feedforward")
     w.add_argument("--out", type=Path, required=True)
@@ -236,7 +249,8 @@ def main(argv=None) -> int:
                 raise SystemExit("train/diagnose.py: error: --batches must be >= 2")
             rows = []
             for ck in args.checkpoints:
-                rows.append(snr(ck, args.batches, args.seed))
+                norm = {"config": None, "yes": True, "no": False}[args.normalize]
+                rows.append(snr(ck, args.batches, args.seed, norm))
                 print(json.dumps(rows[-1]), flush=True)
             args.out.write_text(json.dumps(rows, indent=1))
         elif args.what == "feedforward":
