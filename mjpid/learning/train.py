@@ -7,6 +7,8 @@ DIR/checkpoint.pt  nets, optimiser, progress; written atomically every N episode
                    the end, on Ctrl-C, SIGTERM or SIGHUP and when a worker fails (once
                    at least one episode is done)
 DIR/.lock          held (flock) by the one train writing the folder
+DIR/best.pt        with validate_every: the best-on-validation weights (mjpid.learning.validation)
+DIR/stopped.json   why the run ended: its budget, or the validation plateau
 
 A3C runs on the `mp` engine (mjpid.learning.a3c) or on Ray (mjpid.learning.ray_engine);
 `train_runs` trains a sweep of runs in turn or as Ray tasks.
