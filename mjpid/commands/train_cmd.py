@@ -202,8 +202,9 @@ def run(args: argparse.Namespace) -> int:
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)
         return exc.exit_code
-    if state.stop_reason and state.stop_reason.startswith("plateau"):
-        print(f"mjpid train: stopped at the {state.stop_reason}", file=sys.stderr)
+    reason = getattr(state, "stop_reason", None) or ""
+    if reason.startswith("plateau"):
+        print(f"mjpid train: stopped at the {reason}", file=sys.stderr)
     print(
         f"trained {state.episodes} episodes ({state.updates} updates, {state.sim_seconds:.0f} s simulated) "
         f"-> {args.out}/checkpoint.pt; fly it with: mjpid eval --controller {args.out}"
