@@ -201,7 +201,20 @@ def load_plan(
     for s in plan["oracles"]:
         if s not in plan["scenarios"]:
             raise ConfigError(f"oracle scenario '{s}' is not among the scenarios")
+    check_scenario_sets(plan)
     return plan
+
+
+def check_scenario_sets(plan: dict) -> None:
+    """The training scenario, the validation set its runs select on (the train section's
+    `validation_scenarios`, default the `val_*` presets) and the held-out scenarios must
+    not overlap (docs/scenarios.md); `ConfigError` (one line) if they do."""
+    from mjpid.learning.config import VALIDATION_SET
+    from mjpid.tasks.scenarios import check_disjoint
+
+    train = plan["train"]
+    validation = train.get("validation_scenarios", VALIDATION_SET)
+    check_disjoint([train.get("scenario", "nominal")], validation, plan["scenarios"])
 
 
 def _rooted(spec: str) -> str:
@@ -331,7 +344,10 @@ def run_status(folder: Path, config) -> str:
 
 
 def learned_specs(runs: list[dict], online: bool) -> list[str]:
-    specs = [r["path"] for r in runs]
+    """Each run's checkpoint to fly: its best-on-validation DIR/best.pt when it validated
+    (docs/convergence.md), else its last one (the folder)."""
+    specs = [str(Path(r["path"]) / "best.pt") if (Path(r["path"]) / "best.pt").exists() else r["path"]
+             for r in runs]  # fmt: skip
     return specs + ([f"online:{r['path']}" for r in runs] if online else [])
 
 
