@@ -6,9 +6,12 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from .docs_keys import documented_keys, missing_keys
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_quick_bench_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
     proc = subprocess.run(

@@ -72,6 +72,7 @@ def _rows(folder) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in runs]
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_a_second_matrix_into_a_folder_in_use_is_refused_and_the_first_survives(tmp_path):
     out = tmp_path / "m"
     first = subprocess.Popen(

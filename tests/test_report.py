@@ -43,6 +43,7 @@ def tiny_runs(tmp_path_factory):
     return root, runs
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_report_draws_every_figure_and_the_table(tiny_runs, tmp_path):
     root, runs = tiny_runs
     report = build_report(runs, tmp_path / "report")

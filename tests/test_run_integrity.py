@@ -307,6 +307,7 @@ def test_run_folder_files_follow_the_umask(tmp_path):
             assert got == mode, (name, file, oct(got))
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_resume_takes_the_saved_config(tmp_path):
     run = tmp_path / "run"
     args = ("--algo", "a2c", "--workers", "1", "--episodes", "1", "--seconds", "1", "--seed", "7")
@@ -326,6 +327,7 @@ def test_resume_takes_the_saved_config(tmp_path):
 # Signals (subprocesses)
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_sigterm_before_the_first_checkpoint_saves_and_resume_continues(tmp_path):
     run = tmp_path / "run"
     proc = start(run, "--algo", "a2c", "--workers", "1", "--episodes", "1000", "--seconds", "1",
@@ -345,6 +347,7 @@ def test_sigterm_before_the_first_checkpoint_saves_and_resume_continues(tmp_path
     assert episodes_in(run) == list(range(1, done + 2))
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_sigterm_before_the_first_episode_leaves_a_folder_that_starts_again(tmp_path):
     run = tmp_path / "run"
     # 100 s episodes: the signal comes long before the first one ends.
@@ -369,6 +372,7 @@ def test_sigterm_before_the_first_episode_leaves_a_folder_that_starts_again(tmp_
     assert episodes_in(run) == [1]
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_sighup_stops_an_a3c_run_like_ctrl_c(tmp_path):
     run = tmp_path / "run"
     proc = start(run, "--algo", "a3c", "--workers", "2", "--episodes", "1000", "--seconds", "1",

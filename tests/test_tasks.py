@@ -131,6 +131,7 @@ def test_control_period_sets_the_substeps():
     assert env.physics.time() == pytest.approx(0.02)
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_square_episode_is_100_s_of_10000_steps():
     env = load("square", backend="eq1")
     ts = env.reset()

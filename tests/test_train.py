@@ -154,6 +154,7 @@ def _start_training(run: Path, *extra):
     )  # fmt: skip
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_killed_a3c_worker_ends_the_run_with_an_error_not_a_hang(tmp_path):
     proc = _start_training(tmp_path / "run")
     try:
@@ -172,6 +173,7 @@ def test_killed_a3c_worker_ends_the_run_with_an_error_not_a_hang(tmp_path):
     assert load_checkpoint(tmp_path / "run")["progress"]["episodes"] >= 1  # what it learned is kept
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     run = tmp_path / "run"
     proc = _start_training(run)
@@ -264,6 +266,7 @@ def test_bad_train_arguments_are_one_line_errors(tmp_path):
         assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_a_checkpoint_flies_frozen_online_and_on_the_analytic_backends(tmp_path):
     run = tmp_path / "run"
     train(small(episodes=2, episode_seconds=3.0), run, progress=False)

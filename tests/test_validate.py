@@ -112,6 +112,7 @@ def _mjpid(*args):
     )
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_cli_validate_writes_the_documented_keys_and_passes(tmp_path):
     out = tmp_path / "out.json"
     plot = tmp_path / "v.png"
@@ -149,6 +150,7 @@ def test_default_model_path_exists():
     assert p.mass > 0
 
 
+@pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_closed_loop_models_agree_as_measured():
     from mjpid.apps.validate import check_closed_loop
 
