@@ -118,14 +118,7 @@ class CascadeDesign:
     """How the design was obtained (free text, kept with the numbers)."""
 
     def __post_init__(self):
-        for name in ("xy", "z", "roll_pitch", "yaw"):
-            loop = getattr(self, name)
-            if not (loop.bandwidth > 0 and loop.damping > 0 and loop.integral_ratio >= 0):
-                raise ConfigError(
-                    f"PID design '{name}': bandwidth and damping must be > 0, integral_ratio >= 0"
-                )
-        if not 0.0 < self.max_tilt_deg < 90.0:
-            raise ConfigError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
+        check_loops(self, "PID design")
         if self.integral_mode not in INTEGRAL_MODES:
             raise ConfigError(
                 f"integral_mode must be one of {', '.join(INTEGRAL_MODES)}, got '{self.integral_mode}'"
@@ -158,3 +151,18 @@ class CascadeDesign:
     @classmethod
     def load(cls, path: str | Path = STATIC_PID_CONFIG) -> CascadeDesign:
         return cls.from_dict(read_json_file(path, "PID design file"))
+
+
+def check_loops(design, what: str) -> None:
+    """`ConfigError` (one line) unless each of the design's loops (xy, z, roll_pitch, yaw:
+    `LoopDesign`) has bandwidth and damping > 0 and integral_ratio >= 0, and its
+    max_tilt_deg is in (0, 90) deg; `what` names the design in the message. Shared by
+    every cascade designed by pole placement (`CascadeDesign`, `se3.GeometricDesign`)."""
+    for name in ("xy", "z", "roll_pitch", "yaw"):
+        loop = getattr(design, name)
+        if not (loop.bandwidth > 0 and loop.damping > 0 and loop.integral_ratio >= 0):
+            raise ConfigError(
+                f"{what} '{name}': bandwidth and damping must be > 0, integral_ratio >= 0"
+            )
+    if not 0.0 < design.max_tilt_deg < 90.0:
+        raise ConfigError(f"max_tilt_deg must be in (0, 90), got {design.max_tilt_deg}")

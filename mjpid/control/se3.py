@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from mjpid.control.base import ControlOutput
-from mjpid.control.gains import LoopDesign
+from mjpid.control.gains import LoopDesign, check_loops
 from mjpid.errors import ConfigError
 from mjpid.files import read_json_file
 from mjpid.paths import PACKAGE_DIR
@@ -96,14 +96,7 @@ class GeometricDesign:
     """How the design was obtained (free text, kept with the numbers)."""
 
     def __post_init__(self):
-        for name in ("xy", "z", "roll_pitch", "yaw"):
-            loop = getattr(self, name)
-            if not (loop.bandwidth > 0 and loop.damping > 0 and loop.integral_ratio >= 0):
-                raise ConfigError(
-                    f"design '{name}': bandwidth and damping must be > 0, integral_ratio >= 0"
-                )
-        if not 0.0 < self.max_tilt_deg < 90.0:
-            raise ConfigError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
+        check_loops(self, "design")
         if not self.max_vertical_accel > 0:
             raise ConfigError(f"max_vertical_accel must be > 0, got {self.max_vertical_accel}")
 
