@@ -14,15 +14,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjpid.apps.validate import (
-    ValidationConfig,
+from mjpid.apps.validate import ValidationConfig, run_validation
+from mjpid.apps.validate_checks import (
     check_actuator_wrench,
-    check_eq1,
     check_hover,
     check_mixer,
     check_rigid_body,
-    run_validation,
 )
+from mjpid.apps.validate_eq1 import check_eq1
 from mjpid.paths import DEFAULT_MODEL
 from mjpid.sim.vehicle import load_model
 
@@ -152,7 +151,7 @@ def test_default_model_path_exists():
 
 @pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
 def test_closed_loop_models_agree_as_measured():
-    from mjpid.apps.validate import check_closed_loop
+    from mjpid.apps.validate_checks import check_closed_loop
 
     square = check_closed_loop(DEFAULT_MODEL, "square")
     # Measured: MuJoCo vs Eq. 1 2.9e-7 m / 1.4e-6 rad (one axis tilts at a time, yaw held at
@@ -207,7 +206,7 @@ X2_LIKE = {
 
 
 def test_only_the_bundled_quadrotor_is_the_reference_vehicle():
-    from mjpid.apps.validate import is_eq1_reference
+    from mjpid.apps.validate_eq1 import is_eq1_reference
     from mjpid.paths import DEFAULT_SCENE, MODELS_DIR
 
     assert is_eq1_reference(load_model(DEFAULT_MODEL)[0])

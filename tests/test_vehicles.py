@@ -13,7 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjpid.apps.validate import ValidationConfig, check_mixer, check_rigid_body, run_validation
+from mjpid.apps.validate import ValidationConfig, run_validation
+from mjpid.apps.validate_checks import check_mixer, check_rigid_body
 from mjpid.control import CascadePID
 from mjpid.errors import ModelError
 from mjpid.eval.rollout import run_episode

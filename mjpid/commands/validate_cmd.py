@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.apps.validate import ValidationConfig, format_report, run_validation, without_series
+    from mjpid.apps.validate import ValidationConfig, run_validation, without_series
+    from mjpid.apps.validate_report import format_report
     from mjpid.files import PLOT_SUFFIXES, check_output_file, write_json, writing
 
     # Outputs are checked before the validation flies anything.
