@@ -16,6 +16,7 @@ from mjpid.sim.physics import BACKENDS, make_physics
 from mjpid.sim.state import QuadState
 from mjpid.tasks import load
 from mjpid.tasks import scenarios as sc
+from mjpid.tasks.scenarios.dryden import _safe_cholesky
 
 
 def _hover_physics(backend, effects, *, z=1.0, seed=0):
@@ -199,7 +200,7 @@ def test_dryden_filters_have_the_spec_variance_and_correlation():
     for i, (phi, chol, c) in enumerate(gust.filters):
         n = phi.shape[0]
         p = sc.stationary_covariance(phi, chol @ chol.T)
-        x = rng.standard_normal((chains, n)) @ sc._safe_cholesky(p).T
+        x = rng.standard_normal((chains, n)) @ _safe_cholesky(p).T
         y0 = x @ c
         for _ in range(300):
             x = x @ phi.T + rng.standard_normal((chains, n)) @ chol.T
