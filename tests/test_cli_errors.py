@@ -46,7 +46,7 @@ WORK = {
     "render": [("mjpid.viz.gl", "choose_gl"), ("mjpid.apps.render", "render_rollout")],
     "train": [("mjpid.learning.train", "train")],
     "report": [("mjpid.viz.report", "load_run")],
-    "matrix": [("mjpid.commands.matrix_cmd", "run_matrix")],
+    "matrix": [("mjpid.apps.matrix", "run_matrix")],
     "check-controller": [("mjpid.apps.check", "check_controller")],
     "benchmark": [("mjpid.commands.benchmark", "run_benchmark")],
     "leaderboard": [("mjpid.commands.benchmark", "write_leaderboard")],

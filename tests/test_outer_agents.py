@@ -315,7 +315,7 @@ def test_best_fixed_search_numbers_with_the_xy_rows():
 
 
 def test_six_agents_fly_in_the_matrix_with_inner_gain_traces(tmp_path):
-    from mjpid.commands.matrix_cmd import _static_gains
+    from mjpid.apps.matrix import _static_gains
 
     env = _square(time_limit=1.0)
     params = env.physics.params

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from mjpid.commands.matrix_cmd import EPISODES_NAME
+from mjpid.apps.matrix_log import EPISODES_NAME
 from mjpid.errors import ConfigError
 from mjpid.files import LOCK_NAME, one_writer
 
@@ -101,7 +101,7 @@ def test_a_second_matrix_into_a_folder_in_use_is_refused_and_the_first_survives(
 
 
 def _matrix(out, **kwargs):
-    from mjpid.commands.matrix_cmd import run_matrix
+    from mjpid.apps.matrix import run_matrix
 
     plan = {"controllers": ["pid", "pid_band"], "scenarios": ["nominal"], "tasks": ["hover"],
             "seeds": 2, "seconds": 1.0, "workers": 1, "progress": True}  # fmt: skip
@@ -141,7 +141,7 @@ def test_a_matrix_run_again_flies_only_the_episodes_its_log_lacks(tmp_path, caps
 
 
 def test_a_retrained_checkpoint_is_a_new_controller_to_the_log(tmp_path):
-    from mjpid.commands.matrix_cmd import episode_key
+    from mjpid.apps.matrix_log import episode_key
 
     ckpt = tmp_path / "run" / "checkpoint.pt"
     ckpt.parent.mkdir()

@@ -13,7 +13,7 @@ import pytest
 
 from mjpid import cli
 from mjpid.apps.controllers import is_plugin_spec, make_controller
-from mjpid.commands.matrix_cmd import controller_label
+from mjpid.apps.matrix_plan import controller_label
 from mjpid.errors import ConfigError
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.vehicle import load_model

@@ -205,7 +205,7 @@ def test_a_sweep_on_ray_gives_the_runs_one_by_one_would(cluster, tmp_path):
 
 
 def test_matrix_on_ray_flies_the_same_episodes_as_the_process_pool(cluster, tmp_path):
-    from mjpid.commands.matrix_cmd import run_matrices
+    from mjpid.apps.matrix import run_matrices
 
     common = {
         "controllers": ["pid", "pid_dob"],

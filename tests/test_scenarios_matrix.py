@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from mjpid.commands.matrix_cmd import controller_label, markdown, parse_controller, summarize
+from mjpid.apps.matrix_plan import controller_label, parse_controller
+from mjpid.apps.matrix_write import markdown, summarize
 
 
 def _row(label, cost, *, terminated=False, seed=0, events=()):
@@ -236,14 +237,14 @@ def _purple_pixels(path) -> int:
     import numpy as np
     from matplotlib.colors import to_rgb
 
-    from mjpid.commands.matrix_cmd import CRASH_COLOUR
+    from mjpid.apps.matrix_write import CRASH_COLOUR
 
     img = matplotlib.image.imread(path)[..., :3]
     return int((np.abs(img - np.array(to_rgb(CRASH_COLOUR))).max(axis=-1) < 0.02).sum())
 
 
 def test_a_crashed_cell_has_its_own_colour_in_the_figure(tmp_path):
-    from mjpid.commands.matrix_cmd import plot_matrix
+    from mjpid.apps.matrix_write import plot_matrix
 
     labels, tasks, scenarios = ["pid", "old"], ["square"], ["payload_60"]
     fine = [_row("pid", 0.02), _row("old", 0.02)]  # parity: 1.00x, the scale's middle

@@ -37,7 +37,7 @@ BUILT_IN = (
 def add(spec: str, workers: int) -> Path:
     """Benchmark `spec`; its scorecard copied into docs/scorecards/<label>.json."""
     from mjpid import cli
-    from mjpid.commands.matrix_cmd import controller_label
+    from mjpid.apps.matrix_plan import controller_label
     from mjpid.errors import MjpidError
     from mjpid.files import atomic_write_bytes
 

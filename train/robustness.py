@@ -54,7 +54,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjpid.commands.matrix_cmd import CRASH_MARK
+from mjpid.apps.matrix_write import CRASH_MARK
 from mjpid.errors import ConfigError, MjpidError
 
 HERE = Path(__file__).resolve().parent
@@ -356,7 +356,7 @@ def matrix_all(
 ) -> dict[str, dict]:
     """Stage (ii): per backend the main matrix and one per oracle; backend -> loaded
     matrix.json data ("main", and "oracles": scenario -> data)."""
-    from mjpid.commands.matrix_cmd import run_matrices
+    from mjpid.apps.matrix import run_matrices
 
     common = {
         "tasks": [plan["task"]],
@@ -400,7 +400,7 @@ def _read(path: Path) -> dict:
 def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
     """Report column -> the matrix labels it averages: each baseline alone, each learned
     variant x algorithm (frozen, and online) over its training seeds."""
-    from mjpid.commands.matrix_cmd import controller_label
+    from mjpid.apps.matrix_plan import controller_label
 
     groups = {controller_label(c): [controller_label(c)] for c in plan["baselines"]}
     for variant in plan["variants"]:
@@ -441,7 +441,7 @@ def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | No
 def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, str]:
     """Per backend: group x scenario aggregates (oracles on their own scenario) and the
     markdown of the cost matrix and of the event metrics."""
-    from mjpid.commands.matrix_cmd import controller_label
+    from mjpid.apps.matrix_plan import controller_label
     from mjpid.viz.report import fmt
 
     groups = groups_of(plan, runs)
@@ -559,7 +559,7 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
     faster convergence (wall time and updates to a loss level both reach), more
     oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
     (mean headline cost over the scenarios)."""
-    from mjpid.commands.matrix_cmd import controller_label
+    from mjpid.apps.matrix_plan import controller_label
     from mjpid.viz.report import load_run, loss_level, mean_std, time_to_level
 
     if not {"a3c", "a2c"} <= set(plan["algos"]):
@@ -629,7 +629,8 @@ def _yes(flag: bool) -> str:
 def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | None:
     """Gain multipliers and feed-forward around the events (MuJoCo): the baselines, and
     each variant's first A3C seed (first algorithm's), frozen and online."""
-    from mjpid.commands.matrix_cmd import controller_label, gain_trace_panels
+    from mjpid.apps.matrix_plan import controller_label
+    from mjpid.apps.matrix_write import gain_trace_panels
     from mjpid.viz.plots import plot_gain_traces
 
     backend = "mujoco" if "mujoco" in data else next(iter(data))

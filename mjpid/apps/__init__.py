@@ -1,2 +1,3 @@
 """Applications built on the layers below, each a function a command calls:
-`controllers` (controller specs -> controllers), `evaluate`, `validate`, `bench`, `render`."""
+`controllers` (controller specs -> controllers), `evaluate`, `validate`, `matrix`, `bench`,
+`render`."""

@@ -4,7 +4,7 @@ controller earns on it, and the leaderboard of scorecards (docs/benchmark.md).
 The protocol names the tasks, the scenarios in a tuning split and a held-out split, the
 seeds, the episode length, the backend, the reference controller and the crash penalty.
 `run_benchmark` flies the controller and the reference through the matrix
-(`mjpid.commands.matrix_cmd.run_matrix`, the same episodes `mjpid matrix` flies) and
+(`mjpid.apps.matrix.run_matrix`, the same episodes `mjpid matrix` flies) and
 scores every episode against the reference's flight of the same episode (same task,
 scenario and seed, so the same initial state and scenario draws):
 
@@ -28,7 +28,7 @@ import math
 import subprocess
 from pathlib import Path
 
-from mjpid.commands.matrix_cmd import CRASH_MARK
+from mjpid.apps.matrix_write import CRASH_MARK
 from mjpid.errors import ConfigError
 
 PROTOCOL_FILE = Path(__file__).resolve().parents[1] / "configs" / "protocol.json"
@@ -130,7 +130,8 @@ def run_benchmark(
     OUT (`mjpid.files.one_writer`)."""
     import time
 
-    from mjpid.commands.matrix_cmd import controller_label, run_matrix
+    from mjpid.apps.matrix import run_matrix
+    from mjpid.apps.matrix_plan import controller_label
     from mjpid.files import atomic_write_bytes, read_json_file, write_json, writing
 
     protocol = protocol or load_protocol()
@@ -168,7 +169,7 @@ def run_benchmark(
 def plan_benchmark(spec: str, protocol: Protocol) -> list[str]:
     """The matrix's controllers, [reference, spec] (the reference alone when `spec` is
     it), checked (`plan_matrix`: a bad spec is refused in one line before any flight)."""
-    from mjpid.commands.matrix_cmd import controller_label, plan_matrix
+    from mjpid.apps.matrix_plan import controller_label, plan_matrix
 
     same = controller_label(spec) == controller_label(protocol.reference)
     controllers = [protocol.reference] + ([] if same else [spec])
