@@ -14,7 +14,10 @@ from pathlib import Path
 import pytest
 
 from mjpid import cli
-from mjpid.commands import benchmark as bm
+from mjpid.apps import benchmark as bm
+from mjpid.apps import benchmark_protocol as bp
+from mjpid.apps import leaderboard as lb
+from mjpid.apps import scorecard as sc
 from mjpid.errors import ConfigError
 from mjpid.files import one_writer
 
@@ -26,10 +29,10 @@ SCORECARDS = sorted((REPO / "docs" / "scorecards").glob("*.json"))
 
 def test_the_protocol_file_is_the_version_it_says():
     # Changing protocol.json without a new number (and its fingerprint) fails here.
-    data = json.loads(bm.PROTOCOL_FILE.read_text())
-    assert bm.fingerprint(data) == bm.FINGERPRINTS[data["protocol"]]
-    p = bm.load_protocol()
-    assert p.version == data["protocol"] == max(bm.FINGERPRINTS)
+    data = json.loads(bp.PROTOCOL_FILE.read_text())
+    assert bp.fingerprint(data) == bp.FINGERPRINTS[data["protocol"]]
+    p = bp.load_protocol()
+    assert p.version == data["protocol"] == max(bp.FINGERPRINTS)
     assert not set(p.tuning) & set(p.held_out) and p.held_out
     from mjpid.tasks import task_names
     from mjpid.tasks.scenarios import EVALUATION_PRESETS, get_scenario
@@ -38,18 +41,18 @@ def test_the_protocol_file_is_the_version_it_says():
     # every event lies inside the episode, with time to recover
     assert all(t + 5.0 <= p.seconds for s in p.scenarios for t, _ in get_scenario(s).events)
     # the prose is not part of the fingerprint; anything else is
-    assert bm.fingerprint({**data, "about": "reworded"}) == bm.fingerprint(data)
-    assert bm.fingerprint({**data, "seeds": data["seeds"] + 1}) != bm.fingerprint(data)
+    assert bp.fingerprint({**data, "about": "reworded"}) == bp.fingerprint(data)
+    assert bp.fingerprint({**data, "seeds": data["seeds"] + 1}) != bp.fingerprint(data)
 
 
 def test_a_changed_protocol_with_the_old_number_is_refused(tmp_path, monkeypatch):
-    data = json.loads(bm.PROTOCOL_FILE.read_text())
+    data = json.loads(bp.PROTOCOL_FILE.read_text())
     data["crash_penalty"] = 2.0
     changed = tmp_path / "protocol.json"
     changed.write_text(json.dumps(data))
-    monkeypatch.setattr(bm, "PROTOCOL_FILE", changed.resolve())
+    monkeypatch.setattr(bp, "PROTOCOL_FILE", changed.resolve())
     with pytest.raises(ConfigError, match="changed without a new protocol number"):
-        bm.load_protocol()
+        bp.load_protocol()
 
 
 def _run(label, scenario, cost, *, task="square", seed=0, terminated=False, events=()):
@@ -73,7 +76,7 @@ def _protocol(**kw):
         seconds=40.0, seeds=1, tuning=("nominal",), held_out=("payload_60_step", "wind_dryden"),
         crash_penalty=10.0,
     )  # fmt: skip
-    return bm.Protocol(**(base | kw))
+    return bp.Protocol(**(base | kw))
 
 
 def test_the_score_recomputed_by_hand():
@@ -89,7 +92,7 @@ def test_the_score_recomputed_by_hand():
         _run("pid", "wind_dryden", 0.1, task="figure_eight", terminated=True),
         _run("me", "wind_dryden", 0.1, task="figure_eight", terminated=True),
     ]  # fmt: skip
-    card = bm.scorecard(runs, "me", "pid", p)
+    card = sc.scorecard(runs, "me", "pid", p)
     by = {s["scenario"]: s for s in card["scenarios"]}
     # nominal: ratios 2 and 1 -> sqrt(2)
     assert by["nominal"]["relative_cost"] == pytest.approx(math.sqrt(2))
@@ -105,11 +108,11 @@ def test_the_score_recomputed_by_hand():
     assert card["tuning_score"] == pytest.approx(math.sqrt(2))
     assert card["crashed"] == {"held_out": 2, "tuning": 0, "runs": 6}
     # the reference against itself scores 1, crashes or not
-    assert bm.scorecard(runs, "pid", "pid", p)["score"] == pytest.approx(1.0)
+    assert sc.scorecard(runs, "pid", "pid", p)["score"] == pytest.approx(1.0)
 
 
 def _card(runs, label="me"):
-    card = bm.scorecard(runs, label, "pid", _protocol(tasks=("square",)))
+    card = sc.scorecard(runs, label, "pid", _protocol(tasks=("square",)))
     card["controller"] = {
         "spec": label,
         "label": label,
@@ -133,7 +136,7 @@ def test_a_crash_reads_as_a_crash_in_the_scorecard():
         _run("pid", "payload_60_step", 0.05), _run("me", "payload_60_step", 0.9, terminated=True),
         _run("pid", "wind_dryden", 0.1), _run("me", "wind_dryden", 0.1),
     ]  # fmt: skip
-    text = bm.scorecard_markdown(_card(runs))
+    text = sc.scorecard_markdown(_card(runs))
     row = next(line for line in text.splitlines() if line.startswith("| payload_60_step"))
     # its own cost (0.9, of the crashed flight) nowhere, the penalty said, the mark shown
     assert (
@@ -150,7 +153,7 @@ def test_the_leaderboard_ranks_and_marks_crashes(tmp_path):
     bad = [_run("bad", "nominal", 0.01), _run("bad", "payload_60_step", 0.01, terminated=True),
            _run("bad", "wind_dryden", 0.01)]  # fmt: skip
     cards = [("bad.json", _card(runs + bad, "bad")), ("good.json", _card(runs + good, "good"))]
-    text = bm.leaderboard_markdown(cards, _protocol())
+    text = lb.leaderboard_markdown(cards, _protocol())
     rows = [line for line in text.splitlines() if line.startswith("| ") and line[2].isdigit()]
     assert rows[0].startswith("| 1 | [good](good.json) | 0.500 | 0 |")
     # bad: held-out ratios 10 and 0.5 -> sqrt(5) = 2.236
@@ -161,9 +164,9 @@ def test_committed_scorecards_are_of_the_current_protocol():
     # A scorecard of an older protocol (or of a changed protocol file) fails here:
     # regenerate with `make scorecard SPEC=...` (docs/benchmark.md).
     assert SCORECARDS, "no scorecards committed in docs/scorecards/"
-    protocol = bm.load_protocol()
+    protocol = bp.load_protocol()
     for path in SCORECARDS:
-        card = bm.load_scorecard(path, protocol)
+        card = lb.load_scorecard(path, protocol)
         assert card["protocol"] == protocol.version and not card["quick"]
         assert card["run"]["git_commit"], path  # each says which code earned it
 
@@ -173,10 +176,10 @@ def test_a_stale_scorecard_is_refused_in_one_line(tmp_path):
     stale = tmp_path / "stale.json"
     stale.write_text(json.dumps({**card, "protocol": 0}))
     with pytest.raises(ConfigError, match=r"is stale: protocol 0, now 1"):
-        bm.load_scorecard(stale)
+        lb.load_scorecard(stale)
     stale.write_text(json.dumps({**card, "protocol_fingerprint": "0" * 64}))
     with pytest.raises(ConfigError, match="same number, changed file"):
-        bm.load_scorecard(stale)
+        lb.load_scorecard(stale)
 
 
 def test_the_committed_leaderboard_is_regenerated_from_the_scorecards(tmp_path):
@@ -185,7 +188,7 @@ def test_the_committed_leaderboard_is_regenerated_from_the_scorecards(tmp_path):
     copies.mkdir(parents=True)
     for p in SCORECARDS:
         shutil.copy(p, copies / p.name)
-    text = bm.write_leaderboard(sorted(copies.glob("*.json")), out)
+    text = lb.write_leaderboard(sorted(copies.glob("*.json")), out)
     assert (REPO / "docs" / "leaderboard.md").read_text() == text
     labels = {json.loads(p.read_text())["controller"]["label"] for p in SCORECARDS}
     assert {"pid", "pid_band", "pid_dob", "pid_dob4", "best_fixed_pm50"} <= labels

@@ -48,8 +48,8 @@ WORK = {
     "report": [("mjpid.viz.report", "load_run")],
     "matrix": [("mjpid.apps.matrix", "run_matrix")],
     "check-controller": [("mjpid.apps.check", "check_controller")],
-    "benchmark": [("mjpid.commands.benchmark", "run_benchmark")],
-    "leaderboard": [("mjpid.commands.benchmark", "write_leaderboard")],
+    "benchmark": [("mjpid.apps.benchmark", "run_benchmark")],
+    "leaderboard": [("mjpid.apps.leaderboard", "write_leaderboard")],
 }
 BAD = ("under_a_file", "wrong_kind", "unwritable")
 

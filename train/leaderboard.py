@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = p.parse_args(argv)
 
-    from mjpid.commands.benchmark import write_leaderboard
+    from mjpid.apps.leaderboard import write_leaderboard
     from mjpid.errors import MjpidError
 
     try:

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.commands.benchmark import load_protocol, plan_benchmark, run_benchmark
+    from mjpid.apps.benchmark import plan_benchmark, run_benchmark
+    from mjpid.apps.benchmark_protocol import load_protocol
     from mjpid.errors import ConfigError
     from mjpid.files import check_output_dir, one_writer
 

@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjpid.commands.benchmark import write_leaderboard
+    from mjpid.apps.leaderboard import write_leaderboard
     from mjpid.files import check_output_file
 
     out = check_output_file(args.out, "--out", suffixes=(".md",))
