@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from mjpid import __version__
-from mjpid.commands import RegistryHelpFormatter
+from mjpid.commands import OneLineParser, RegistryHelpFormatter
 from mjpid.errors import MjpidError
 
 #: subcommand -> (module with add_arguments(parser) and run(args) -> int, one-line help)
@@ -31,13 +31,6 @@ COMMANDS = {
     "leaderboard": ("mjpid.commands.leaderboard_cmd", "rank benchmark scorecards into a markdown leaderboard"),
 }
 # fmt: on
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line: 'prog: error: message'."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,7 +2,10 @@
 
 Heavy imports (torch, matplotlib) happen inside run(), so --help is fast; the choices in the
 help come from the registries that define them (tasks, scenarios, backends, controllers),
-looked up only when the help is printed (`RegistryHelpFormatter`).
+looked up only when the help is printed (`RegistryHelpFormatter`). What every command's
+parser shares lives here, below `mjpid.cli`, so that a command run on its own (`mjpid
+render`'s child process) needs nothing from the CLI module: `OneLineParser` (one-line
+errors), the help formatter, the flight and scenario options.
 """
 
 from __future__ import annotations
@@ -47,6 +50,13 @@ REGISTRY_PLACEHOLDERS = {
     "{controllers}": _controller_names,
     "{backends}": lambda: one_of(BACKENDS),
 }
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line: 'prog: error: message'."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class RegistryHelpFormatter(argparse.HelpFormatter):

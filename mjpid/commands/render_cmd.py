@@ -234,7 +234,7 @@ def _wait_or_kill(proc: subprocess.Popen, out: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """This command on its own, as `mjpid` runs it (one-line errors, exit status 2)."""
-    from mjpid.cli import OneLineParser
+    from mjpid.commands import OneLineParser
     from mjpid.errors import MjpidError
 
     parser = OneLineParser(prog="mjpid render", description="off-screen video of a rollout")
