@@ -3,6 +3,7 @@ leaves out, and a tiny study end to end."""
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 import subprocess
@@ -24,10 +25,13 @@ def _load_script():
 
 
 rb = _load_script()
+# The study's plan and report, beside the script (which put train/ on sys.path).
+rp = importlib.import_module("robustness_plan")
+rr = importlib.import_module("robustness_report")
 
 
 def _plan(tmp_path, **changes) -> Path:
-    plan = json.loads(rb.DEFAULT_CONFIG.read_text())
+    plan = json.loads(rp.DEFAULT_CONFIG.read_text())
     plan.update(changes)
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan))
@@ -35,18 +39,18 @@ def _plan(tmp_path, **changes) -> Path:
 
 
 def test_the_committed_plan_and_quick():
-    plan = rb.load_plan(rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None)
+    plan = rp.load_plan(rp.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None)
     assert plan["seeds"] >= 3 and plan["algos"] == ["a3c", "a2c"]
     assert {"paper", "tracking", "return"} <= set(plan["variants"])
     assert plan["train"]["scenario"] == "randomized"
     assert set(plan["backends"]) == {"mujoco", "eq1"}
     # Files in the plan are made absolute against the repository root (if there).
     root = SCRIPT.parents[1]
-    assert rb._rooted("gains:train/configs/a3c.json") == f"gains:{root}/train/configs/a3c.json"
-    assert rb._rooted("train/configs/a3c.json") == f"{root}/train/configs/a3c.json"
-    assert rb._rooted("gains:not/there.json") == "gains:not/there.json"
-    assert rb._rooted("pid") == "pid"
-    quick = rb.load_plan(rb.DEFAULT_CONFIG, quick=True, seeds=None, episodes=4)
+    assert rp._rooted("gains:train/configs/a3c.json") == f"gains:{root}/train/configs/a3c.json"
+    assert rp._rooted("train/configs/a3c.json") == f"{root}/train/configs/a3c.json"
+    assert rp._rooted("gains:not/there.json") == "gains:not/there.json"
+    assert rp._rooted("pid") == "pid"
+    quick = rp.load_plan(rp.DEFAULT_CONFIG, quick=True, seeds=None, episodes=4)
     assert quick["seeds"] == 1 and quick["train"]["episodes"] == 4
     assert quick["train"]["scenario"] == "randomized"  # kept: only the listed knobs change
     assert set(quick["oracles"]) <= set(quick["scenarios"]) == {"nominal", "payload_60_step"}
@@ -56,8 +60,8 @@ XY_PLAN = SCRIPT.parents[0] / "configs" / "robustness_xy_horizon.json"
 
 
 def test_the_six_agent_and_horizon_plan_is_apart_and_buildable():
-    main = rb.load_plan(rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None)
-    xy = rb.load_plan(XY_PLAN, quick=False, seeds=None, episodes=None)
+    main = rp.load_plan(rp.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None)
+    xy = rp.load_plan(XY_PLAN, quick=False, seeds=None, episodes=None)
     assert not any(
         v.get("outer_agents") or v["objective"] == "horizon" for v in main["variants"].values()
     )
@@ -66,11 +70,11 @@ def test_the_six_agent_and_horizon_plan_is_apart_and_buildable():
     )
     assert xy["variants"]["return"] == main["variants"]["return"]  # retrained alike, beside them
     assert any(b.endswith("best_fixed_xy_pm50.json") for b in xy["baselines"])
-    assert rb.check_buildable(xy) == {}
+    assert rp.check_buildable(xy) == {}
 
 
 def test_a_part_of_the_plan_is_chosen_by_name():
-    plan = rb.load_plan(
+    plan = rp.load_plan(
         XY_PLAN,
         quick=False,
         seeds=2,
@@ -86,10 +90,10 @@ def test_a_part_of_the_plan_is_chosen_by_name():
     assert plan["backends"] == {"mujoco": {"online": False}} and plan["seeds"] == 2
     for key, names in (("variants", ["nope"]), ("baselines", ["pid", "x"]), ("backends", ["y"])):
         with pytest.raises(ConfigError, match=f"--{key}: not in the plan: {names[-1]} "):
-            rb.load_plan(XY_PLAN, quick=False, seeds=None, episodes=None, **{key: names})
+            rp.load_plan(XY_PLAN, quick=False, seeds=None, episodes=None, **{key: names})
     with pytest.raises(ConfigError, match="baselines must include 'pid'"):
-        rb.load_plan(
-            rb.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None, baselines=["pid_dob"]
+        rp.load_plan(
+            rp.DEFAULT_CONFIG, quick=False, seeds=None, episodes=None, baselines=["pid_dob"]
         )
     args = rb.parse_args(["--out", "o", "--variants", "a,b", "--no-online"])
     assert args.variants == ["a", "b"] and args.no_online
@@ -107,7 +111,7 @@ def test_a_part_of_the_plan_is_chosen_by_name():
 )
 def test_a_bad_plan_is_refused_in_one_line(tmp_path, changes, needle):
     with pytest.raises(ConfigError, match=None) as info:
-        rb.load_plan(_plan(tmp_path, **changes), quick=False, seeds=None, episodes=None)
+        rp.load_plan(_plan(tmp_path, **changes), quick=False, seeds=None, episodes=None)
     assert needle in str(info.value) and "\n" not in str(info.value)
 
 
@@ -119,15 +123,15 @@ def test_what_cannot_be_built_is_listed_and_left_out(tmp_path):
         oracles={"nominal": "pid_band"},
         scenarios=["nominal"],
     )
-    plan = rb.load_plan(path, quick=False, seeds=None, episodes=None)
-    missing = rb.check_buildable(plan)
+    plan = rp.load_plan(path, quick=False, seeds=None, episodes=None)
+    missing = rp.check_buildable(plan)
     assert set(missing) == {"variant bogus", "no_such_controller"}
     assert "objective must be one of" in missing["variant bogus"]
-    kept = rb.drop_missing(plan, missing)
+    kept = rp.drop_missing(plan, missing)
     assert list(kept["variants"]) == ["paper"] and kept["baselines"] == ["pid"]
     assert kept["oracles"] == {"nominal": "pid_band"}
     # The training config is the algorithm's file with the variant and the plan's run.
-    config = rb.train_config(kept, "paper", "a3c", 2)
+    config = rp.train_config(kept, "paper", "a3c", 2)
     assert (config.algo, config.workers, config.seed) == ("a3c", 2, 2)
     assert config.agent.objective == "paper" and config.scenario == "randomized"
     assert config.episode_seconds == plan["train"]["episode_seconds"]
@@ -166,7 +170,7 @@ def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
         _cell("a3c_paper_s2", s, 0.030, terminated=1),
     ]
     data = {"mujoco": {"main": {"cells": cells}, "oracles": {}}}
-    table, text = rb.robustness_tables(plan, runs, data)
+    table, text = rr.robustness_tables(plan, runs, data)
     a3c = table["mujoco"]["A3C paper"]
     # mean and sample std of (0.010, 0.012, 0.014): 0.012 +- 0.002
     assert a3c["nominal"]["cost_mean_m"] == pytest.approx(0.012)
@@ -183,8 +187,8 @@ def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
     assert "| A3C paper | 0.150 / 1.00 (0.75× / 0.50×) (1 not back) **✗ 1/3 crashed** |" in text
     assert "| pid | 0.010 | 0.020 | – |" in text
     # A seed that ended early has no event metrics; a scenario nobody flew has no cell.
-    assert "event_peak_m" not in rb.aggregate(cells, ["a3c_paper_s2"], s)
-    assert rb.aggregate(cells, ["a3c_paper_s0"], "wind_dryden") is None
+    assert "event_peak_m" not in rr.aggregate(cells, ["a3c_paper_s2"], s)
+    assert rr.aggregate(cells, ["a3c_paper_s0"], "wind_dryden") is None
 
 
 def _events_scenario(tmp_path) -> str:
@@ -250,33 +254,33 @@ def test_a_tiny_study_end_to_end(tmp_path):
 
 def test_the_first_difference_of_two_plans_is_named():
     a = {"seeds": 1, "train": {"episodes": 2, "scenario": "randomized"}, "scenarios": ["x", "y"]}
-    assert rb.first_difference(a, json.loads(json.dumps(a))) is None
-    assert rb.first_difference(a, {**a, "train": {**a["train"], "episodes": 3}}) == (
+    assert rp.first_difference(a, json.loads(json.dumps(a))) is None
+    assert rp.first_difference(a, {**a, "train": {**a["train"], "episodes": 3}}) == (
         "train.episodes", 2, 3,
     )  # fmt: skip
-    assert rb.first_difference(a, {**a, "scenarios": ["x", "z"]}) == ("scenarios.1", "y", "z")
-    assert rb.first_difference(a, {**a, "scenarios": ["x"]}) == ("scenarios", ["x", "y"], ["x"])
-    assert rb.first_difference(a, {**a, "extra": 1}) == ("extra", None, 1)
+    assert rp.first_difference(a, {**a, "scenarios": ["x", "z"]}) == ("scenarios.1", "y", "z")
+    assert rp.first_difference(a, {**a, "scenarios": ["x"]}) == ("scenarios", ["x", "y"], ["x"])
+    assert rp.first_difference(a, {**a, "extra": 1}) == ("extra", None, 1)
 
 
 def test_a_study_folder_is_claimed_once_and_refused_for_another_plan(tmp_path):
-    plan = rb.load_plan(rb.DEFAULT_CONFIG, quick=True, seeds=None, episodes=None)
+    plan = rp.load_plan(rp.DEFAULT_CONFIG, quick=True, seeds=None, episodes=None)
     out = tmp_path / "study"
     out.mkdir()
-    assert rb.claim_folder(out, plan, {}) is False  # new: the plan recorded
-    assert rb.claim_folder(out, plan, {}) is True  # the same plan: resume
+    assert rp.claim_folder(out, plan, {}) is False  # new: the plan recorded
+    assert rp.claim_folder(out, plan, {}) is True  # the same plan: resume
     other = {**plan, "eval_seeds": plan["eval_seeds"] + 1}
     with pytest.raises(ConfigError) as info:
-        rb.claim_folder(out, other, {})
+        rp.claim_folder(out, other, {})
     text = str(info.value)
     assert "another plan: eval_seeds is 1 there, 2 now" in text and "\n" not in text
     with pytest.raises(ConfigError, match=r"missing\.pid_dob is"):
-        rb.claim_folder(out, plan, {"pid_dob": "unknown controller"})
+        rp.claim_folder(out, plan, {"pid_dob": "unknown controller"})
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
     with pytest.raises(ConfigError, match="not empty and holds no study plan"):
-        rb.claim_folder(foreign, plan, {})
+        rp.claim_folder(foreign, plan, {})
     assert (foreign / "notes.txt").read_text() == "mine"
 
 

@@ -247,7 +247,7 @@ def test_plateau_needs_validation_and_flights_need_a_settled_part():
 def test_the_robustness_study_refuses_overlapping_sets(tmp_path):
     import importlib.util
 
-    script = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
+    script = Path(__file__).resolve().parents[1] / "train" / "robustness_plan.py"
     spec = importlib.util.spec_from_file_location("robustness_sets", script)
     robustness = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(robustness)
@@ -310,14 +310,17 @@ def _robustness():
 
 
 def test_the_converged_study_plan_loads_and_every_run_validates():
+    import importlib
+
     robustness = _robustness()
-    plan = robustness.load_plan(
-        robustness.HERE / "configs" / "converged.json", quick=False, seeds=None, episodes=None
+    study = importlib.import_module("robustness_plan")  # beside the script, on its sys.path
+    plan = study.load_plan(
+        study.HERE / "configs" / "converged.json", quick=False, seeds=None, episodes=None
     )
-    assert robustness.check_buildable(plan) == {}
+    assert study.check_buildable(plan) == {}
     for variant in plan["variants"]:
         for algo in plan["algos"]:
-            config = robustness.train_config(plan, variant, algo, 0)
+            config = study.train_config(plan, variant, algo, 0)
             assert config.validate_every == 100_000 and config.plateau_min_steps == 1_000_000
             assert config.episodes * config.episode_seconds * 100 == 10_000_000
     assert robustness.learned_specs([{"path": "/nowhere/run"}], False) == ["/nowhere/run"]

@@ -1,0 +1,240 @@
+"""The robustness study's plan (train/robustness.py): read from `train/configs/robustness.json`
+and the command line's overrides, checked (keys, disjoint scenario sets, what this checkout
+can build), turned into each run's `TrainConfig`, and recorded in (or checked against) the
+output folder's plan.json, which makes the study resumable."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+from mjpid.errors import ConfigError, MjpidError
+
+HERE = Path(__file__).resolve().parent
+
+
+ROOT = HERE.parent
+
+
+DEFAULT_CONFIG = HERE / "configs" / "robustness.json"
+
+
+PLAN_KEYS = {
+    "about", "task", "algos", "seeds", "train", "variants", "baselines", "oracles",
+    "scenarios", "backends", "eval_seconds", "eval_seeds",
+}  # fmt: skip
+
+
+#: --quick: every knob small, for a test of the whole pipeline.
+QUICK = {
+    "seeds": 1,
+    "train": {"episodes": 2, "episode_seconds": 3.0},
+    "scenarios": ["nominal", "payload_60_step"],
+    "eval_seconds": 35.0,
+    "eval_seeds": 1,
+}
+
+
+REFERENCE = "pid"  # the relative cost is against the static PID
+
+
+#: OUT/plan.json's marker: this study wrote the folder.
+PLAN_FORMAT = "mjpid-robustness-plan"
+
+
+def load_plan(
+    path: Path,
+    *,
+    quick: bool,
+    seeds: int | None,
+    episodes: int | None,
+    variants: list[str] | None = None,
+    baselines: list[str] | None = None,
+    backends: list[str] | None = None,
+    online: bool = True,
+) -> dict:
+    """The study's plan from its JSON file, with --quick / --seeds / --episodes applied
+    and narrowed to the chosen variants, baselines and backends (None: all of the plan's;
+    online False: no backend flies `online:`); `ConfigError` (one line) for a malformed
+    one or a name the plan does not have."""
+    from mjpid.files import read_json_file
+
+    plan = read_json_file(path, "robustness plan")
+    if not isinstance(plan, dict):
+        raise ConfigError(f"{path}: the plan must be a JSON object")
+    unknown = sorted(set(plan) - PLAN_KEYS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {', '.join(unknown)}")
+    missing = sorted(PLAN_KEYS - {"about"} - set(plan))
+    if missing:
+        raise ConfigError(f"{path}: missing key(s) {', '.join(missing)}")
+    plan = copy.deepcopy(plan)
+    if quick:
+        for key, value in QUICK.items():
+            plan[key] = {**plan[key], **value} if isinstance(value, dict) else value
+        plan["oracles"] = {s: c for s, c in plan["oracles"].items() if s in plan["scenarios"]}
+    if seeds is not None:
+        plan["seeds"] = seeds
+    if episodes is not None:
+        plan["train"] = {**plan["train"], "episodes": episodes}
+    for key, chosen in (("variants", variants), ("baselines", baselines), ("backends", backends)):
+        if chosen is None or not isinstance(plan[key], dict | list):
+            continue
+        unknown = [n for n in chosen if n not in plan[key]]
+        if unknown:
+            have = ", ".join(plan[key])
+            raise ConfigError(f"--{key}: not in the plan: {', '.join(unknown)} (it has: {have})")
+        if isinstance(plan[key], dict):
+            plan[key] = {n: v for n, v in plan[key].items() if n in chosen}
+        else:
+            plan[key] = [n for n in plan[key] if n in chosen]
+    if not online and isinstance(plan["backends"], dict):
+        plan["backends"] = {
+            b: {**o, "online": False} if isinstance(o, dict) else o
+            for b, o in plan["backends"].items()
+        }
+    # Files named in the plan are relative to the repository root, wherever it runs from.
+    plan["baselines"] = [_rooted(c) for c in plan["baselines"]]
+    plan["oracles"] = {s: _rooted(c) for s, c in plan["oracles"].items()}
+    for key in ("seeds", "eval_seeds"):
+        if not isinstance(plan[key], int) or plan[key] < 1:
+            raise ConfigError(f"{key} must be a whole number >= 1, got {plan[key]!r}")
+    if not isinstance(plan["variants"], dict) or not plan["variants"]:
+        raise ConfigError("variants must be a non-empty object: name -> agent fields")
+    if not isinstance(plan["backends"], dict) or not plan["backends"]:
+        raise ConfigError("backends must be a non-empty object: backend -> {online: bool}")
+    if REFERENCE not in plan["baselines"]:
+        raise ConfigError(f"baselines must include '{REFERENCE}', the reference of the costs")
+    for s in plan["oracles"]:
+        if s not in plan["scenarios"]:
+            raise ConfigError(f"oracle scenario '{s}' is not among the scenarios")
+    check_scenario_sets(plan)
+    return plan
+
+
+def check_scenario_sets(plan: dict) -> None:
+    """The training scenario, the validation set its runs select on (the train section's
+    `validation_scenarios`, default the `val_*` presets) and the held-out scenarios must
+    not overlap (docs/scenarios.md); `ConfigError` (one line) if they do."""
+    from mjpid.learning.config import VALIDATION_SET
+    from mjpid.tasks.scenarios import check_disjoint
+
+    train = plan["train"]
+    validation = train.get("validation_scenarios", VALIDATION_SET)
+    check_disjoint([train.get("scenario", "nominal")], validation, plan["scenarios"])
+
+
+def _rooted(spec: str) -> str:
+    """`spec` with a relative file (plain, or after a `kind:` prefix) made absolute against
+    the repository root when it is there."""
+    prefix, _, path = spec.rpartition(":")
+    if path and not Path(path).is_absolute() and (ROOT / path).exists():
+        return f"{prefix}:{ROOT / path}" if prefix else str(ROOT / path)
+    return spec
+
+
+def train_config(plan: dict, variant: str, algo: str, seed: int):
+    """The TrainConfig of one run: train/configs/<algo>.json, the variant's agent fields,
+    the plan's training scenario, episodes and length, the seed."""
+    from mjpid.files import read_json_file
+    from mjpid.learning.config import TrainConfig
+
+    base = read_json_file(HERE / "configs" / f"{algo}.json", "config file")
+    agent = {**base.get("agent", {}), **plan["variants"][variant]}
+    data = {**base, **plan["train"], "task": plan["task"], "seed": seed, "agent": agent}
+    return TrainConfig.from_dict(data)
+
+
+def check_buildable(plan: dict) -> dict[str, str]:
+    """What this checkout cannot build: 'variant NAME' / controller spec -> why."""
+    from mjpid.apps.controllers import make_controller
+    from mjpid.paths import DEFAULT_SCENE
+    from mjpid.sim.vehicle import load_model
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+
+    missing = {}
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            try:
+                train_config(plan, variant, algo, 0)
+            except ConfigError as exc:
+                missing[f"variant {variant}"] = str(exc)
+    params = load_model(DEFAULT_SCENE)[1]
+    for spec in [*plan["baselines"], *plan["oracles"].values()]:
+        try:
+            make_controller(spec, params, DEFAULT_CONTROL_TIMESTEP)
+        except MjpidError as exc:
+            missing[spec] = str(exc)
+    return missing
+
+
+def drop_missing(plan: dict, missing: dict[str, str]) -> dict:
+    plan = copy.deepcopy(plan)
+    plan["variants"] = {v: a for v, a in plan["variants"].items() if f"variant {v}" not in missing}
+    plan["baselines"] = [c for c in plan["baselines"] if c not in missing]
+    plan["oracles"] = {s: c for s, c in plan["oracles"].items() if c not in missing}
+    if not plan["variants"]:
+        raise ConfigError("no variant of the plan can be trained in this checkout")
+    return plan
+
+
+def run_name(algo: str, variant: str, seed: int) -> str:
+    return f"{algo}_{variant}_s{seed}"
+
+
+def first_difference(a, b, where: str = "") -> tuple[str, object, object] | None:
+    """The first field where two JSON values differ, as (dotted path, value in a, value in
+    b; a missing field is None), or None when they are equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in [*a, *(k for k in b if k not in a)]:
+            found = first_difference(a.get(key), b.get(key), f"{where}{key}.")
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for n, (x, y) in enumerate(zip(a, b, strict=True)):
+            found = first_difference(x, y, f"{where}{n}.")
+            if found:
+                return found
+        return None
+    return None if a == b else (where.rstrip("."), a, b)
+
+
+def _short(value, width: int = 60) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
+    """Record the plan in OUT/plan.json, or check it against the one there; whether the
+    study resumes. `ConfigError` (one line) for a folder holding other files or another
+    plan (naming its first differing field). Called holding OUT's lock."""
+    from mjpid.files import LOCK_NAME, PROBE_PREFIX, read_json_file, to_jsonable, write_json
+
+    record = to_jsonable({"format": PLAN_FORMAT, "plan": plan, "missing": missing})
+    path = out / "plan.json"
+    if path.exists():
+        saved = read_json_file(path, "study plan")
+        if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
+            raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
+        found = first_difference(saved.get("plan"), record["plan"]) or first_difference(
+            saved.get("missing"), record["missing"], "missing."
+        )
+        if found is not None:
+            field, there, now = found
+            raise ConfigError(
+                f"{out} holds a study with another plan: {field or 'the plan'} is "
+                f"{_short(there)} there, {_short(now)} now; run it with the options "
+                "it was started with, or give another --out"
+            )
+        return True
+    others = [
+        p.name for p in out.iterdir() if p.name != LOCK_NAME and not p.name.startswith(PROBE_PREFIX)
+    ]
+    if others:
+        raise ConfigError(
+            f"{out} is not empty and holds no study plan; remove it or give another --out"
+        )
+    write_json(path, record)
+    return False

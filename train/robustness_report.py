@@ -1,0 +1,299 @@
+"""The robustness study's report (train/robustness.py, stage iii): the matrices' runs
+aggregated over training and evaluation seeds relative to the static PID, the cost and
+event tables, the training cost, the paper's three claims checked, the gain-trace figure,
+and report.md's text."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+from mjpid.apps.matrix_write import CRASH_MARK
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's modules beside it
+
+from robustness_plan import REFERENCE
+
+
+def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
+    """Report column -> the matrix labels it averages: each baseline alone, each learned
+    variant x algorithm (frozen, and online) over its training seeds."""
+    from mjpid.apps.matrix_plan import controller_label
+
+    groups = {controller_label(c): [controller_label(c)] for c in plan["baselines"]}
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            members = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
+            frozen = [controller_label(r["path"]) for r in members]
+            groups[f"{algo.upper()} {variant}"] = frozen
+            groups[f"{algo.upper()} {variant} (online)"] = [f"{n} (online)" for n in frozen]
+    return groups
+
+
+def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | None:
+    """Mean +- std over the member labels' cells of one scenario (each cell: the mean over
+    its evaluation seeds): cost, crashes, event peak and recovery; None if none flew."""
+    from mjpid.viz.report import mean_std
+
+    mine = [c for c in cells if c["scenario"] == scenario and c["label"] in members]
+    if not mine:
+        return None
+    cost = mean_std([c["cost_mean_m"] for c in mine])
+    out = {
+        "cost_mean_m": cost[0],
+        "cost_std_m": cost[1],
+        "terminated": sum(c["terminated"] for c in mine),
+        "runs": sum(c["runs"] for c in mine),
+        "members": len(mine),
+    }
+    flown = [c for c in mine if "event_peak_mean_m" in c]  # cells with a finished run
+    if flown:
+        out["event_peak_m"] = mean_std([c["event_peak_mean_m"] for c in flown])
+        rec = [c["event_recovery_mean_s"] for c in flown]
+        rec = [v for v in rec if v is not None]
+        out["event_recovery_s"] = mean_std(rec) if rec else (math.nan, math.nan)
+        out["event_unrecovered"] = sum(c["event_unrecovered"] for c in flown)
+    return out
+
+
+def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, str]:
+    """Per backend: group x scenario aggregates (oracles on their own scenario) and the
+    markdown of the cost matrix and of the event metrics."""
+    from mjpid.apps.matrix_plan import controller_label
+    from mjpid.viz.report import fmt
+
+    groups = groups_of(plan, runs)
+    oracle_labels = {s: controller_label(c) for s, c in plan["oracles"].items()}
+    result: dict[str, dict] = {}
+    lines = []
+    for backend, d in data.items():
+        cells = d["main"]["cells"]
+        table: dict[str, dict] = {}
+        for name, members in groups.items():
+            table[name] = {s: aggregate(cells, members, s) for s in plan["scenarios"]}
+        if oracle_labels:
+            table["oracle"] = {
+                s: aggregate(d["oracles"][s]["cells"], [oracle_labels[s]], s)
+                if s in d["oracles"]
+                else None
+                for s in plan["scenarios"]
+            }
+        table = {g: row for g, row in table.items() if any(row.values())}
+        result[backend] = table
+        lines += _cost_markdown(table, plan["scenarios"], backend, fmt)
+        lines += _event_markdown(table, plan["scenarios"], backend)
+    return result, "\n".join(lines)
+
+
+def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
+    ref = table[REFERENCE]
+    lines = [
+        f"**{backend}**: headline cost (m), mean ± std over training seeds (× static pid's; "
+        f"{CRASH_MARK} n/N: n of N runs crashed (ended early), each such run scored as its "
+        "matrix row's worst finished cost, which the cell then says)",
+        "",
+        "| controller | " + " | ".join(scenarios) + " | mean × over held-out |",
+        "|---|" + "---|" * (len(scenarios) + 1),
+    ]
+    for name, row in table.items():
+        parts, ratios = [], []
+        for s in scenarios:
+            a = row[s]
+            if a is None:
+                parts.append("–")
+                continue
+            text = fmt(a["cost_mean_m"], a["cost_std_m"])
+            base = ref[s]["cost_mean_m"] if ref[s] else math.nan
+            if name != REFERENCE and base > 0:
+                text += f" ({a['cost_mean_m'] / base:.2f}×)"
+                if s != "nominal":
+                    ratios.append(a["cost_mean_m"] / base)
+            if a["terminated"]:
+                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed** (scored at the row's worst)"
+            parts.append(text)
+        mean_ratio = f"{sum(ratios) / len(ratios):.2f}×" if ratios else "–"
+        lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean_ratio} |")
+    return [*lines, ""]
+
+
+def _event_markdown(table, scenarios, backend) -> list[str]:
+    events = [s for s in scenarios if table[REFERENCE][s] and "event_peak_m" in table[REFERENCE][s]]
+    if not events:
+        return []
+    lines = [
+        f"**{backend}**: after the events, peak 3-D deviation (m) / time back within 5 cm "
+        "(s), mean over training seeds (× static pid's)",
+        "",
+        "| controller | " + " | ".join(events) + " |",
+        "|---|" + "---|" * len(events),
+    ]
+    for name, row in table.items():
+        parts = []
+        for s in events:
+            a, ref = row[s], table[REFERENCE][s]
+            if a is None or "event_peak_m" not in a:
+                parts.append("–" if a is None else f"**{CRASH_MARK} all crashed**")
+                continue
+            peak, rec = a["event_peak_m"][0], a["event_recovery_s"][0]
+            text = f"{peak:.3f} / " + ("–" if math.isnan(rec) else f"{rec:.2f}")
+            if name != REFERENCE:
+                text += f" ({_ratio(peak, ref['event_peak_m'][0])} / "
+                text += f"{_ratio(rec, ref['event_recovery_s'][0])})"
+            if a["event_unrecovered"]:
+                text += f" ({a['event_unrecovered']} not back)"
+            if a["terminated"]:
+                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed**"
+            parts.append(text)
+        lines.append(f"| {name} | " + " | ".join(parts) + " |")
+    return [*lines, ""]
+
+
+def _ratio(value: float, base: float) -> str:
+    ok = math.isfinite(value) and math.isfinite(base) and base > 0
+    return f"{value / base:.2f}×" if ok else "–"
+
+
+def training_table(plan: dict, runs: list[dict]) -> str:
+    lines = [
+        "| variant | algorithm | runs | episodes (each) | env steps (mean) | wall s (mean ± std) |",
+        "|---|---|---|---|---|---|",
+    ]
+    from mjpid.viz.report import fmt, mean_std
+
+    for variant in plan["variants"]:
+        for algo in plan["algos"]:
+            rs = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
+            wall = mean_std([r["train_wall_s"] for r in rs])
+            steps = round(mean_std([r["env_steps"] for r in rs])[0])  # crashes end episodes early
+            lines.append(
+                f"| {variant} | {algo.upper()} ({rs[0]['workers']} worker(s)) | {len(rs)} | "
+                f"{rs[0]['episodes']} | {steps:,} | {fmt(*wall, digits=1)} |"
+            )
+    return "\n".join(lines)
+
+
+def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple[list, str]:
+    """The paper's three claims, A3C against A2C per variant (frozen weights, MuJoCo):
+    faster convergence (wall time and updates to a loss level both reach), more
+    oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
+    (mean headline cost over the scenarios)."""
+    from mjpid.apps.matrix_plan import controller_label
+    from mjpid.viz.report import load_run, loss_level, mean_std, time_to_level
+
+    if not {"a3c", "a2c"} <= set(plan["algos"]):
+        return [], "(needs both A3C and A2C)"
+    backend = "mujoco" if "mujoco" in data else next(iter(data))
+    matrix_runs = data[backend]["main"]["runs"]
+    claims = []
+    for variant in plan["variants"]:
+        loaded = {
+            algo: [load_run(r["path"]) for r in runs if r["variant"] == variant and r["algo"] == algo]
+            for algo in ("a3c", "a2c")
+        }  # fmt: skip
+        level = loss_level(loaded["a3c"] + loaded["a2c"])
+        entry = {"variant": variant, "loss_level": level}
+        for algo, members in loaded.items():
+            reach = [time_to_level(r, level) for r in members]
+            labels = {controller_label(str(r.path)) for r in members}
+            nominal = [
+                m for m in matrix_runs if m["label"] in labels and m["scenario"] == "nominal"
+            ]
+            row = table[backend][f"{algo.upper()} {variant}"]
+            entry[algo] = {
+                "wall_s_to_level": mean_std([x["wall_s"] for x in reach]),
+                "updates_to_level": mean_std([x["updates"] for x in reach]),
+                "overshoot_pct": mean_std([m["max_overshoot_pct"] for m in nominal]),
+                "max_tilt_deg": mean_std([m["max_tilt_deg"] for m in nominal]),
+                "cost_m": mean_std([a["cost_mean_m"] for a in row.values() if a]),
+            }
+        a3c, a2c = entry["a3c"], entry["a2c"]
+        entry["faster"] = a3c["wall_s_to_level"][0] < a2c["wall_s_to_level"][0]
+        entry["more_oscillatory"] = a3c["overshoot_pct"][0] > a2c["overshoot_pct"][0]
+        entry["more_accurate"] = a3c["cost_m"][0] < a2c["cost_m"][0]
+        claims.append(entry)
+    lines = [
+        f"Measured per variant, A3C (2 workers) against A2C (1 agent), frozen weights on "
+        f"{backend}: **faster** = less wall time to the loss level both reach (1.2 × the "
+        "worst final episode loss of the variant's runs; updates to it beside); **more "
+        "oscillatory** = larger maximum waypoint overshoot on the nominal square (max tilt "
+        "beside); **more accurate** = lower headline cost, mean over the scenarios.",
+        "",
+        "| variant | wall s to level A3C / A2C | updates A3C / A2C | faster? | overshoot % "
+        "A3C / A2C | max tilt ° A3C / A2C | more oscillatory? | cost m A3C / A2C | "
+        "more accurate? |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def pair(e, key, digits):
+        return " / ".join(_num(e[a][key][0], digits) for a in ("a3c", "a2c"))
+
+    for e in claims:
+        lines.append(
+            f"| {e['variant']} | {pair(e, 'wall_s_to_level', 1)} | {pair(e, 'updates_to_level', 0)} "
+            f"| {_yes(e['faster'])} | {pair(e, 'overshoot_pct', 1)} | {pair(e, 'max_tilt_deg', 1)} "
+            f"| {_yes(e['more_oscillatory'])} | {pair(e, 'cost_m', 4)} | {_yes(e['more_accurate'])} |"
+        )  # fmt: skip
+    return claims, "\n".join(lines)
+
+
+def _num(value, digits: int) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | None:
+    """Gain multipliers and feed-forward around the events (MuJoCo): the baselines, and
+    each variant's first A3C seed (first algorithm's), frozen and online."""
+    from mjpid.apps.matrix_plan import controller_label
+    from mjpid.apps.matrix_write import gain_trace_panels
+    from mjpid.viz.plots import plot_gain_traces
+
+    backend = "mujoco" if "mujoco" in data else next(iter(data))
+    main = data[backend]["main"]
+    labels = [controller_label(c) for c in plan["baselines"]]
+    for variant in plan["variants"]:
+        first = next(r for r in runs if r["variant"] == variant)
+        labels += [controller_label(first["path"]), f"{controller_label(first['path'])} (online)"]
+    labels = [x for x in labels if x in main["labels"]]
+    panels = gain_trace_panels(main["runs"], labels, plan["task"])
+    if not panels:
+        return None
+    path = out / "gain_traces.png"
+    plot_gain_traces(panels, path, title=f"{plan['task']}, {backend}, evaluation seed 0")
+    return path
+
+
+def format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command) -> str:
+    lines = [
+        "# Robustness: does the adaptation pay?",
+        "",
+        f"`{command.strip()}`: {times['total_s'] / 60:.1f} min (training "
+        f"{times['train_s'] / 60:.1f}, matrix {times['matrix_s'] / 60:.1f}, report "
+        f"{times['report_s']:.0f} s) on {os.cpu_count()} CPU(s), load average "
+        f"{times['load_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+        "(other jobs on the machine stretch these times).",
+        "",
+        f"Trained on `{plan['train']['scenario']}` ({plan['train']['episodes']} episodes of "
+        f"{plan['train']['episode_seconds']:g} s of the {plan['task']} per run, "
+        f"{plan['seeds']} seed(s)); evaluated on {', '.join(plan['scenarios'])} "
+        f"({plan['eval_seconds']:g} s, {plan['eval_seeds']} evaluation seed(s) from random "
+        "initial states), frozen weights and online learning (`online:`) as the backends say: "
+        + ", ".join(f"{b} {'frozen + online' if o.get('online') else 'frozen'}" for b, o in plan["backends"].items())
+        + ". Oracle schedules fly only the scenario they know.",
+        "",
+    ]  # fmt: skip
+    if missing:
+        lines += ["Left out (not buildable in this checkout):", ""]
+        lines += [f"- `{k}`: {v}" for k, v in missing.items()]
+        lines.append("")
+    lines += ["## Robustness matrix", "", matrix_md, ""]
+    if figure is not None:
+        lines += ["## Gains around the events", "", f"![gain traces]({figure.name})", ""]
+    lines += ["## Training cost", "", training_table(plan, runs), ""]
+    lines += ["## The paper's claims", "", claims_md, ""]
+    return "\n".join(lines)
