@@ -20,8 +20,9 @@ from mjpid.errors import ModelError
 from mjpid.eval.rollout import run_episode
 from mjpid.paths import DEFAULT_SCENE, MODELS_DIR
 from mjpid.sim.mixer import Mixer
+from mjpid.sim.scene import load_scene
 from mjpid.sim.state import QuadState
-from mjpid.sim.vehicle import load_model, load_scene
+from mjpid.sim.vehicle import load_model
 from mjpid.tasks import load
 
 from .mjcf_factory import write_quadrotor

@@ -247,7 +247,8 @@ class RotorThrustVectorEnv(_BatchedTrackingVectorEnv):
 
 
 def _rotor_count(model) -> int:
-    from mjpid.sim.vehicle import inspect_model, load_scene
+    from mjpid.sim.scene import load_scene
+    from mjpid.sim.vehicle import inspect_model
 
     params, _ = inspect_model(load_scene(DEFAULT_SCENE if model is None else model))
     return params.n_rotors

@@ -40,8 +40,9 @@ from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim import BACKENDS
 from mjpid.sim.eq1 import Eq1Model
 from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.scene import load_scene, scene_spec
 from mjpid.sim.state import QuadState
-from mjpid.sim.vehicle import QuadrotorParams, inspect_model, load_scene, scene_spec
+from mjpid.sim.vehicle import QuadrotorParams, inspect_model
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROLS = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED

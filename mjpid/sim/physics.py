@@ -4,7 +4,7 @@ All three expose the same small named getters (position, velocity, euler, ...) a
 the dm_control Physics protocol (step, time, timestep, set_control, reset_context), so
 one `Task` and one `control.Environment` run on any of them. The analytic backends read
 their parameters from the same MJCF file as MuJoCo. A model file that holds a vehicle
-alone is flown inside the arena (`mjpid.sim.vehicle.scene_spec`: floor, light, cameras).
+alone is flown inside the arena (`mjpid.sim.scene.scene_spec`: floor, light, cameras).
 
 Frames and units follow `mjpid.sim.state`: world z up, body x forward / y left / z up,
 ZYX Euler angles (roll phi, pitch theta, yaw psi), SI units.
@@ -32,8 +32,9 @@ from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim import BACKENDS
 from mjpid.sim.eq1 import Eq1Model
 from mjpid.sim.rigid_body import RigidBodyModel
+from mjpid.sim.scene import load_scene, scene_spec
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
-from mjpid.sim.vehicle import QuadrotorParams, inspect_model, load_scene, scene_spec
+from mjpid.sim.vehicle import QuadrotorParams, inspect_model
 
 # MuJoCo warnings that mean the state is no longer meaningful.
 _DIVERGENCE_WARNINGS = tuple(

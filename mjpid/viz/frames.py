@@ -134,7 +134,8 @@ class FrameRenderer:
     ):
         import mujoco
 
-        from mjpid.sim.vehicle import inspect_model, load_scene
+        from mjpid.sim.scene import load_scene
+        from mjpid.sim.vehicle import inspect_model
 
         self.model = load_scene(model_path)
         _, layout = inspect_model(self.model, source=str(model_path))
