@@ -1,6 +1,6 @@
 <!-- The world mjpid flies a vehicle in: a floor, a light, cameras, sky and haze.
      scene.xml includes it after the reference quadrotor; `--model VEHICLE.xml` attaches a
-     user's vehicle into it (mjpid.params.scene_spec, with mujoco.MjSpec). No vehicle here. -->
+     user's vehicle into it (mjpid.sim.scene.scene_spec, with mujoco.MjSpec). No vehicle here. -->
 <mujoco model="arena">
   <statistic center="1 1 1" extent="3"/>
 
