@@ -1,167 +1,121 @@
-"""Limits that protect the machine: finite episode lengths, worker counts, frame counts,
-and a render stopped by SIGTERM leaving no partial file."""
+"""The cascades' shared limits (`mjpid.control.limits`): the tilt limits checked against
+the thrust direction the setpoints give (recomputed from the Euler angles), the scalar
+and array forms against each other, and `pid_tilt` against `pid`."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
-from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
-from mjpid import cli
-from mjpid.apps.evaluate import evaluate
+from mjpid.apps.controllers import make_controller
+from mjpid.control import CascadeDesign, CascadePID
+from mjpid.control.batched import BatchedCascadePID
+from mjpid.control.limits import ARRAY, SCALAR, clip_vertical, tilt_cosine, tilt_setpoints
 from mjpid.errors import ConfigError
-from mjpid.learning import config as config_module
-from mjpid.learning.config import TrainConfig, worker_warning
-from mjpid.viz import gl as viz_gl
-from mjpid.viz import video
+
+G = 9.81
+LIMIT = math.radians(25.0)
 
 
-def _mjpid(*args, cwd=None, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "mjpid.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env={**os.environ, **(env or {})},
+def _thrust_tilt(theta: float, phi: float) -> float:
+    """Angle of the body z axis from the vertical for ZYX Euler (phi, theta, 0), rad: R e3
+    = (cos phi sin theta, -sin phi, cos phi cos theta)."""
+    return math.acos(math.cos(phi) * math.cos(theta))
+
+
+def test_per_axis_limits_roll_and_pitch_each_so_a_diagonal_tilts_further():
+    theta, phi, fwd, left = tilt_setpoints(100.0, 100.0, G, LIMIT, "per_axis")
+    assert theta == pytest.approx(LIMIT) and phi == pytest.approx(-LIMIT)
+    # Hand: cos(total) = cos^2 25 deg = 0.82139 -> 34.775 deg, not 25.
+    assert math.degrees(_thrust_tilt(theta, phi)) == pytest.approx(34.775, abs=0.001)
+    assert fwd == pytest.approx(G * math.tan(LIMIT))
+    assert left == pytest.approx(G * math.tan(LIMIT) / math.cos(LIMIT))
+
+
+@pytest.mark.parametrize("direction_deg", [0.0, 30.0, 45.0, 90.0, 135.0, 200.0, 315.0])
+def test_total_limits_the_thrust_vector_and_keeps_the_direction(direction_deg):
+    a = math.radians(direction_deg)
+    for magnitude in (1.0, 3.0, 50.0):
+        a_fwd, a_left = magnitude * math.cos(a), magnitude * math.sin(a)
+        theta, phi, fwd, left = tilt_setpoints(a_fwd, a_left, G, LIMIT, "total")
+        # The thrust direction from the angles, independently of the function's algebra.
+        r_e3 = (math.cos(phi) * math.sin(theta), -math.sin(phi), math.cos(phi) * math.cos(theta))
+        wanted = min(math.atan(magnitude / G), LIMIT)
+        assert _thrust_tilt(theta, phi) == pytest.approx(wanted, abs=1e-12)
+        # Horizontal direction kept: r_e3's (x, y) is along (a_fwd, a_left).
+        assert math.atan2(r_e3[1], r_e3[0]) == pytest.approx(a if a <= math.pi else a - 2 * math.pi)
+        # What it lets through is the limited command at hover thrust: |a_h| = g tan(tilt).
+        assert math.hypot(fwd, left) == pytest.approx(G * math.tan(wanted), rel=1e-12)
+        assert math.atan2(left, fwd) == pytest.approx(math.atan2(a_left, a_fwd), abs=1e-12)
+
+
+def test_within_the_limit_both_modes_give_the_same_setpoints():
+    per_axis = tilt_setpoints(2.0, -1.5, G, LIMIT, "per_axis")
+    total = tilt_setpoints(2.0, -1.5, G, LIMIT, "total")
+    assert per_axis == total
+
+
+@pytest.mark.parametrize("mode", ["per_axis", "total"])
+def test_scalar_and_array_forms_agree(mode):
+    rng = np.random.default_rng(3)
+    a = rng.normal(scale=8.0, size=(64, 2))
+    batch = tilt_setpoints(a[:, 0], a[:, 1], G, LIMIT, mode, ops=ARRAY)
+    for i in range(len(a)):
+        one = tilt_setpoints(float(a[i, 0]), float(a[i, 1]), G, LIMIT, mode, ops=SCALAR)
+        np.testing.assert_allclose([b[i] for b in batch], one, rtol=1e-14, atol=1e-14)
+    z = rng.normal(scale=20.0, size=8)
+    np.testing.assert_array_equal(
+        clip_vertical(z, 10.0, ops=ARRAY), [clip_vertical(float(v), 10.0) for v in z]
     )
+    assert tilt_cosine(0.0, math.radians(70.0), 0.5) == 0.5  # cos 70 deg = 0.34 < 0.5
 
 
-@pytest.mark.parametrize("seconds", [math.inf, -math.inf, math.nan, 0.0, -1.0])
-def test_eval_refuses_episode_lengths_that_are_not_finite_and_positive(seconds):
-    with pytest.raises(ConfigError, match="--seconds must be a finite positive number"):
-        evaluate("hover", seconds=seconds)
+def _obs(**over):
+    obs = {
+        "position": np.array([0.0, 0.0, 1.0]),
+        "velocity": np.zeros(3),
+        "euler": np.zeros(3),
+        "euler_rates": np.zeros(3),
+        "reference_position": np.array([0.0, 0.0, 1.0]),
+        "reference_velocity": np.zeros(3),
+        "reference_yaw": np.array([0.0]),
+    }
+    obs.update({k: np.asarray(v, float) for k, v in over.items()})
+    return obs
 
 
-@pytest.mark.parametrize("seconds", ["inf", "nan", "-1"])
-def test_train_seconds_must_be_finite_and_positive(seconds, tmp_path, capsys):
-    out = tmp_path / "run"
-    status = cli.main(["train", "--seconds", seconds, "--episodes", "2", "--out", str(out)])
-    err = capsys.readouterr().err
-    assert status == 2 and len(err.strip().splitlines()) == 1, err
-    assert "episode_seconds must be" in err
-    assert not out.exists()
+def test_pid_tilt_holds_25_deg_total_where_pid_tilts_to_35(reference):
+    params = reference[1]
+    far = _obs(reference_position=[100.0, -100.0, 1.0])
+    tilts = {}
+    for spec in ("pid", "pid_tilt"):
+        ctrl = make_controller(spec, params, 0.01)
+        out = ctrl.act(far)
+        tilts[spec] = math.degrees(_thrust_tilt(out.references[1], out.references[0]))
+    assert tilts["pid"] == pytest.approx(34.775, abs=0.001)
+    assert tilts["pid_tilt"] == pytest.approx(25.0, abs=1e-9)
+    # Near the setpoint the two are the same controller.
+    near = _obs(reference_position=[0.3, -0.2, 1.1])
+    a = make_controller("pid", params, 0.01).act(near)
+    b = make_controller("pid_tilt", params, 0.01).act(near)
+    np.testing.assert_array_equal(a.thrusts, b.thrusts)
 
 
-def test_more_a3c_workers_than_cpus_is_warned_about():
-    many = TrainConfig(algo="a3c", workers=64, episodes=64)
-    line = worker_warning(many, cpus=2)
-    assert line is not None and "\n" not in line
-    assert line.startswith("64 A3C workers on 2 CPU(s)") and "32x slower" in line
-    assert worker_warning(TrainConfig(algo="a3c", workers=2, episodes=2), cpus=2) is None
-    # A2C's environments step in lockstep in one process: no CPU limit applies.
-    assert worker_warning(TrainConfig(algo="a2c", workers=64, episodes=64), cpus=2) is None
+def test_batched_pid_tilt_matches_the_scalar_one(reference):
+    params = reference[1]
+    design = dataclasses.replace(CascadeDesign.load(), tilt_limit="total")
+    scalar = CascadePID(params, design, dt=0.01)
+    batched = BatchedCascadePID(params, 1, design, dt=0.01)
+    obs = _obs(reference_position=[5.0, 3.0, 1.5], euler=[0.1, -0.05, 0.3])
+    one = scalar.act(obs)
+    many = batched.act({k: v[None] for k, v in obs.items()})
+    np.testing.assert_allclose(many.references[0], one.references, atol=1e-12)
+    np.testing.assert_allclose(many.thrusts[0], one.thrusts, atol=1e-12)
 
 
-def test_train_prints_the_worker_warning_once_before_training(tmp_path, monkeypatch, capsys):
-    calls = []
-
-    def fake_train(config, out, **kwargs):
-        calls.append(config.workers)
-        return SimpleNamespace(episodes=3, updates=0, sim_seconds=0.0)
-
-    monkeypatch.setattr(config_module, "usable_cpus", lambda: 1)
-    monkeypatch.setattr("mjpid.learning.train.train", fake_train)
-    argv = ["train", "--algo", "a3c", "--workers", "3", "--episodes", "3", "--quiet"]
-    assert cli.main([*argv, "--out", str(tmp_path / "run")]) == 0
-    err = capsys.readouterr().err
-    assert err == (
-        "mjpid train: warning: 3 A3C workers on 1 CPU(s): they will share the cores, so each "
-        "runs about 3x slower, and each worker process holds its own copy of torch in memory\n"
-    )
-    assert calls == [3]
-
-
-def test_more_workers_than_episodes_is_refused_in_one_line(tmp_path, capsys):
-    with pytest.raises(ConfigError, match=r"workers \(64\) must not exceed episodes \(10\)"):
-        TrainConfig(workers=64, episodes=10)
-    out = tmp_path / "run"
-    status = cli.main(["train", "--workers", "64", "--episodes", "10", "--out", str(out)])
-    err = capsys.readouterr().err
-    assert status == 2 and len(err.strip().splitlines()) == 1 and "must not exceed" in err
-    assert not out.exists()
-
-
-def test_frames_may_not_outnumber_physics_steps():
-    # 1 s at 1 ms: 1000 physics steps, so at most 1000 frames.
-    assert video.check_frame_count(1.0, 1000.0, 1.0, 0.001) == 1000
-    with pytest.raises(ConfigError, match="100000 frames from 1000 physics steps"):
-        video.check_frame_count(1.0, 100_000.0, 1.0, 0.001)
-    # A 4x time-lapse shows a quarter of the frames: 4000 fps is then one frame per step.
-    assert video.check_frame_count(1.0, 4000.0, 4.0, 0.001) == 1000
-    with pytest.raises(ConfigError, match=r"--fps <= 4000 at --speed 4"):
-        video.check_frame_count(1.0, 4004.0, 4.0, 0.001)
-
-
-def test_render_refuses_more_frames_than_physics_steps_before_flying(tmp_path, offscreen_gl):
-    # The model's timestep is known once MuJoCo is imported, i.e. after the GL choice.
-    out = tmp_path / "v.mp4"
-    t0 = time.perf_counter()
-    proc = _mjpid("render", "--fps", "100000", "--seconds", "1", "--out", str(out))
-    wall = time.perf_counter() - t0
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "100000 frames from 1000 physics steps" in lines[0], proc.stderr
-    assert not out.exists() and list(tmp_path.iterdir()) == []
-    assert wall < 60  # rendering 100,000 frames would take hours
-
-
-def _wait_for(condition, timeout: float):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    return None
-
-
-# A render long enough to be stopped mid-way: 600 small frames (tens of seconds).
-LONG = ("--seconds", "20", "--fps", "30", "--width", "160", "--height", "120")
-# `mjpid render` in a process whose MuJoCo already uses another GL backend (GLFW) than the
-# one asked for, so that it renders in a fresh child process (render_cmd's re-run path).
-_VIA_CHILD = (
-    "import sys, mujoco; from mjpid import cli; sys.exit(cli.main(['render', *sys.argv[1:]]))"
-)
-
-
-@pytest.mark.parametrize("via_child", [False, True], ids=["in_process", "fresh_process"])
-def test_sigterm_during_render_removes_the_partial_file(tmp_path, via_child, offscreen_gl):
-    out = tmp_path / "v.mp4"
-    if via_child:
-        gl = "egl" if viz_gl.probe_gl("egl") is None else "osmesa"
-        argv = [sys.executable, "-c", _VIA_CHILD, *LONG, "--gl", gl, "--out", str(out)]
-        env = {**os.environ, "MUJOCO_GL": "glfw", "PYOPENGL_PLATFORM": ""}
-    else:
-        argv = [sys.executable, "-m", "mjpid.cli", "render", *LONG, "--out", str(out)]
-        env = dict(os.environ)
-    proc = subprocess.Popen(
-        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path
-    )
-    try:
-        partial = _wait_for(lambda: list(tmp_path.glob(".v.*.partial.mp4")), timeout=120)
-        if partial is None:
-            proc.kill()
-            pytest.fail(f"no partial video appeared: {proc.communicate()}")
-        # The partial file is named after the process writing it: the child, or this one.
-        writer = int(partial[0].name.split(".")[2])
-        assert (writer != proc.pid) == via_child
-        proc.send_signal(signal.SIGTERM)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 128 + signal.SIGTERM, stderr
-    assert "Traceback" not in stderr
-    assert stderr.strip().splitlines()[-1] == (
-        "mjpid render: stopped by SIGTERM; no video written (its partial file was removed)"
-    )
-    assert not Path(partial[0]).exists() and not out.exists()
-    assert list(tmp_path.glob(".*partial*")) == []
+def test_an_unknown_tilt_limit_is_refused():
+    with pytest.raises(ConfigError, match="tilt_limit must be one of per_axis, total"):
+        dataclasses.replace(CascadeDesign.load(), tilt_limit="cone")

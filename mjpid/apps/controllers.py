@@ -13,6 +13,7 @@ How a spec is read, first match wins (docs/controllers.md):
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 import re
@@ -32,11 +33,23 @@ from mjpid.sim.vehicle import QuadrotorParams
 #: "pid_dob4": "pid" plus the identifier-driven feed-forward of the learned controllers
 #: with an untrained identifier (identifier_prior "nominal": the nominal plant), i.e. a
 #: classical disturbance observer on all four inner axes in the learned one's own form,
-#: so that a trained identifier is credited only with what training adds. The field's
+#: so that a trained identifier is credited only with what training adds. "pid_tilt":
+#: "pid" with its 25 deg tilt limit on the thrust vector's total tilt instead of on roll
+#: and pitch separately (`CascadeDesign.tilt_limit` "total"), the tilt authority the
+#: geometric controllers have, for comparisons that tilt decides. The field's
 #: non-learned references (docs/baselines.md): "se3" (Lee's geometric controller,
 #: `mjpid.control.se3`), "indi" (incremental nonlinear dynamic inversion on its loops,
 #: `mjpid.control.indi`), "se3_l1" (se3 plus L1 adaptive augmentation, `mjpid.control.l1`).
-CONTROLLER_NAMES = ("pid", "pid_band", "pid_dob", "pid_dob4", "se3", "indi", "se3_l1")
+CONTROLLER_NAMES = (
+    "pid",
+    "pid_band",
+    "pid_dob",
+    "pid_dob4",
+    "pid_tilt",
+    "se3",
+    "indi",
+    "se3_l1",
+)
 #: The geometric baselines' factories, (params, dt) -> controller.
 _BASELINES = {
     "se3": ("mjpid.control.se3", "SE3Controller"),
@@ -176,6 +189,9 @@ def make_controller(
             return DOBPID(params, dt=dt)
         if spec == "pid_dob4":
             return untrained_identifier_feedforward(params, dt)
+        if spec == "pid_tilt":
+            design = dataclasses.replace(CascadeDesign.load(), tilt_limit="total")
+            return CascadePID(params, design, dt=dt, label="pid_tilt")
         if spec in _BASELINES:
             module, factory = _BASELINES[spec]
             return getattr(importlib.import_module(module), factory)(params, dt=dt)

@@ -23,6 +23,13 @@ from collections.abc import Mapping
 import numpy as np
 
 from mjpid.control.gains import CascadeDesign
+from mjpid.control.limits import (
+    ARRAY,
+    BatchedThrustCap,
+    clip_vertical,
+    tilt_cosine,
+    tilt_setpoints,
+)
 from mjpid.errors import ConfigError
 from mjpid.sim.mixer import Mixer
 from mjpid.sim.vehicle import QuadrotorParams
@@ -94,12 +101,7 @@ class BatchedCascadePID:
         self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
         self._inertia = np.diag(tensor).copy() if self._diagonal else tensor
         self._inertia_inv = None if self._diagonal else np.linalg.inv(tensor)
-        inv = self.mixer.allocation_inv
-        self._cap_rows = [
-            (float(r[0]), float(r[1]), float(r[2]), float(h))
-            for r, h in zip(inv, self.mixer.thrust_max, strict=True)
-            if r[0] > 0.0
-        ]
+        self._thrust_cap = BatchedThrustCap(self.mixer)
         e = num_envs
         self._xy_integral = np.zeros((e, 2))
         self._axis_integral = np.zeros((e, 4))
@@ -183,12 +185,9 @@ class BatchedCascadePID:
         c, s = np.cos(psi), np.sin(psi)
         a_fwd = c * acc[:, 0] + s * acc[:, 1]
         a_left = -s * acc[:, 0] + c * acc[:, 1]
-        limit = self.design.max_tilt
-        theta_d = np.clip(np.arctan2(a_fwd, g), -limit, limit)
-        cos_theta = np.cos(theta_d)
-        phi_d = np.clip(np.arctan2(-a_left, g / cos_theta), -limit, limit)
-        fwd = g * np.tan(theta_d)
-        left = -g / cos_theta * np.tan(phi_d)
+        theta_d, phi_d, fwd, left = tilt_setpoints(
+            a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit, ops=ARRAY
+        )
         applied = np.stack([c * fwd - s * left, s * fwd + c * left], axis=1)
         ki = gains[..., 1]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -231,24 +230,21 @@ class BatchedCascadePID:
 
     def max_total_thrust(self, tau_x: np.ndarray, tau_y: np.ndarray) -> np.ndarray:
         """`Mixer.max_total_thrust` over E (tau_x, tau_y N m, shape=(E,)), N."""
-        cap = np.full(len(tau_x), math.inf)
-        for r0, r1, r2, hi in self._cap_rows:
-            cap = np.minimum(cap, (hi - np.abs(r1 * tau_x + r2 * tau_y)) / r0)
-        return cap
+        return self._thrust_cap.max_total_thrust(tau_x, tau_y)
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]):
         """Per-axis accelerations (E, 4) -> wrenches (E, 4) (`CascadePID.commands_to_inputs`)."""
         p, d = self.params, self.design
         euler = obs["euler"]
-        a_z = np.clip(commands[:, 3], -d.max_vertical_accel, d.max_vertical_accel)
-        tilt_cos = np.maximum(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), d.min_tilt_cos)
+        a_z = clip_vertical(commands[:, 3], d.max_vertical_accel, ops=ARRAY)
+        tilt_cos = tilt_cosine(euler[:, 0], euler[:, 1], d.min_tilt_cos, ops=ARRAY)
         u = np.empty((self.num_envs, 4))
         u[:, 0] = p.mass * (p.gravity + a_z) / tilt_cos
         if self._diagonal:
             u[:, 1:] = self._inertia * commands[:, :3]
         else:
             u[:, 1:] = commands[:, :3] @ self._inertia.T
-        u[:, 0] = np.minimum(u[:, 0], self.max_total_thrust(u[:, 1], u[:, 2]))
+        u[:, 0] = self._thrust_cap(u[:, 0], u[:, 1], u[:, 2])
         return u
 
     def applied_accelerations(self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]):
@@ -256,7 +252,7 @@ class BatchedCascadePID:
         p = self.params
         achieved = self.mixer.inputs(thrusts)
         euler = obs["euler"]
-        tilt_cos = np.maximum(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), self.design.min_tilt_cos)
+        tilt_cos = tilt_cosine(euler[:, 0], euler[:, 1], self.design.min_tilt_cos, ops=ARRAY)
         applied = np.empty((self.num_envs, 4))
         if self._diagonal:
             applied[:, :3] = achieved[:, 1:] / self._inertia

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjpid.control.limits import TILT_LIMITS
 from mjpid.errors import ConfigError
 from mjpid.files import read_json_file
 from mjpid.paths import PACKAGE_DIR
@@ -100,7 +101,12 @@ class CascadeDesign:
     yaw: LoopDesign
     """Yaw loop: error rad -> angular acceleration rad/s^2."""
     max_tilt_deg: float = 25.0
-    """Limit on the desired roll and pitch from the outer loop, deg."""
+    """Limit on the desired roll and pitch from the outer loop, deg (as `tilt_limit` says)."""
+    tilt_limit: str = "per_axis"
+    """How max_tilt_deg applies (`mjpid.control.limits.TILT_LIMITS`): "per_axis", roll
+    and pitch each limited to it (the paper's cascade: on a diagonal the thrust vector
+    tilts up to 34.8 deg at 25 deg); "total", the thrust vector's angle from the
+    vertical limited to it, as `se3` limits it (`pid_tilt`)."""
     max_vertical_accel: float = 6.0
     """Limit on the altitude loop's acceleration command, m/s^2."""
     min_tilt_cos: float = 0.5
@@ -122,6 +128,10 @@ class CascadeDesign:
         if self.integral_mode not in INTEGRAL_MODES:
             raise ConfigError(
                 f"integral_mode must be one of {', '.join(INTEGRAL_MODES)}, got '{self.integral_mode}'"
+            )
+        if self.tilt_limit not in TILT_LIMITS:
+            raise ConfigError(
+                f"tilt_limit must be one of {', '.join(TILT_LIMITS)}, got '{self.tilt_limit}'"
             )
 
     @property

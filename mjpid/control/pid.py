@@ -55,6 +55,13 @@ import numpy as np
 
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
+from mjpid.control.limits import (
+    attitude_first,
+    band_tilt_setpoints,
+    clip_vertical,
+    tilt_cosine,
+    tilt_setpoints,
+)
 from mjpid.errors import ConfigError
 from mjpid.sim.mixer import Mixer
 from mjpid.sim.state import wrap_angle
@@ -186,9 +193,9 @@ class CascadePID:
         c, s = math.cos(psi), math.sin(psi)
         a_fwd = c * acc[0] + s * acc[1]
         a_left = -s * acc[0] + c * acc[1]
-        limit = self.design.max_tilt
-        theta_d = min(max(math.atan2(a_fwd, g), -limit), limit)
-        phi_d = min(max(math.atan2(-a_left, math.hypot(a_fwd, g)), -limit), limit)
+        theta_d, phi_d = band_tilt_setpoints(
+            a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit
+        )
         psi_d = float(obs["reference_yaw"][0])
 
         references = np.array([phi_d, theta_d, psi_d, ref_pos[2]])
@@ -273,13 +280,10 @@ class CascadePID:
         c, s = math.cos(psi), math.sin(psi)
         a_fwd = c * acc[0] + s * acc[1]
         a_left = -s * acc[0] + c * acc[1]
-        limit = self.design.max_tilt
-        theta_d = min(max(math.atan2(a_fwd, g), -limit), limit)
-        # Roll for the lateral acceleration given the pitch actually commanded.
-        phi_d = min(max(math.atan2(-a_left, g / math.cos(theta_d)), -limit), limit)
+        theta_d, phi_d, fwd, left = tilt_setpoints(
+            a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit
+        )
         # What the tilt limit lets through, back in the world frame (back-calculation).
-        fwd = g * math.tan(theta_d)
-        left = -g / math.cos(theta_d) * math.tan(phi_d)
         applied = (c * fwd - s * left, s * fwd + c * left)
         for i in (0, 1):
             ki = gains[i][1]
@@ -333,7 +337,7 @@ class CascadePID:
         p = self.params
         achieved = self.mixer.inputs(thrusts)
         euler = obs["euler"]
-        tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
+        tilt_cos = tilt_cosine(euler[0], euler[1], self.design.min_tilt_cos)
         applied = np.empty(4)
         if self._diagonal:
             applied[:3] = achieved[1:] / self._inertia
@@ -347,8 +351,8 @@ class CascadePID:
         gravity and tilt compensation: T = m (g + a_z) / cos(phi) cos(theta), tau = J a."""
         p = self.params
         euler = obs["euler"]
-        a_z = min(max(commands[3], -self.design.max_vertical_accel), self.design.max_vertical_accel)
-        tilt_cos = max(math.cos(euler[0]) * math.cos(euler[1]), self.design.min_tilt_cos)
+        a_z = clip_vertical(commands[3], self.design.max_vertical_accel)
+        tilt_cos = tilt_cosine(euler[0], euler[1], self.design.min_tilt_cos)
         u = np.empty(4)
         u[0] = p.mass * (p.gravity + a_z) / tilt_cos
         if self._diagonal:
@@ -359,7 +363,7 @@ class CascadePID:
             # Attitude first: leave the rotors the headroom the roll and pitch torques need
             # (near full thrust, the mixer would otherwise squeeze them out and the tilt
             # run away); back-calculation sees the lower thrust as the applied command.
-            u[0] = min(u[0], self.mixer.max_total_thrust((u[1], u[2])))
+            u[0] = attitude_first(u[0], u[1], u[2], self.mixer)
         return u
 
     def act(

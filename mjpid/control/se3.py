@@ -7,7 +7,7 @@ desired force is
 
 (gains per unit mass, so every vehicle gets the same poles from its own m), limited as
 the PID cascade limits its outer loop: the vertical part of the acceleration to
-+-max_vertical_accel (and g + a_z to at least `MIN_LIFT` g, so b3d never points down),
++-max_vertical_accel (and g + a_z to at least `limits.MIN_LIFT` g, so b3d never points down),
 the angle of F_d from the vertical to max_tilt_deg (the horizontal part scaled down,
 its direction kept). Then
 
@@ -57,6 +57,7 @@ import numpy as np
 
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import LoopDesign, check_loops
+from mjpid.control.limits import attitude_first, limit_acceleration
 from mjpid.errors import ConfigError
 from mjpid.files import read_json_file
 from mjpid.paths import PACKAGE_DIR
@@ -65,8 +66,6 @@ from mjpid.sim.state import quat_to_euler
 from mjpid.sim.vehicle import QuadrotorParams
 
 SE3_CONFIG = PACKAGE_DIR / "configs" / "se3.json"
-#: Least vertical specific thrust g + a_z asked for, as a fraction of g (keeps b3d up).
-MIN_LIFT = 0.1
 #: Least collective thrust, as a fraction of the weight m g. Lee's f = F_d . R e3 is
 #: negative past 90 deg of attitude error; at f = 0 the rotors (thrust >= 0) have no
 #: room for a torque, so a vehicle on its back could never right itself. 0.3 m g leaves
@@ -177,24 +176,6 @@ def desired_rotation(force: np.ndarray, yaw: float) -> np.ndarray:
     b2 = np.cross(b3, b1c)
     b2 /= np.linalg.norm(b2)
     return np.column_stack([np.cross(b2, b3), b2, b3])
-
-
-def limit_acceleration(
-    acc: np.ndarray, gravity: float, max_tilt: float, max_vertical: float
-) -> tuple[np.ndarray, bool]:
-    """The specific thrust vector a + g e3 (world, m/s^2) for a commanded acceleration
-    `acc`, limited: the vertical part of acc to +-max_vertical (and g + a_z >= MIN_LIFT g),
-    the angle from the vertical to max_tilt (horizontal part scaled, direction kept).
-    Returns (limited vector, whether a limit bound)."""
-    a_z = min(max(float(acc[2]), -max_vertical), max_vertical)
-    lift = max(gravity + a_z, MIN_LIFT * gravity)
-    limited = lift != gravity + float(acc[2])
-    h = math.hypot(float(acc[0]), float(acc[1]))
-    room = lift * math.tan(max_tilt)
-    scale = 1.0
-    if h > room:
-        scale, limited = room / h, True
-    return np.array([acc[0] * scale, acc[1] * scale, lift]), limited
 
 
 def inertia_parts(params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -346,7 +327,7 @@ class SE3Controller:
     def mix(self, wrench: np.ndarray) -> tuple[np.ndarray, bool]:
         """Rotor thrusts for a wrench (f N, M N m), with the attitude-first thrust cap."""
         wrench = wrench.copy()
-        wrench[0] = min(wrench[0], self.mixer.max_total_thrust((wrench[1], wrench[2])))
+        wrench[0] = attitude_first(wrench[0], wrench[1], wrench[2], self.mixer)
         mixed = self.mixer.mix(wrench[None])
         return mixed.thrusts[0], bool(mixed.saturated[0])
 
