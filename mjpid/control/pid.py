@@ -6,6 +6,11 @@
     attitude PIDs     -> angular accelerations -> body torques tau = J (a_phi, a_theta, a_psi)
     mixer (B from the model) -> actuator thrusts, saturated (total thrust first)
 
+The limits are `mjpid.control.limits`' (shared with the batched PID and `se3`): the tilt
+limit applies the design's max_tilt to roll and pitch each (`tilt_limit` "per_axis", the
+paper's cascade) or to the thrust vector's total tilt ("total", the controller
+`pid_tilt`), then the vertical clamp, the tilt compensation and the attitude-first cap.
+
 The controller speaks the wrench (T N, tau_x, tau_y, tau_z N m): it needs only the
 vehicle's mass m and inertia tensor J (no arm length, no rotor layout; the mixer's B
 carries those), so the same loop design flies any accepted multirotor.
