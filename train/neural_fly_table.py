@@ -76,6 +76,12 @@ def tilt_line(matrix: dict) -> str:
     return "Largest tilt flown (max over seeds, range over the scenarios): " + ", ".join(parts)
 
 
+def controller_set(controllers: list[str], add: list[str]) -> list[str]:
+    """The matrix's controllers: `controllers` (the first the reference), then each spec
+    of `add` that is not among them."""
+    return controllers + [c for c in add if c not in controllers]
+
+
 def _names(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
@@ -108,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             from mjpid.commands.matrix_cmd import run_matrices
 
-            controllers = args.controllers + [c for c in args.add if c not in args.controllers]
+            controllers = controller_set(args.controllers, args.add)
             run_matrices(
                 controllers=controllers, scenarios=list(SCENARIOS), tasks=[TASK],
                 seeds=args.seeds, out=args.out, backends=["mujoco"], workers=args.workers,
