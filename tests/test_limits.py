@@ -16,6 +16,8 @@ from mjpid.control.batched import BatchedCascadePID
 from mjpid.control.limits import ARRAY, SCALAR, clip_vertical, tilt_cosine, tilt_setpoints
 from mjpid.errors import ConfigError
 
+from .test_pid import _obs
+
 G = 9.81
 LIMIT = math.radians(25.0)
 
@@ -71,20 +73,6 @@ def test_scalar_and_array_forms_agree(mode):
         clip_vertical(z, 10.0, ops=ARRAY), [clip_vertical(float(v), 10.0) for v in z]
     )
     assert tilt_cosine(0.0, math.radians(70.0), 0.5) == 0.5  # cos 70 deg = 0.34 < 0.5
-
-
-def _obs(**over):
-    obs = {
-        "position": np.array([0.0, 0.0, 1.0]),
-        "velocity": np.zeros(3),
-        "euler": np.zeros(3),
-        "euler_rates": np.zeros(3),
-        "reference_position": np.array([0.0, 0.0, 1.0]),
-        "reference_velocity": np.zeros(3),
-        "reference_yaw": np.array([0.0]),
-    }
-    obs.update({k: np.asarray(v, float) for k, v in over.items()})
-    return obs
 
 
 def test_pid_tilt_holds_25_deg_total_where_pid_tilts_to_35(reference):
