@@ -43,7 +43,7 @@ def table(matrix: dict) -> str:
     """The markdown table of a matrix.json: per controller and scenario the cost of the
     cell's finished runs (cm), × the reference's when neither cell has a crash, and the
     matrix's crash mark ("✗ n/N crashed")."""
-    from mjpid.commands.matrix_cmd import crash_mark
+    from mjpid.apps.matrix_write import crash_mark
 
     cells = {(c["scenario"], c["label"]): c for c in matrix["cells"]}
     labels, scenarios = matrix["labels"], matrix["scenarios"]
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             except (OSError, ValueError) as exc:
                 raise ConfigError(f"cannot read {args.table}: {exc}") from None
         else:
-            from mjpid.commands.matrix_cmd import run_matrices
+            from mjpid.apps.matrix import run_matrices
 
             controllers = controller_set(args.controllers, args.add)
             run_matrices(
