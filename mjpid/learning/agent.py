@@ -35,12 +35,15 @@ from mjpid.learning.nets import (
     mlp_apply_numpy,
     numpy_layers,
     tuner_input_size,
+    value_input_size,
 )
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
 from mjpid.sim.vehicle import QuadrotorParams
 
 
-def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:
+def _fields(
+    tuner_inputs: int, policy: bool, value_inputs: int = VALUE_INPUTS
+) -> dict[str, tuple[int, ...]]:
     """Per-step record fields and their shapes per axis (policy: the return objective's)."""
     fields = {
         "tuner_input": (tuner_inputs,),
@@ -52,7 +55,7 @@ def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:
         "reference": (),
     }
     if policy:
-        fields.update({"u_prev": (), "action": (3,), "value_input": (VALUE_INPUTS,)})
+        fields.update({"u_prev": (), "action": (3,), "value_input": (value_inputs,)})
     return fields
 
 
@@ -169,7 +172,8 @@ class AdaptivePID:
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
         self._policy = config.objective == "return"
-        self._fields = _fields(tuner_input_size(config.tuner_inputs), self._policy)
+        self._n_value = value_input_size(config.value_inputs)
+        self._fields = _fields(tuner_input_size(config.tuner_inputs), self._policy, self._n_value)
         # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
         # evaluation (record=False) flies the mean.
         self._sample = self.record and config.objective == "return"
@@ -343,14 +347,17 @@ class AdaptivePID:
         rate = np.array(axes)
         value_input = None
         if self._policy:
-            value_input = np.empty((self.axes, VALUE_INPUTS))
+            value_input = np.empty((self.axes, self._n_value))
             value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
             value_input[:, 3] = rate
             ref_step = refs - slot.ref_prev
             ref_step[2] = (ref_step[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
             value_input[:, 4] = ref_step / self.dt
             value_input[:, 5] = slot.hist[:, 0]
-            value_input /= self._value_scale
+            value_input[:, :VALUE_INPUTS] /= self._value_scale
+            if self._n_value > VALUE_INPUTS:  # value_inputs "tracking": m, m/s, every axis
+                value_input[:, VALUE_INPUTS : VALUE_INPUTS + 3] = obs["position_error"]
+                value_input[:, VALUE_INPUTS + 3 :] = obs["reference_velocity"] - obs["velocity"]
         return refs, errors, rate, value_input, outer_u
 
     def finish_episode(self, i: int, observation: Mapping[str, np.ndarray], terminal: bool) -> None:

@@ -25,6 +25,7 @@ from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
 OBJECTIVES = ("paper", "tracking", "return", "horizon")
 TUNER_INPUT_SETS = ("paper", "plant")
+VALUE_INPUT_SETS = ("axis", "tracking")
 FEEDFORWARDS = ("none", "identifier")
 IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
@@ -212,6 +213,19 @@ class AgentConfig:
     anchor_weight: float = 0.0
     """return objective: weight of the penalty anchor_weight |f_mean|^2 on the policy's
     mean pre-tanh output, which pulls the mean gains toward K^s (0: none)."""
+    value_inputs: str = "axis"
+    """return objective: what the value net sees. "axis": its own axis's six inputs
+    (`nets.VALUE_INPUTS`). "tracking": those and the vehicle's tracking state, the
+    position error r - p (m) and velocity error r' - v (m/s), world frame, the same six
+    numbers for every axis: the roll and pitch returns are driven by the x/y outer
+    loop's error after a waypoint jump, which their own axis does not show
+    (docs/robustness/diagnosis.md, the value net)."""
+    value_normalization: bool = False
+    """return objective (A2C only): standardise the value net's inputs with running
+    per-axis, per-input means and variances, updated from every update's batch (as
+    SB3's VecNormalize does observations), and learn the value in units of a running
+    return standard deviation, the output layer rescaled when it changes so the value
+    is preserved (PopArt); both kept in the nets' buffers (`nets.ValueNormalizer`)."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
     """Normalisation of the states s and proportional errors e_p (rad, rad, rad, m)."""
     rate_scale: tuple[float, float, float, float] = (2.0, 2.0, 1.0, 1.0)
@@ -259,6 +273,10 @@ class AgentConfig:
         if self.tuner_inputs not in TUNER_INPUT_SETS:
             raise ConfigError(
                 f"tuner_inputs must be one of {', '.join(TUNER_INPUT_SETS)}, got '{self.tuner_inputs}'"
+            )
+        if self.value_inputs not in VALUE_INPUT_SETS:
+            raise ConfigError(
+                f"value_inputs must be one of {', '.join(VALUE_INPUT_SETS)}, got '{self.value_inputs}'"
             )
         if self.feedforward not in FEEDFORWARDS:
             raise ConfigError(
@@ -408,6 +426,10 @@ class TrainConfig:
             raise ConfigError(
                 "plateau_fraction must be in (0, 1) and plateau_tolerance >= 0, got "
                 f"{self.plateau_fraction}, {self.plateau_tolerance}"
+            )
+        if self.agent.value_normalization and self.algo != "a2c":
+            raise ConfigError(
+                "agent.value_normalization (running value statistics) is implemented for A2C only"
             )
         if self.agent.lr_decay_steps and self.algo != "a2c":
             raise ConfigError(

@@ -15,7 +15,8 @@ transitions). float64 throughout, like the rest of mjpid.
 - `Critic` (Eq. 11): the same inputs -> v.
 - The `return` objective adds a learned log-std of a Gaussian over the tuner's pre-tanh
   output, per axis and gain (`log_std`, shape (A, 1, 3)), and a value net per axis on
-  the tracking state (`value`, 6 inputs, see `VALUE_INPUTS`).
+  the tracking state (`value`, 6 inputs, see `VALUE_INPUTS`; 12 with
+  value_inputs = "tracking"), optionally with running statistics (`value_norm`).
 - With `tuner_inputs = "plant"` the tuner takes 9 inputs (`tuner_input_size`).
 """
 
@@ -36,9 +37,17 @@ SYSID_INPUTS = 3
 #: e_p(t) and e_i(t), e_d(t) (state, integral, rate scales), the rate of s(t) and the
 #: reference's rate (r(t) - r(t-1)) / dt (rate scale), u(t-1) (command scale).
 VALUE_INPUTS = 6
+#: Extra value-net inputs of value_inputs = "tracking": the vehicle's position error
+#: r - p (m) and velocity error r' - v (m/s), world frame, the same for every axis.
+TRACKING_VALUE_INPUTS = 6
 #: Extra tuner inputs of tuner_inputs = "plant": the low-passed identifier residual and
 #: the feed-forward (see `mjpid.learning.agent`).
 PLANT_INPUTS = 2
+
+
+def value_input_size(value_inputs: str) -> int:
+    """Inputs of the value net for AgentConfig.value_inputs ("axis" or "tracking")."""
+    return VALUE_INPUTS + (TRACKING_VALUE_INPUTS if value_inputs == "tracking" else 0)
 
 
 def tuner_input_size(tuner_inputs: str) -> int:
@@ -157,6 +166,75 @@ class Critic(nn.Module):
         return self.mlp(x)[..., 0]
 
 
+def merge_moments(mean, var, count, batch: torch.Tensor, dim: int):
+    """Running (mean, var, count) merged with `batch`'s moments along `dim` (Chan et al.'s
+    parallel update, what SB3's RunningMeanStd does); returns the new triple."""
+    b_mean = batch.mean(dim=dim, keepdim=True)
+    b_var = batch.var(dim=dim, unbiased=False, keepdim=True)
+    b_count = batch.shape[dim]
+    total = count + b_count
+    delta = b_mean - mean
+    new_mean = mean + delta * (b_count / total)
+    m2 = var * count + b_var * b_count + delta**2 * (count * b_count / total)
+    return new_mean, m2 / total, total
+
+
+class ValueNormalizer(nn.Module):
+    """Running statistics of the return objective's value net (AgentConfig.value_normalization).
+
+    Inputs: x_n = clip((x - mean) / sqrt(var + 1e-8), +-10) per axis and input, the
+    moments merged from every update's batch (SB3's VecNormalize of observations).
+    Returns: the net learns G in units of a running return standard deviation sigma
+    about a running mean mu per axis, V = mu + sigma * net(x_n); when (mu, sigma) change
+    the output layer is rescaled so V is unchanged (PopArt, van Hasselt et al. 2016,
+    "preserving outputs precisely"). Buffers, so checkpoints carry them; statistics
+    start at mean 0, variance 1 with the weight of `EPS_COUNT` samples.
+    """
+
+    EPS_COUNT = 1e-4
+    CLIP = 10.0
+
+    def __init__(self, axes: int, n_in: int):
+        super().__init__()
+        self.register_buffer("input_mean", torch.zeros(axes, 1, n_in, dtype=DTYPE))
+        self.register_buffer("input_var", torch.ones(axes, 1, n_in, dtype=DTYPE))
+        self.register_buffer("input_count", torch.tensor(self.EPS_COUNT, dtype=DTYPE))
+        self.register_buffer("return_mean", torch.zeros(axes, 1, dtype=DTYPE))
+        self.register_buffer("return_var", torch.ones(axes, 1, dtype=DTYPE))
+        self.register_buffer("return_count", torch.tensor(self.EPS_COUNT, dtype=DTYPE))
+
+    def inputs(self, x: torch.Tensor) -> torch.Tensor:
+        """Standardised inputs, shape=(A, B, n) -> (A, B, n)."""
+        z = (x - self.input_mean) / torch.sqrt(self.input_var + 1e-8)
+        return z.clamp(-self.CLIP, self.CLIP)
+
+    @property
+    def return_std(self) -> torch.Tensor:
+        """sigma per axis, shape=(A, 1) (floored at 1e-6)."""
+        return torch.sqrt(self.return_var).clamp_min(1e-6)
+
+    @torch.no_grad()
+    def update_inputs(self, x: torch.Tensor) -> None:
+        """Merge a batch of inputs, shape=(A, B, n)."""
+        self.input_mean, self.input_var, self.input_count = merge_moments(
+            self.input_mean, self.input_var, self.input_count, x, 1
+        )
+
+    @torch.no_grad()
+    def update_returns(self, returns: torch.Tensor, out: AxisLinear) -> None:
+        """Merge a batch of return targets, shape=(A, B), and rescale the value net's
+        output layer `out` so V = mu + sigma * out(h) is preserved."""
+        mu0, sigma0 = self.return_mean.clone(), self.return_std.clone()
+        self.return_mean, self.return_var, self.return_count = merge_moments(
+            self.return_mean, self.return_var, self.return_count, returns, 1
+        )
+        mu1, sigma1 = self.return_mean, self.return_std
+        out.weight.mul_((sigma0 / sigma1)[:, :, None])
+        out.bias.copy_(
+            (sigma0[:, :, None] * out.bias + (mu0 - mu1)[:, :, None]) / sigma1[:, :, None]
+        )
+
+
 class AgentNets(nn.Module):
     """The four axes' self-tuning, identification and critic nets (and, for the return
     objective, the policy's log-std and the value net)."""
@@ -168,11 +246,14 @@ class AgentNets(nn.Module):
         tuner_inputs: int = TUNER_INPUTS,
         policy_log_std: float | None = None,
         axes: int = N_AXES,
+        value_inputs: int = VALUE_INPUTS,
+        value_normalization: bool = False,
     ):
         """hidden: hidden-layer sizes; tuner_inputs: the tuner's input count;
         policy_log_std: if given, add the return objective's log-std (this initial value
         for every axis and gain) and value net; axes: SISO agents (4, or 6 with the x/y
-        outer loop)."""
+        outer loop); value_inputs: the value net's input count; value_normalization:
+        add its running statistics (`ValueNormalizer`, `value_norm`)."""
         super().__init__()
         self.axes = axes
         self.tuner = SelfTuningNet(hidden, tuner_inputs, axes)
@@ -182,9 +263,12 @@ class AgentNets(nn.Module):
         # checkpoint's optimiser state) is unchanged.
         self.log_std: nn.Parameter | None = None
         self.value: AxisMLP | None = None
+        self.value_norm: ValueNormalizer | None = None
         if policy_log_std is not None:
             self.log_std = nn.Parameter(torch.full((axes, 1, 3), policy_log_std, dtype=DTYPE))
-            self.value = AxisMLP(VALUE_INPUTS, hidden, 1, axes=axes)
+            self.value = AxisMLP(value_inputs, hidden, 1, axes=axes)
+            if value_normalization:
+                self.value_norm = ValueNormalizer(axes, value_inputs)
 
     @classmethod
     def for_config(cls, config) -> AgentNets:
@@ -194,12 +278,22 @@ class AgentNets(nn.Module):
             tuner_inputs=tuner_input_size(config.tuner_inputs),
             policy_log_std=config.init_log_std if config.objective == "return" else None,
             axes=config.n_axes,
+            value_inputs=value_input_size(config.value_inputs),
+            value_normalization=config.value_normalization,
         )
         if config.identifier_prior == "nominal":  # start as the nominal plant: head_mu = 0
             with torch.no_grad():
                 nets.actor.mlp.out.weight[..., 0] = 0.0
                 nets.actor.mlp.out.bias[..., 0] = 0.0
         return nets
+
+    def value_of(self, value_input: torch.Tensor) -> torch.Tensor:
+        """The return objective's value V, shape=(A, B), of value-net inputs (A, B, n):
+        the net's output, or with `value_norm` mu + sigma * net(standardised inputs)."""
+        if self.value_norm is None:
+            return self.value(value_input)[..., 0]
+        norm = self.value_norm
+        return norm.return_mean + norm.return_std * self.value(norm.inputs(value_input))[..., 0]
 
     def tuner_parameters(self) -> list[nn.Parameter]:
         """The tuner's, and the return objective's log-std and value net (lr_tuner)."""

@@ -457,23 +457,34 @@ def compute_return_losses(
     mean = nets.tuner.mlp(batch.tuner_input)
     log_prob = gaussian_log_prob(batch.action, mean, nets.log_std)
     entropy = gaussian_entropy(nets.log_std).expand_as(log_prob)
-    v = nets.value(batch.value_input)[..., 0]
+    # value_normalization: an update (the normaliser in training mode; frozen copies are
+    # not) merges the batch's inputs, then its returns (the output layer rescaled so V is
+    # kept), and the value loss is in units of the return std (PopArt).
+    norm = nets.value_norm
+    learning = norm is not None and norm.training
+    if learning:
+        norm.update_inputs(batch.value_input)
     with torch.no_grad():
-        v_next = nets.value(batch.value_input_next)[..., 0]
+        v_now = nets.value_of(batch.value_input)
+        v_next = nets.value_of(batch.value_input_next)
     adv, returns = gae_advantages(
-        reward, v.detach(), v_next, batch.bootstrap, batch.segments, config.gamma, config.gae_lambda
+        reward, v_now, v_next, batch.bootstrap, batch.segments, config.gamma, config.gae_lambda
     )
+    if learning:
+        norm.update_returns(returns, nets.value.out)
+    v = nets.value_of(batch.value_input)
+    value_unit = 1.0 if norm is None else norm.return_std
     raw_adv = adv
     if config.normalize_advantages:
         adv = normalized_advantages(adv)
     l_policy = -log_prob * adv - config.entropy_weight * entropy
     if config.anchor_weight > 0:  # keep the mean gains near K^s (multiplier 1 at f = 0)
         l_policy = l_policy + config.anchor_weight * (mean**2).sum(-1)
-    l_value = config.value_coef * (v - returns) ** 2
+    l_value = config.value_coef * ((v - returns) / value_unit) ** 2
     l_tuner = l_policy + l_value
     gains = static_gains[:, None, :] * gain_multiplier(torch.tanh(batch.action), config.gain_bounds)
     terms = _loss_terms(l_actor, l_critic, l_tuner, reward, gains, value=l_value, entropy=entropy)
-    diag = return_diagnostics(raw_adv, returns, v.detach(), mean.detach(), nets.log_std.detach())
+    diag = return_diagnostics(raw_adv, returns, v_now, mean.detach(), nets.log_std.detach())
     return dataclasses.replace(terms, diag=diag)
 
 
