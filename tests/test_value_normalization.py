@@ -70,7 +70,9 @@ def test_popart_keeps_the_value_when_the_return_statistics_move():
     np.testing.assert_allclose(after.numpy(), before.numpy(), rtol=1e-10, atol=1e-10)
     sigma1 = np.sqrt(nets.value_norm.return_var.numpy())  # (4, 1); old sigma was 1, mu 0
     mu1 = nets.value_norm.return_mean.numpy()
-    np.testing.assert_allclose(nets.value.out.weight.detach().numpy(), w0.numpy() / sigma1[:, :, None])
+    np.testing.assert_allclose(
+        nets.value.out.weight.detach().numpy(), w0.numpy() / sigma1[:, :, None]
+    )
     np.testing.assert_allclose(
         nets.value.out.bias.detach().numpy(), (b0.numpy() - mu1[:, :, None]) / sigma1[:, :, None]
     )
@@ -199,5 +201,29 @@ def test_tracking_value_inputs_are_the_vehicles_errors():
 def test_value_options_are_checked():
     with pytest.raises(ConfigError, match="value_inputs must be one of axis, tracking"):
         AgentConfig(value_inputs="full")
-    with pytest.raises(ConfigError, match="value_normalization .* A2C only"):
+    with pytest.raises(ConfigError, match=r"value_normalization .* A2C only"):
         TrainConfig(algo="a3c", agent=AgentConfig(objective="return", value_normalization=True))
+
+
+def test_lr_value_is_the_value_nets_own_group_and_is_scheduled():
+    from mjpid.learning.agent import make_optimizer
+    from mjpid.learning.lr_schedule import set_learning_rates
+
+    config = AgentConfig(
+        objective="return", lr_value=0.02, lr_decay_steps=100, lr_final_fraction=0.1
+    )
+    nets = AgentNets.for_config(config)
+    opt = make_optimizer(nets, config, fused=False)
+    assert [g["lr"] for g in opt.param_groups] == [1e-3, 1e-3, 0.02]
+    value = {id(p) for p in nets.value.parameters()}
+    assert {id(p) for p in opt.param_groups[2]["params"]} == value
+    assert not value & {id(p) for p in opt.param_groups[0]["params"]}
+    n_all = sum(len(g["params"]) for g in opt.param_groups)
+    assert n_all == len(list(nets.parameters()))  # every parameter, once
+    assert set_learning_rates(opt, config, 50) == 0.5
+    assert [g["lr"] for g in opt.param_groups] == pytest.approx([5e-4, 5e-4, 0.01])
+    # without it: today's two groups, the value net in the tuner's
+    plain = make_optimizer(
+        AgentNets.for_config(AgentConfig(objective="return")), AgentConfig(), fused=False
+    )
+    assert len(plain.param_groups) == 2

@@ -99,6 +99,7 @@ def snr(path: str, batches: int, seed: int, normalize: bool | None = None) -> di
         design=payload["design"],
         seed=seed,
     )
+    nets.eval()  # fixed weights: value_normalization's statistics are not merged either
     params = list(nets.tuner.mlp.parameters())
     grads, diags = [], []
     ts = env.reset()

@@ -506,16 +506,18 @@ def apply_update(nets: AgentNets, optimizer, loss: torch.Tensor, grad_clip: floa
 
 
 def make_optimizer(nets: AgentNets, config: AgentConfig, optimizer_cls=torch.optim.Adam, **kwargs):
-    """Adam with the tuner's and the identification nets' learning rates.
+    """Adam with the tuner's and the identification nets' learning rates (and, with
+    lr_value, the value net's in a third group).
 
     The fused implementation: one kernel for all parameters instead of one per tensor
     (measured 150 vs 380 us per step for these nets).
     """
     kwargs.setdefault("fused", True)
-    return optimizer_cls(
-        [
-            {"params": nets.tuner_parameters(), "lr": config.lr_tuner},
-            {"params": nets.sysid_parameters(), "lr": config.lr_sysid},
-        ],
-        **kwargs,
-    )
+    own_value = config.lr_value > 0 and nets.value is not None  # a third group
+    groups = [
+        {"params": nets.tuner_parameters(with_value=not own_value), "lr": config.lr_tuner},
+        {"params": nets.sysid_parameters(), "lr": config.lr_sysid},
+    ]
+    if own_value:
+        groups.append({"params": list(nets.value.parameters()), "lr": config.lr_value})
+    return optimizer_cls(groups, **kwargs)

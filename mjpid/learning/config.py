@@ -226,6 +226,11 @@ class AgentConfig:
     SB3's VecNormalize does observations), and learn the value in units of a running
     return standard deviation, the output layer rescaled when it changes so the value
     is preserved (PopArt); both kept in the nets' buffers (`nets.ValueNormalizer`)."""
+    lr_value: float = 0.0
+    """return objective: Adam learning rate of the value net, its own parameter group (0:
+    the value net learns at lr_tuner in the tuner's group, today's). With many lockstep
+    environments a run makes few updates (16 x 50 steps each), too few for the value net
+    at the policy's rate. Scheduled with the others (`lr_decay_steps`)."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
     """Normalisation of the states s and proportional errors e_p (rad, rad, rad, m)."""
     rate_scale: tuple[float, float, float, float] = (2.0, 2.0, 1.0, 1.0)
@@ -335,6 +340,7 @@ class AgentConfig:
             "value_coef",
             "kappa_du",
             "anchor_weight",
+            "lr_value",
         ):
             values = getattr(self, name)
             if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):

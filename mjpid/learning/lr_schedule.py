@@ -14,9 +14,10 @@ def lr_factor(config: AgentConfig, steps: int) -> float:
 
 
 def set_learning_rates(optimizer, config: AgentConfig, steps: int) -> float:
-    """Set the optimiser's two groups (tuner, identification: `agent.make_optimizer`) to
-    their scheduled rates at `steps`; returns the factor."""
+    """Set the optimiser's groups (tuner, identification and, with lr_value, the value
+    net: `agent.make_optimizer`) to their scheduled rates at `steps`; returns the factor."""
     factor = lr_factor(config, steps)
-    for group, base in zip(optimizer.param_groups, (config.lr_tuner, config.lr_sysid), strict=True):
+    bases = (config.lr_tuner, config.lr_sysid, config.lr_value)[: len(optimizer.param_groups)]
+    for group, base in zip(optimizer.param_groups, bases, strict=True):
         group["lr"] = base * factor
     return factor

@@ -295,11 +295,12 @@ class AgentNets(nn.Module):
         norm = self.value_norm
         return norm.return_mean + norm.return_std * self.value(norm.inputs(value_input))[..., 0]
 
-    def tuner_parameters(self) -> list[nn.Parameter]:
-        """The tuner's, and the return objective's log-std and value net (lr_tuner)."""
+    def tuner_parameters(self, with_value: bool = True) -> list[nn.Parameter]:
+        """The tuner's, and the return objective's log-std and (with_value) value net
+        (lr_tuner)."""
         out = list(self.tuner.parameters())
         if self.log_std is not None:
-            out += [self.log_std, *self.value.parameters()]
+            out += [self.log_std, *(self.value.parameters() if with_value else ())]
         return out
 
     def sysid_parameters(self) -> list[nn.Parameter]:
