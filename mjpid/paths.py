@@ -15,3 +15,6 @@ DEFAULT_MODEL = MODELS_DIR / "quadrotor.xml"
 DEFAULT_SCENE = MODELS_DIR / "scene.xml"
 #: The floor, light and cameras without a vehicle: a vehicle-only `--model` is attached into it.
 ARENA = MODELS_DIR / "arena.xml"
+#: Learned controllers shipped as package data: `mjpid eval --controller NAME` flies
+#: CHECKPOINTS_DIR/NAME.pt (docs/convergence.md).
+CHECKPOINTS_DIR = PACKAGE_DIR / "checkpoints"

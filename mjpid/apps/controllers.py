@@ -3,8 +3,9 @@ point for eval, render, validate, bench, matrix, check-controller and benchmark.
 
 How a spec is read, first match wins (docs/controllers.md):
 
-1. a built-in name (`CONTROLLER_NAMES`), then a name an installed package adds through the
-   entry-point group `mjpid.controllers` (`PLUGIN_GROUP`);
+1. a built-in name (`CONTROLLER_NAMES`), then a shipped checkpoint's name
+   (`shipped_checkpoints`: mjpid/checkpoints/NAME.pt), then a name an installed package
+   adds through the entry-point group `mjpid.controllers` (`PLUGIN_GROUP`);
 2. `gains:FILE.json`, `sb3:PATH` (the reserved prefixes, `RESERVED_PREFIXES`);
 3. a plug-in `module.path:factory` or `path/to/file.py:factory` (`is_plugin_spec`): the
    factory, called as factory(params, dt), returns the controller;
@@ -22,7 +23,7 @@ from pathlib import Path
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.control.gains import BAND_PID_CONFIG
 from mjpid.errors import ConfigError, ModelError
-from mjpid.paths import DEFAULT_SCENE
+from mjpid.paths import CHECKPOINTS_DIR, DEFAULT_SCENE
 from mjpid.sim.vehicle import QuadrotorParams
 
 #: Controllers known by name; anything else must be a checkpoint file. "pid": the
@@ -80,9 +81,17 @@ def installed_controllers() -> dict:
     }
 
 
+def shipped_checkpoints() -> dict[str, Path]:
+    """The learned controllers the package ships, by name: mjpid/checkpoints/NAME.pt."""
+    return {p.stem: p for p in sorted(CHECKPOINTS_DIR.glob("*.pt"))}
+
+
 def is_named(spec: str) -> bool:
-    """Whether `spec` is a controller name: built-in or added by an installed package."""
-    return spec in CONTROLLER_NAMES or spec in installed_controllers()
+    """Whether `spec` is a controller name: built-in, a shipped checkpoint or added by an
+    installed package."""
+    return (
+        spec in CONTROLLER_NAMES or spec in shipped_checkpoints() or spec in installed_controllers()
+    )
 
 
 def _load_factory(spec: str):
@@ -180,6 +189,11 @@ def make_controller(
             module, factory = _BASELINES[spec]
             return getattr(importlib.import_module(module), factory)(params, dt=dt)
         return CascadePID(params, dt=dt)
+    shipped = shipped_checkpoints().get(spec)
+    if shipped is not None:
+        from mjpid.learning.checkpoint import load_controller
+
+        return load_controller(shipped, params, dt, online=online, seed=seed)
     plugin = installed_controllers().get(spec) if ":" not in spec else None
     if plugin is not None or is_plugin_spec(spec):
         if online:
@@ -212,7 +226,7 @@ def make_controller(
 
         return load_controller(path, params, dt, online=online, seed=seed)
     raise ConfigError(
-        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES + tuple(installed_controllers()))}, "
+        f"unknown controller '{spec}'; choose from: {', '.join(CONTROLLER_NAMES + tuple(shipped_checkpoints()) + tuple(installed_controllers()))}, "
         "or a checkpoint path, gains:FILE.json, sb3:PATH, module.path:factory or FILE.py:factory"
     )
 
