@@ -4,6 +4,7 @@ docs/robustness/diagnosis.md.
     python train/diagnose.py curve --out curve.json CKPT...   # validation + drift per checkpoint
     python train/diagnose.py snr --out snr.json --batches 120 CKPT...  # policy-gradient SNR
     python train/diagnose.py feedforward --out ff.json [--washout 0] CKPT...  # standing bias
+    python train/diagnose.py value --out v.json [--every 64000] RUN...  # value EV as it trained
     python train/diagnose.py figure --out fig.png --curves C.json --runs RUN...  # the figure
 
 `curve`: each checkpoint (a file or a run folder), frozen, flies the validation set
@@ -170,6 +171,43 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     }
 
 
+def value(runs: list[str], every: int) -> list[dict]:
+    """The value net's explained variance as the runs trained: the means of the
+    `diag/value_explained_var/<axis>` keys (one per episode, itself a mean over the
+    episode's updates) over each `every` control steps of each run's metrics log."""
+    from mjpid.learning.run_folder import read_metrics_log
+
+    rows = []
+    for run in runs:
+        lines = [
+            x
+            for x in read_metrics_log(Path(run) / "metrics.jsonl")
+            if "diag/value_explained_var/z" in x
+        ]
+        bins: dict[int, list[dict]] = {}
+        for x in lines:
+            bins.setdefault((x["charts/env_steps_total"] - 1) // every, []).append(x)
+        for k, xs in sorted(bins.items()):
+            axes = [
+                a
+                for a in ("roll", "pitch", "yaw", "z", "x", "y")
+                if f"diag/value_explained_var/{a}" in xs[0]
+            ]
+            rows.append(
+                {
+                    "run": str(run),
+                    "steps": [k * every, (k + 1) * every],
+                    "episodes": len(xs),
+                    "value_explained_var": {
+                        a: float(np.mean([x[f"diag/value_explained_var/{a}"] for x in xs]))
+                        for a in axes
+                    },
+                }
+            )
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
     import matplotlib
 
@@ -235,6 +273,10 @@ def main(argv=None) -> int:
     w.add_argument("--seconds", type=float, default=40.0)
     w.add_argument("--washout", type=float, help="override the washout time constant, s")
     w.add_argument("checkpoints", nargs="+")
+    v = sub.add_parser("value")
+    v.add_argument("--out", type=Path, required=True)
+    v.add_argument("--every", type=int, default=64000, help="control steps per row")
+    v.add_argument("runs", nargs="+")
     f = sub.add_parser("figure")
     f.add_argument("--out", type=Path, required=True)
     f.add_argument("--curves", type=Path, nargs="*", default=[])
@@ -258,6 +300,10 @@ def main(argv=None) -> int:
             rows = [feedforward(ck, args.seconds, args.washout) for ck in args.checkpoints]
             print(json.dumps(rows, indent=1))
             args.out.write_text(json.dumps(rows, indent=1))
+        elif args.what == "value":
+            if args.every < 1:
+                raise SystemExit("train/diagnose.py: error: --every must be >= 1")
+            args.out.write_text(json.dumps(value(args.runs, args.every), indent=1))
         else:
             figure(args.out, args.curves, args.runs)
     except MjpidError as exc:
