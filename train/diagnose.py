@@ -4,6 +4,7 @@ docs/robustness/diagnosis.md.
     python train/diagnose.py curve --out curve.json CKPT...   # validation + drift per checkpoint
     python train/diagnose.py snr --out snr.json --batches 120 CKPT...  # policy-gradient SNR
     python train/diagnose.py feedforward --out ff.json [--washout 0] CKPT...  # standing bias
+    python train/diagnose.py value-inputs --out vi.json CONFIG.json  # what the value net sees
     python train/diagnose.py value --out v.json [--every 64000] RUN...  # value EV as it trained
     python train/diagnose.py figure --out fig.png --curves C.json --runs RUN...  # the figure
 
@@ -171,6 +172,72 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     }
 
 
+def value_inputs(config_path: str, batches: int, seed: int) -> dict:
+    """What the return objective's value net sees and does, fresh weights: fly the
+    config's training distribution for `batches` rollouts of L steps (policy sampling, no
+    update) and report per axis the std of each value input (as the net gets them: after
+    the config scales, and the running standardisation when value_normalization), the
+    std over the pooled transitions of every hidden layer's pre-activation and the share
+    of its sigmoid units beyond 0.02 / 0.98 (saturated), and the within-rollout std of V
+    and of the GAE returns G it must explain."""
+    from mjpid.learning.agent import AdaptivePID
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.nets import AgentNets
+    from mjpid.learning.objectives import gae_advantages, return_reward
+    from mjpid.learning.run_folder import make_env
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    config = TrainConfig.load(config_path)
+    env = make_env(config, seed=seed)
+    nets = AgentNets.for_config(config.agent)
+    agent = AdaptivePID(env.physics.params, nets, config.agent, env.control_timestep(), seed=seed)
+    ts = env.reset()
+    agent.reset()
+    taken = []
+    while len(taken) < batches:
+        ts = env.step(agent.act(ts.observation).thrusts)
+        if ts.last():
+            ts = env.reset()
+            agent.reset()
+        elif agent.ready():
+            taken.append(agent.take_batch())
+    x = torch.cat([b.value_input for b in taken], 1)
+    if nets.value_norm is not None:  # the statistics an update would have merged
+        nets.value_norm.update_inputs(x)
+        x = nets.value_norm.inputs(x)
+    layers = nets.value.layers(detach=True)
+    hidden = []
+    h = x
+    for w, b in layers[:-1]:
+        pre = torch.baddbmm(b, h, w)
+        h = torch.sigmoid(pre)
+        hidden.append(
+            {
+                "preactivation_std": pre.std(dim=1).mean(-1).tolist(),
+                "saturated": ((h < 0.02) | (h > 0.98)).double().mean(dim=(1, 2)).tolist(),
+            }
+        )
+    v_std, g_std = [], []
+    a = config.agent
+    with torch.no_grad():
+        for b in taken:
+            r = return_reward(b.errors_next, b.u, b.u_prev, agent.scales, a.kappa, a.kappa_du)
+            v, v_next = nets.value_of(b.value_input), nets.value_of(b.value_input_next)
+            _, g = gae_advantages(r, v, v_next, b.bootstrap, b.segments, a.gamma, a.gae_lambda)
+            v_std.append(v.std(dim=1).numpy())
+            g_std.append(g.std(dim=1).numpy())
+    return {
+        "config": config_path,
+        "batches": batches,
+        "axes": list(a.axes),
+        "input_std": x.std(dim=1).tolist(),
+        "hidden": hidden,
+        "value_std_in_rollout": np.mean(v_std, axis=0).tolist(),
+        "return_std_in_rollout": np.mean(g_std, axis=0).tolist(),
+    }
+
+
 def value(runs: list[str], every: int) -> list[dict]:
     """The value net's explained variance as the runs trained: the means of the
     `diag/value_explained_var/<axis>` keys (one per episode, itself a mean over the
@@ -273,6 +340,11 @@ def main(argv=None) -> int:
     w.add_argument("--seconds", type=float, default=40.0)
     w.add_argument("--washout", type=float, help="override the washout time constant, s")
     w.add_argument("checkpoints", nargs="+")
+    i = sub.add_parser("value-inputs")
+    i.add_argument("--out", type=Path, required=True)
+    i.add_argument("--batches", type=int, default=40)
+    i.add_argument("--seed", type=int, default=3)
+    i.add_argument("config", help="a TrainConfig JSON (return objective)")
     v = sub.add_parser("value")
     v.add_argument("--out", type=Path, required=True)
     v.add_argument("--every", type=int, default=64000, help="control steps per row")
@@ -300,6 +372,10 @@ def main(argv=None) -> int:
             rows = [feedforward(ck, args.seconds, args.washout) for ck in args.checkpoints]
             print(json.dumps(rows, indent=1))
             args.out.write_text(json.dumps(rows, indent=1))
+        elif args.what == "value-inputs":
+            row = value_inputs(args.config, args.batches, args.seed)
+            print(json.dumps(row))
+            args.out.write_text(json.dumps(row, indent=1))
         elif args.what == "value":
             if args.every < 1:
                 raise SystemExit("train/diagnose.py: error: --every must be >= 1")
