@@ -6,6 +6,7 @@ docs/robustness/diagnosis.md.
     python train/diagnose.py feedforward --out ff.json [--washout 0] CKPT...  # standing bias
     python train/diagnose.py value-inputs --out vi.json CONFIG.json  # what the value net sees
     python train/diagnose.py value --out v.json [--every 64000] RUN...  # value EV as it trained
+    python train/diagnose.py table RUN...  # the runs' validations as a markdown table
     python train/diagnose.py figure --out fig.png --curves C.json --runs RUN...  # the figure
 
 `curve`: each checkpoint (a file or a run folder), frozen, flies the validation set
@@ -275,6 +276,31 @@ def value(runs: list[str], every: int) -> list[dict]:
     return rows
 
 
+def table(runs: list[str]) -> str:
+    """A markdown table of the runs' validations (their `validation/*` keys): steps, the
+    mean and the median of the scenario ratios, and each scenario's ratio."""
+    from mjpid.learning.run_folder import read_metrics_log
+
+    out, header = [], None
+    for run in runs:
+        for x in read_metrics_log(Path(run) / "metrics.jsonl"):
+            if "validation/mean_ratio" not in x:
+                continue
+            names = sorted(
+                k.split("/")[1] for k in x if k.endswith("/ratio") and k != "validation/mean_ratio"
+            )
+            if header is None:
+                header = names
+                out.append("| run | steps | mean | median | " + " | ".join(names) + " |")
+                out.append("|---" * (4 + len(names)) + "|")
+            ratios = [x[f"validation/{n}/ratio"] for n in header]
+            cells = [Path(run).name, f"{x['validation/steps']:,}"]
+            cells += [f"{np.mean(ratios):.3f}", f"{np.median(ratios):.3f}"]
+            cells += [f"{r:.2f}" for r in ratios]
+            out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
     import matplotlib
 
@@ -349,6 +375,8 @@ def main(argv=None) -> int:
     v.add_argument("--out", type=Path, required=True)
     v.add_argument("--every", type=int, default=64000, help="control steps per row")
     v.add_argument("runs", nargs="+")
+    t = sub.add_parser("table")
+    t.add_argument("runs", nargs="+")
     f = sub.add_parser("figure")
     f.add_argument("--out", type=Path, required=True)
     f.add_argument("--curves", type=Path, nargs="*", default=[])
@@ -376,6 +404,8 @@ def main(argv=None) -> int:
             row = value_inputs(args.config, args.batches, args.seed)
             print(json.dumps(row))
             args.out.write_text(json.dumps(row, indent=1))
+        elif args.what == "table":
+            print(table(args.runs))
         elif args.what == "value":
             if args.every < 1:
                 raise SystemExit("train/diagnose.py: error: --every must be >= 1")
