@@ -68,6 +68,8 @@ def test_the_wheel_holds_every_bundled_model_file(installed_wheel):
     assert "mjpid/configs/gains/best_fixed_pm50.json" in configs  # the gains: baselines
     assert set(configs) <= names
     assert "mjpid/__main__.py" in names
+    shipped = [f"mjpid/checkpoints/{p.name}" for p in (package / "checkpoints").glob("*.pt")]
+    assert shipped and set(shipped) <= names  # the learned controllers flown by name
 
 
 def test_an_installed_copy_validates_and_flies_from_another_directory(installed_wheel, tmp_path):

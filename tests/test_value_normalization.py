@@ -227,3 +227,44 @@ def test_lr_value_is_the_value_nets_own_group_and_is_scheduled():
         AgentNets.for_config(AgentConfig(objective="return")), AgentConfig(), fused=False
     )
     assert len(plain.param_groups) == 2
+
+
+def test_second_order_washout_by_hand_and_its_bias_integrates_to_zero():
+    """feedforward_washout_order 2: -(h - LP(h)), h = d_hat - LP(d_hat), the three
+    first-order lags recomputed by hand; over a flight with a standing bias B the mean
+    feed-forward of the first order is tau_w B / T (the high-pass's area), of the second
+    about 0, and a new deficit is still fed forward at once."""
+    from mjpid.learning.disturbance import ResidualFilter
+
+    dt, tau_f, tau_w, bias, steps = 0.01, 0.2, 2.0, 0.5, 4000  # 40 s
+    scale = [30.0, 30.0, 10.0, 5.0]
+    first = ResidualFilter(scale, dt, 0.1, tau_f, 10.0, washout_tau=tau_w)
+    second = ResidualFilter(scale, dt, 0.1, tau_f, 10.0, washout_tau=tau_w, washout_order=2)
+    a_f, a_w = 1 - math.exp(-dt / tau_f), 1 - math.exp(-dt / tau_w)
+    d = slow = h_slow = 0.0
+    sums = {1: 0.0, 2: 0.0}
+    for f in (first, second):
+        f.predict(np.zeros(4))
+    for _ in range(steps):
+        for f in (first, second):
+            f.observe(np.array([0.0, 0.0, 0.0, bias * dt * dt]))
+            f.predict(np.zeros(4))
+        d += a_f * (bias - d)
+        slow += a_w * (d - slow)
+        h_slow += a_w * (d - slow - h_slow)
+        assert second.feedforward()[3] == pytest.approx(-(d - slow - h_slow), rel=1e-9, abs=1e-15)
+        sums[1] += first.feedforward()[3]
+        sums[2] += second.feedforward()[3]
+    mean1, mean2 = sums[1] / steps, sums[2] / steps
+    assert mean1 == pytest.approx(-tau_w * bias / 40.0, rel=0.05)  # 1st order: tau_w / T of B
+    assert abs(mean2) < 0.01 * abs(mean1)
+    for _ in range(50):  # a new 1 m/s^2 deficit: 0.5 s later about 2/3 of it fed forward
+        second.observe(np.array([0.0, 0.0, 0.0, (bias + 1.0) * dt * dt]))
+        second.predict(np.zeros(4))
+        d += a_f * (bias + 1.0 - d)
+        slow += a_w * (d - slow)
+        h_slow += a_w * (d - slow - h_slow)
+    assert second.feedforward()[3] == pytest.approx(-(d - slow - h_slow), rel=1e-9)
+    assert 0.5 < -second.feedforward()[3] < 1.0
+    with pytest.raises(ConfigError, match="feedforward_washout_order must be 1 or 2"):
+        AgentConfig(feedforward_washout_order=3)

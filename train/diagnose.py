@@ -140,7 +140,7 @@ def snr(path: str, batches: int, seed: int, normalize: bool | None = None) -> di
     }
 
 
-def feedforward(path: str, seconds: float, washout: float | None) -> dict:
+def feedforward(path: str, seconds: float, washout: float | None, order: int | None = None) -> dict:
     """The frozen checkpoint's feed-forward on the nominal square (seed 0, nominal start):
     its mean per axis over the flight (rad/s^2 roll, pitch, yaw; m/s^2 z) and the
     headline cost beside the static PID's; washout: override the config's washout time
@@ -154,6 +154,8 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     agent = payload["config"].agent
     if washout is not None:
         agent = dataclasses.replace(agent, feedforward_washout_tau=washout)
+    if order is not None:
+        agent = dataclasses.replace(agent, feedforward_washout_order=order)
 
     def build(params, dt):
         return AdaptivePID(params, nets, agent, dt, design=payload["design"], record=False)
@@ -164,6 +166,7 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     return {
         "checkpoint": str(path),
         "washout_tau_s": agent.feedforward_washout_tau,
+        "washout_order": agent.feedforward_washout_order,
         "mean_feedforward": dict(
             zip(("roll", "pitch", "yaw", "z"), ff.mean(axis=0).tolist(), strict=True)
         ),
@@ -365,6 +368,7 @@ def main(argv=None) -> int:
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--seconds", type=float, default=40.0)
     w.add_argument("--washout", type=float, help="override the washout time constant, s")
+    w.add_argument("--order", type=int, choices=[1, 2], help="override the washout's order")
     w.add_argument("checkpoints", nargs="+")
     i = sub.add_parser("value-inputs")
     i.add_argument("--out", type=Path, required=True)
@@ -397,7 +401,9 @@ def main(argv=None) -> int:
                 print(json.dumps(rows[-1]), flush=True)
             args.out.write_text(json.dumps(rows, indent=1))
         elif args.what == "feedforward":
-            rows = [feedforward(ck, args.seconds, args.washout) for ck in args.checkpoints]
+            rows = [
+                feedforward(ck, args.seconds, args.washout, args.order) for ck in args.checkpoints
+            ]
             print(json.dumps(rows, indent=1))
             args.out.write_text(json.dumps(rows, indent=1))
         elif args.what == "value-inputs":

@@ -204,6 +204,7 @@ class AdaptivePID:
                 c.feedforward_tau,
                 c.feedforward_limit,
                 c.feedforward_washout_tau,
+                c.feedforward_washout_order,
             )
         return _Slot(self.config.rollout_length + 2, self._fields, residual, self.axes)
 

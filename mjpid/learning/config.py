@@ -199,6 +199,10 @@ class AgentConfig:
     d_slow = d_hat low-passed with this time constant, so a standing bias of the
     identifier (what it learned of the randomized plants' average) is not fed forward
     and a change is, fading over this time while the integral takes it over."""
+    feedforward_washout_order: int = 1
+    """1: the washout above. 2: two such high-passes in series, -(h - LP(h)), h = d_hat -
+    d_slow: a bias's response then integrates to zero over a flight instead of to
+    feedforward_washout_tau times the bias (`disturbance.ResidualFilter.feedforward`)."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     lr_decay_steps: int = 0
@@ -278,6 +282,10 @@ class AgentConfig:
         if self.tuner_inputs not in TUNER_INPUT_SETS:
             raise ConfigError(
                 f"tuner_inputs must be one of {', '.join(TUNER_INPUT_SETS)}, got '{self.tuner_inputs}'"
+            )
+        if self.feedforward_washout_order not in (1, 2):
+            raise ConfigError(
+                f"feedforward_washout_order must be 1 or 2, got {self.feedforward_washout_order}"
             )
         if self.value_inputs not in VALUE_INPUT_SETS:
             raise ConfigError(

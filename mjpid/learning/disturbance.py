@@ -58,12 +58,14 @@ class ResidualFilter:
         feedforward_tau: float,
         limit: float,
         washout_tau: float = 0.0,
+        washout_order: int = 1,
     ):
         """command_scale: c per axis (A,: 4, or 6 with the x/y agents, whose deficit is a
         world-frame acceleration, m/s^2); dt: control period, s; residual_tau,
         feedforward_tau: time constants, s; limit: largest feed-forward in units of c;
         washout_tau: time constant of the slow part of d_hat that the feed-forward leaves
-        out, s (0: none; `AgentConfig.feedforward_washout_tau`)."""
+        out, s (0: none; `AgentConfig.feedforward_washout_tau`); washout_order: 1 or 2
+        high-passes in series (`AgentConfig.feedforward_washout_order`)."""
         self.command = np.asarray(command_scale, dtype=float)
         self.prediction = dt * dt * self.command
         self.dt = dt
@@ -75,6 +77,8 @@ class ResidualFilter:
         self.d_hat = np.zeros(len(self.command))
         self.alpha_washout = 1.0 - math.exp(-dt / washout_tau) if washout_tau > 0 else None
         self.d_slow = np.zeros(len(self.command))
+        self.washout_order = washout_order
+        self.h_slow = np.zeros(len(self.command))  # order 2: the slow part of d_hat - d_slow
 
     def observe(self, s: np.ndarray) -> None:
         """Take the measured s(t): compare it with the prediction made at t-1 (nothing at
@@ -87,6 +91,8 @@ class ResidualFilter:
         self.d_hat += self.alpha_feedforward * (error / (self.dt * self.dt) - self.d_hat)
         if self.alpha_washout is not None:
             self.d_slow += self.alpha_washout * (self.d_hat - self.d_slow)
+            if self.washout_order == 2:
+                self.h_slow += self.alpha_washout * (self.d_hat - self.d_slow - self.h_slow)
 
     def predict(self, mu: np.ndarray) -> None:
         """The identifier's prediction of s(t+1), made once u(t) is known."""
@@ -96,6 +102,14 @@ class ResidualFilter:
         """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,). With a washout,
         -(d_hat - d_slow), d_slow = LP_washout_tau(d_hat): a standing bias of the
         identifier (a constant d_hat) is not fed forward, a change is at once and fades
-        over washout_tau while the PID's integral takes it over."""
-        d = self.d_hat if self.alpha_washout is None else self.d_hat - self.d_slow
+        over washout_tau while the PID's integral takes it over. Order 2: -(h - LP(h)),
+        h = d_hat - d_slow, the high-pass twice: its response to a bias that appears
+        integrates to zero (the first order's to washout_tau times the bias), so the
+        feed-forward's mean over a flight carries no standing bias."""
+        if self.alpha_washout is None:
+            d = self.d_hat
+        elif self.washout_order == 2:
+            d = self.d_hat - self.d_slow - self.h_slow
+        else:
+            d = self.d_hat - self.d_slow
         return np.clip(-d, -self.limit, self.limit)
