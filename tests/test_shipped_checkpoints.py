@@ -13,8 +13,9 @@ from mjpid.apps.evaluate import evaluate
 from mjpid.learning.agent import AdaptivePID
 from mjpid.paths import CHECKPOINTS_DIR
 
-#: The A2C return learner with the value-net fixes, best on validation (issue 23).
-STABLE = "a2c_return_stable"
+#: A2C, 16 lockstep environments, the return objective: its best-on-validation weights
+#: (issue 23; docs/robustness/diagnosis.md, "A stable learner?").
+STABLE = "a2c16_return"
 
 
 def test_the_stable_checkpoint_is_shipped_small_and_named():
