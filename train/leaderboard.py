@@ -31,6 +31,7 @@ BUILT_IN = (
     "se3",
     "indi",
     "se3_l1",
+    "a2c16_return",
 )
 
 
