@@ -4,6 +4,9 @@ docs/robustness/diagnosis.md.
     python train/diagnose.py curve --out curve.json CKPT...   # validation + drift per checkpoint
     python train/diagnose.py snr --out snr.json --batches 120 CKPT...  # policy-gradient SNR
     python train/diagnose.py feedforward --out ff.json [--washout 0] CKPT...  # standing bias
+    python train/diagnose.py value-inputs --out vi.json CONFIG.json  # what the value net sees
+    python train/diagnose.py value --out v.json [--every 64000] RUN...  # value EV as it trained
+    python train/diagnose.py table RUN...  # the runs' validations as a markdown table
     python train/diagnose.py figure --out fig.png --curves C.json --runs RUN...  # the figure
 
 `curve`: each checkpoint (a file or a run folder), frozen, flies the validation set
@@ -99,6 +102,7 @@ def snr(path: str, batches: int, seed: int, normalize: bool | None = None) -> di
         design=payload["design"],
         seed=seed,
     )
+    nets.eval()  # fixed weights: value_normalization's statistics are not merged either
     params = list(nets.tuner.mlp.parameters())
     grads, diags = [], []
     ts = env.reset()
@@ -136,7 +140,7 @@ def snr(path: str, batches: int, seed: int, normalize: bool | None = None) -> di
     }
 
 
-def feedforward(path: str, seconds: float, washout: float | None) -> dict:
+def feedforward(path: str, seconds: float, washout: float | None, order: int | None = None) -> dict:
     """The frozen checkpoint's feed-forward on the nominal square (seed 0, nominal start):
     its mean per axis over the flight (rad/s^2 roll, pitch, yaw; m/s^2 z) and the
     headline cost beside the static PID's; washout: override the config's washout time
@@ -150,6 +154,8 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     agent = payload["config"].agent
     if washout is not None:
         agent = dataclasses.replace(agent, feedforward_washout_tau=washout)
+    if order is not None:
+        agent = dataclasses.replace(agent, feedforward_washout_order=order)
 
     def build(params, dt):
         return AdaptivePID(params, nets, agent, dt, design=payload["design"], record=False)
@@ -160,6 +166,7 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
     return {
         "checkpoint": str(path),
         "washout_tau_s": agent.feedforward_washout_tau,
+        "washout_order": agent.feedforward_washout_order,
         "mean_feedforward": dict(
             zip(("roll", "pitch", "yaw", "z"), ff.mean(axis=0).tolist(), strict=True)
         ),
@@ -167,6 +174,134 @@ def feedforward(path: str, seconds: float, washout: float | None) -> dict:
         "pid_headline_cost_m": pid["headline_cost_m"],
         "terminated": result["terminated"],
     }
+
+
+def value_inputs(config_path: str, batches: int, seed: int) -> dict:
+    """What the return objective's value net sees and does, fresh weights: fly the
+    config's training distribution for `batches` rollouts of L steps (policy sampling, no
+    update) and report per axis the std of each value input (as the net gets them: after
+    the config scales, and the running standardisation when value_normalization), the
+    std over the pooled transitions of every hidden layer's pre-activation and the share
+    of its sigmoid units beyond 0.02 / 0.98 (saturated), and the within-rollout std of V
+    and of the GAE returns G it must explain."""
+    from mjpid.learning.agent import AdaptivePID
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.nets import AgentNets
+    from mjpid.learning.objectives import gae_advantages, return_reward
+    from mjpid.learning.run_folder import make_env
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    config = TrainConfig.load(config_path)
+    env = make_env(config, seed=seed)
+    nets = AgentNets.for_config(config.agent)
+    agent = AdaptivePID(env.physics.params, nets, config.agent, env.control_timestep(), seed=seed)
+    ts = env.reset()
+    agent.reset()
+    taken = []
+    while len(taken) < batches:
+        ts = env.step(agent.act(ts.observation).thrusts)
+        if ts.last():
+            ts = env.reset()
+            agent.reset()
+        elif agent.ready():
+            taken.append(agent.take_batch())
+    x = torch.cat([b.value_input for b in taken], 1)
+    if nets.value_norm is not None:  # the statistics an update would have merged
+        nets.value_norm.update_inputs(x)
+        x = nets.value_norm.inputs(x)
+    layers = nets.value.layers(detach=True)
+    hidden = []
+    h = x
+    for w, b in layers[:-1]:
+        pre = torch.baddbmm(b, h, w)
+        h = torch.sigmoid(pre)
+        hidden.append(
+            {
+                "preactivation_std": pre.std(dim=1).mean(-1).tolist(),
+                "saturated": ((h < 0.02) | (h > 0.98)).double().mean(dim=(1, 2)).tolist(),
+            }
+        )
+    v_std, g_std = [], []
+    a = config.agent
+    with torch.no_grad():
+        for b in taken:
+            r = return_reward(b.errors_next, b.u, b.u_prev, agent.scales, a.kappa, a.kappa_du)
+            v, v_next = nets.value_of(b.value_input), nets.value_of(b.value_input_next)
+            _, g = gae_advantages(r, v, v_next, b.bootstrap, b.segments, a.gamma, a.gae_lambda)
+            v_std.append(v.std(dim=1).numpy())
+            g_std.append(g.std(dim=1).numpy())
+    return {
+        "config": config_path,
+        "batches": batches,
+        "axes": list(a.axes),
+        "input_std": x.std(dim=1).tolist(),
+        "hidden": hidden,
+        "value_std_in_rollout": np.mean(v_std, axis=0).tolist(),
+        "return_std_in_rollout": np.mean(g_std, axis=0).tolist(),
+    }
+
+
+def value(runs: list[str], every: int) -> list[dict]:
+    """The value net's explained variance as the runs trained: the means of the
+    `diag/value_explained_var/<axis>` keys (one per episode, itself a mean over the
+    episode's updates) over each `every` control steps of each run's metrics log."""
+    from mjpid.learning.run_folder import read_metrics_log
+
+    rows = []
+    for run in runs:
+        lines = [
+            x
+            for x in read_metrics_log(Path(run) / "metrics.jsonl")
+            if "diag/value_explained_var/z" in x
+        ]
+        bins: dict[int, list[dict]] = {}
+        for x in lines:
+            bins.setdefault((x["charts/env_steps_total"] - 1) // every, []).append(x)
+        for k, xs in sorted(bins.items()):
+            axes = [
+                a
+                for a in ("roll", "pitch", "yaw", "z", "x", "y")
+                if f"diag/value_explained_var/{a}" in xs[0]
+            ]
+            rows.append(
+                {
+                    "run": str(run),
+                    "steps": [k * every, (k + 1) * every],
+                    "episodes": len(xs),
+                    "value_explained_var": {
+                        a: float(np.mean([x[f"diag/value_explained_var/{a}"] for x in xs]))
+                        for a in axes
+                    },
+                }
+            )
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def table(runs: list[str]) -> str:
+    """A markdown table of the runs' validations (their `validation/*` keys): steps, the
+    mean and the median of the scenario ratios, and each scenario's ratio."""
+    from mjpid.learning.run_folder import read_metrics_log
+
+    out, header = [], None
+    for run in runs:
+        for x in read_metrics_log(Path(run) / "metrics.jsonl"):
+            if "validation/mean_ratio" not in x:
+                continue
+            names = sorted(
+                k.split("/")[1] for k in x if k.endswith("/ratio") and k != "validation/mean_ratio"
+            )
+            if header is None:
+                header = names
+                out.append("| run | steps | mean | median | " + " | ".join(names) + " |")
+                out.append("|---" * (4 + len(names)) + "|")
+            ratios = [x[f"validation/{n}/ratio"] for n in header]
+            cells = [Path(run).name, f"{x['validation/steps']:,}"]
+            cells += [f"{np.mean(ratios):.3f}", f"{np.median(ratios):.3f}"]
+            cells += [f"{r:.2f}" for r in ratios]
+            out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 def figure(out: Path, curves: list[Path], runs: list[Path]) -> None:
@@ -233,7 +368,19 @@ def main(argv=None) -> int:
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--seconds", type=float, default=40.0)
     w.add_argument("--washout", type=float, help="override the washout time constant, s")
+    w.add_argument("--order", type=int, choices=[1, 2], help="override the washout's order")
     w.add_argument("checkpoints", nargs="+")
+    i = sub.add_parser("value-inputs")
+    i.add_argument("--out", type=Path, required=True)
+    i.add_argument("--batches", type=int, default=40)
+    i.add_argument("--seed", type=int, default=3)
+    i.add_argument("config", help="a TrainConfig JSON (return objective)")
+    v = sub.add_parser("value")
+    v.add_argument("--out", type=Path, required=True)
+    v.add_argument("--every", type=int, default=64000, help="control steps per row")
+    v.add_argument("runs", nargs="+")
+    t = sub.add_parser("table")
+    t.add_argument("runs", nargs="+")
     f = sub.add_parser("figure")
     f.add_argument("--out", type=Path, required=True)
     f.add_argument("--curves", type=Path, nargs="*", default=[])
@@ -254,9 +401,21 @@ def main(argv=None) -> int:
                 print(json.dumps(rows[-1]), flush=True)
             args.out.write_text(json.dumps(rows, indent=1))
         elif args.what == "feedforward":
-            rows = [feedforward(ck, args.seconds, args.washout) for ck in args.checkpoints]
+            rows = [
+                feedforward(ck, args.seconds, args.washout, args.order) for ck in args.checkpoints
+            ]
             print(json.dumps(rows, indent=1))
             args.out.write_text(json.dumps(rows, indent=1))
+        elif args.what == "value-inputs":
+            row = value_inputs(args.config, args.batches, args.seed)
+            print(json.dumps(row))
+            args.out.write_text(json.dumps(row, indent=1))
+        elif args.what == "table":
+            print(table(args.runs))
+        elif args.what == "value":
+            if args.every < 1:
+                raise SystemExit("train/diagnose.py: error: --every must be >= 1")
+            args.out.write_text(json.dumps(value(args.runs, args.every), indent=1))
         else:
             figure(args.out, args.curves, args.runs)
     except MjpidError as exc:

@@ -25,6 +25,7 @@ from mjpid.learning.bounds import check_bounds, legacy_gain_range
 
 OBJECTIVES = ("paper", "tracking", "return", "horizon")
 TUNER_INPUT_SETS = ("paper", "plant")
+VALUE_INPUT_SETS = ("axis", "tracking")
 FEEDFORWARDS = ("none", "identifier")
 IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
@@ -198,6 +199,10 @@ class AgentConfig:
     d_slow = d_hat low-passed with this time constant, so a standing bias of the
     identifier (what it learned of the randomized plants' average) is not fed forward
     and a change is, fading over this time while the integral takes it over."""
+    feedforward_washout_order: int = 1
+    """1: the washout above. 2: two such high-passes in series, -(h - LP(h)), h = d_hat -
+    d_slow: a bias's response then integrates to zero over a flight instead of to
+    feedforward_washout_tau times the bias (`disturbance.ResidualFilter.feedforward`)."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     lr_decay_steps: int = 0
@@ -212,6 +217,24 @@ class AgentConfig:
     anchor_weight: float = 0.0
     """return objective: weight of the penalty anchor_weight |f_mean|^2 on the policy's
     mean pre-tanh output, which pulls the mean gains toward K^s (0: none)."""
+    value_inputs: str = "axis"
+    """return objective: what the value net sees. "axis": its own axis's six inputs
+    (`nets.VALUE_INPUTS`). "tracking": those and the vehicle's tracking state, the
+    position error r - p (m) and velocity error r' - v (m/s), world frame, the same six
+    numbers for every axis: the roll and pitch returns are driven by the x/y outer
+    loop's error after a waypoint jump, which their own axis does not show
+    (docs/robustness/diagnosis.md, the value net)."""
+    value_normalization: bool = False
+    """return objective (A2C only): standardise the value net's inputs with running
+    per-axis, per-input means and variances, updated from every update's batch (as
+    SB3's VecNormalize does observations), and learn the value in units of a running
+    return standard deviation, the output layer rescaled when it changes so the value
+    is preserved (PopArt); both kept in the nets' buffers (`nets.ValueNormalizer`)."""
+    lr_value: float = 0.0
+    """return objective: Adam learning rate of the value net, its own parameter group (0:
+    the value net learns at lr_tuner in the tuner's group, today's). With many lockstep
+    environments a run makes few updates (16 x 50 steps each), too few for the value net
+    at the policy's rate. Scheduled with the others (`lr_decay_steps`)."""
     state_scale: tuple[float, float, float, float] = (0.3, 0.3, 0.5, 1.0)
     """Normalisation of the states s and proportional errors e_p (rad, rad, rad, m)."""
     rate_scale: tuple[float, float, float, float] = (2.0, 2.0, 1.0, 1.0)
@@ -259,6 +282,14 @@ class AgentConfig:
         if self.tuner_inputs not in TUNER_INPUT_SETS:
             raise ConfigError(
                 f"tuner_inputs must be one of {', '.join(TUNER_INPUT_SETS)}, got '{self.tuner_inputs}'"
+            )
+        if self.feedforward_washout_order not in (1, 2):
+            raise ConfigError(
+                f"feedforward_washout_order must be 1 or 2, got {self.feedforward_washout_order}"
+            )
+        if self.value_inputs not in VALUE_INPUT_SETS:
+            raise ConfigError(
+                f"value_inputs must be one of {', '.join(VALUE_INPUT_SETS)}, got '{self.value_inputs}'"
             )
         if self.feedforward not in FEEDFORWARDS:
             raise ConfigError(
@@ -317,6 +348,7 @@ class AgentConfig:
             "value_coef",
             "kappa_du",
             "anchor_weight",
+            "lr_value",
         ):
             values = getattr(self, name)
             if any(v < 0 for v in (values if isinstance(values, tuple) else (values,))):
@@ -408,6 +440,10 @@ class TrainConfig:
             raise ConfigError(
                 "plateau_fraction must be in (0, 1) and plateau_tolerance >= 0, got "
                 f"{self.plateau_fraction}, {self.plateau_tolerance}"
+            )
+        if self.agent.value_normalization and self.algo != "a2c":
+            raise ConfigError(
+                "agent.value_normalization (running value statistics) is implemented for A2C only"
             )
         if self.agent.lr_decay_steps and self.algo != "a2c":
             raise ConfigError(
