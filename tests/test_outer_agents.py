@@ -131,7 +131,7 @@ def test_agent_gain_changes_reach_the_outer_loop():
     expected = static * (1.0 + 0.5 * np.tanh(bias))  # the default bounds, by hand
     seen = _fly(env, agent, 5)
     np.testing.assert_allclose(agent.last_outer_gains, expected, rtol=1e-15)
-    errors, acc = agent.cascades[0].last_outer
+    errors, acc = (v[0] for v in agent.pid.last_outer)  # environment 0 of 1
     np.testing.assert_allclose(acc, (expected * errors).sum(axis=1), rtol=1e-13)
     # the inner four stay static (their bias is zero) and the vehicle flies differently
     np.testing.assert_array_equal(seen[-1][1].gains, CascadePID(params).static_gains)
@@ -170,7 +170,7 @@ def test_records_of_the_xy_axes_are_the_outer_loop():
     for _ in range(4):
         out = agent.act(ts.observation)
         pos.append(ts.observation["position"][:2].copy())
-        acc.append(agent.cascades[0].last_outer[1].copy())
+        acc.append(agent.pid.last_outer[1][0].copy())
         ts = env.step(out.thrusts)
     batch = agent.take_batch()
     np.testing.assert_array_equal(batch.s.numpy()[4:].T, pos[:3])

@@ -16,13 +16,16 @@ Observations are the batched tasks' (`mjpid.tasks.batched`): named arrays of sha
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from collections.abc import Mapping
 
 import numpy as np
 
+from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
+from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
 from mjpid.sim.mixer import Mixer
 from mjpid.sim.vehicle import QuadrotorParams
@@ -50,6 +53,24 @@ class BatchControlOutput:
     """Per-axis gains (Kp, Ki, Kd) used, shape=(E, 4, 3)."""
     feedforward: np.ndarray | None = None
     """Per-axis feed-forward accelerations, shape=(E, 4), or None."""
+    outputs: tuple[ControlOutput, ...] | None = None
+    """The scalar controllers' own outputs, one per row, when `CascadeList` made it."""
+
+    def row(self, i: int) -> ControlOutput:
+        """Row i as the single controller's `ControlOutput`."""
+        if self.outputs is not None:
+            return self.outputs[i]
+        return ControlOutput(
+            thrusts=self.thrusts[i],
+            inputs=self.inputs[i],
+            saturated=bool(self.saturated[i]),
+            references=self.references[i],
+            measurements=self.measurements[i],
+            errors=self.errors[i],
+            commands=self.commands[i],
+            gains=self.gains[i],
+            feedforward=None if self.feedforward is None else self.feedforward[i],
+        )
 
 
 class BatchedCascadePID:
@@ -109,6 +130,7 @@ class BatchedCascadePID:
         self._has_last = np.zeros(e, dtype=bool)
         self._last_xy_ki = np.zeros((e, 2))
         self._has_last_xy = np.zeros(e, dtype=bool)
+        self.last_outer: tuple[np.ndarray, np.ndarray] | None = None
         self.reset()
 
     def reset(self, indices=None) -> None:
@@ -140,6 +162,25 @@ class BatchedCascadePID:
         for name in self._STATE:
             getattr(self, name)[rows] = state[name][rows]
 
+    @contextlib.contextmanager
+    def _rows(self, rows):
+        """Work on these vehicles only (None: all): their state gathered, then put back."""
+        if rows is None:
+            yield
+            return
+        full = {name: getattr(self, name) for name in self._STATE}
+        count = self.num_envs
+        for name, value in full.items():
+            setattr(self, name, value[rows])
+        self.num_envs = len(rows)
+        try:
+            yield
+        finally:
+            for name, value in full.items():
+                value[rows] = getattr(self, name)
+                setattr(self, name, value)
+            self.num_envs = count
+
     # --------------------------------------------------------------------------------
     def _weighted(self, i: int, r, y, rate=None):
         """2-DOF weighted error of filter i: b r + (1 - b) LP(r) - y, shape=(E,)."""
@@ -155,10 +196,18 @@ class BatchedCascadePID:
         obs: Mapping[str, np.ndarray],
         xy_gains: np.ndarray | None = None,
         xy_feedforward: np.ndarray | None = None,
+        *,
+        rows=None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The outer loop; per-axis (references (E, 4), measurements (E, 4), errors
         (E, 4, 3)). xy_gains: (Kp, Ki, Kd) of x and y, shape=(E, 2, 3) (default static);
-        xy_feedforward: world-frame accelerations (x, y), m/s^2, shape=(E, 2)."""
+        xy_feedforward: world-frame accelerations (x, y), m/s^2, shape=(E, 2).
+        rows: only these vehicles (indices (R,); obs and the arrays then have R rows),
+        the others' state untouched. Sets `last_outer`."""
+        with self._rows(rows):
+            return self._axis_errors(obs, xy_gains, xy_feedforward)
+
+    def _axis_errors(self, obs, xy_gains, xy_feedforward):
         g, dt = self.params.gravity, self.dt
         pos, vel = obs["position"], obs["velocity"]
         euler, rates = obs["euler"], obs["euler_rates"]
@@ -179,6 +228,10 @@ class BatchedCascadePID:
         acc = gains[..., 0] * e_w + gains[..., 1] * self._xy_integral + gains[..., 2] * e_d
         if xy_feedforward is not None:
             acc = acc + xy_feedforward
+        self.last_outer = (np.stack([e_w, self._xy_integral, e_d], axis=2), acc)
+        """The x/y loops' last step: errors (E, 2, 3) (e_p, e_i, e_d of x and y, m, m s,
+        m/s) and the world-frame accelerations asked for (E, 2), m/s^2, feed-forward
+        included, before the tilt limit (`CascadePID.last_outer` over E)."""
         psi = euler[:, 2]
         c, s = np.cos(psi), np.sin(psi)
         a_fwd = c * acc[:, 0] + s * acc[:, 1]
@@ -288,8 +341,15 @@ class BatchedCascadePID:
         measurements: np.ndarray,
         errors: np.ndarray,
         feedforward: np.ndarray | None = None,
+        *,
+        rows=None,
     ) -> BatchControlOutput:
-        """The inner loops for gains (E, 4, 3), through the mixer (`CascadePID.apply_gains`)."""
+        """The inner loops for gains (E, 4, 3), through the mixer (`CascadePID.apply_gains`;
+        errors[:, :, 1] is rescaled in place on a Ki change). rows: as `axis_errors`."""
+        with self._rows(rows):
+            return self._apply_gains(obs, gains, references, measurements, errors, feedforward)
+
+    def _apply_gains(self, obs, gains, references, measurements, errors, feedforward):
         ki = gains[..., 1]
         changed = self._has_last[:, None] & (ki != self._last_ki) & (ki > 0)
         if changed.any():
@@ -323,3 +383,105 @@ class BatchedCascadePID:
             gains=gains,
             feedforward=feedforward,
         )
+
+
+class CascadeList:
+    """E scalar `CascadePID`s behind `BatchedCascadePID`'s interface (rows, (E, ...)
+    arrays): at one vehicle numpy's per-call cost makes the scalar controller the faster
+    one, and the band form (`pid_band`) is only scalar. Same numbers as the scalar
+    controller flown alone, bit for bit."""
+
+    name = "pid"
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        num_envs: int,
+        design: CascadeDesign | None = None,
+        dt: float = 0.01,
+    ):
+        self.cascades = [CascadePID(params, design, dt) for _ in range(num_envs)]
+        first = self.cascades[0]
+        self.params, self.num_envs, self.design, self.dt = params, num_envs, first.design, dt
+        self.static_gains = first.static_gains
+        self.static_xy_gains = first.static_xy_gains
+        self.last_outer: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self, indices=None) -> None:
+        for i in range(self.num_envs) if indices is None else indices:
+            self.cascades[int(i)].reset()
+
+    def _each(self, obs: Mapping[str, np.ndarray], rows):
+        """(cascade, row j's observation) of each row."""
+        idx = range(self.num_envs) if rows is None else rows
+        for j, i in enumerate(idx):
+            yield j, self.cascades[int(i)], {key: value[j] for key, value in obs.items()}
+
+    def axis_errors(self, obs, xy_gains=None, xy_feedforward=None, *, rows=None):
+        """`BatchedCascadePID.axis_errors`, one scalar controller per row."""
+        parts, outer = [], []
+        for j, cascade, row in self._each(obs, rows):
+            parts.append(
+                cascade.axis_errors(
+                    row,
+                    None if xy_gains is None else xy_gains[j],
+                    None if xy_feedforward is None else xy_feedforward[j],
+                )
+            )
+            outer.append(cascade.last_outer)
+        if len(parts) == 1:
+            (refs, meas, errors), ((outer_errors, acc),) = parts[0], outer
+            self.last_outer = (outer_errors[None], acc[None])
+            return refs[None], meas[None], errors[None]
+        self.last_outer = tuple(np.stack(v) for v in zip(*outer, strict=True))
+        refs, meas, errors = (np.stack(v) for v in zip(*parts, strict=True))
+        return refs, meas, errors
+
+    def apply_gains(
+        self, obs, gains, references, measurements, errors, feedforward=None, *, rows=None
+    ) -> BatchControlOutput:
+        """`BatchedCascadePID.apply_gains`, one scalar controller per row (errors[j] is
+        rescaled in place, as the scalar controller does)."""
+        outs = tuple(
+            cascade.apply_gains(
+                row,
+                gains[j],
+                references[j],
+                measurements[j],
+                errors[j],
+                None if feedforward is None else feedforward[j],
+            )
+            for j, cascade, row in self._each(obs, rows)
+        )
+        if len(outs) == 1:
+            (o,) = outs
+            stacked = [v[None] for v in (o.thrusts, o.inputs, o.commands)]
+            saturated = np.array([o.saturated])
+        else:
+            stacked = [
+                np.stack([getattr(o, k) for o in outs]) for k in ("thrusts", "inputs", "commands")
+            ]
+            saturated = np.array([o.saturated for o in outs])
+        return BatchControlOutput(
+            thrusts=stacked[0],
+            inputs=stacked[1],
+            saturated=saturated,
+            references=references,
+            measurements=measurements,
+            errors=errors,
+            commands=stacked[2],
+            gains=gains,
+            feedforward=feedforward,
+            outputs=outs,
+        )
+
+
+def batched_cascade(
+    params: QuadrotorParams, num_envs: int, design: CascadeDesign | None = None, dt: float = 0.01
+):
+    """The cascade PID over E vehicles: `BatchedCascadePID` for the 2-DOF design at E > 1,
+    else `CascadeList` (E = 1, or the band design)."""
+    design = design or CascadeDesign.load()
+    if num_envs > 1 and design.integral_mode == "back_calculation":
+        return BatchedCascadePID(params, num_envs, design, dt)
+    return CascadeList(params, num_envs, design, dt)

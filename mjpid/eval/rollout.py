@@ -139,6 +139,75 @@ class EpisodeRecorder:
         return Episode(traj, termination or "time_limit", wall_s, self.start_position)
 
 
+class BatchRecorder:
+    """`EpisodeRecorder` for E environments stepped in lockstep from a common start:
+    (steps, E, ...) arrays, one row per step for all E; environment i's episode is the
+    first `length[i]` rows of its column (the steps it was active)."""
+
+    def __init__(self, start_position: np.ndarray, capacity: int = 512):
+        """start_position: true positions at the episodes' start, m, shape=(E, 3)."""
+        self.start_position = np.array(start_position, dtype=float)
+        self.num_envs = len(self.start_position)
+        self.length = np.zeros(self.num_envs, dtype=int)
+        self._t = 0
+        self._cap = capacity
+        self.cols: dict[str, np.ndarray] | None = None
+
+    def add(self, t: np.ndarray, obs, out, reward: np.ndarray, active: np.ndarray) -> None:
+        """Record one step of every environment (`EpisodeRecorder.add` over E): times (E,)
+        s, observations (E, k), a `BatchControlOutput`, rewards (E,); the `active` ones
+        count it."""
+        ff = out.feedforward
+        values = {
+            "time": t,
+            "position": obs.get("true_position", obs["position"]),
+            "velocity": obs.get("true_velocity", obs["velocity"]),
+            "euler": obs.get("true_euler", obs["euler"]),
+            "ref": obs["reference_position"],
+            "ref_yaw": obs["reference_yaw"][:, 0],
+            "setpoint": out.references[:, :3],
+            "thrusts": out.thrusts,
+            "sat": out.saturated,
+            "gains": out.gains,
+            "reward": reward,
+            "feedforward": 0.0 if ff is None else ff,
+        }
+        if self.cols is None:
+            shapes = {k: np.shape(v)[1:] for k, v in values.items()}
+            shapes["feedforward"] = (4,)
+            self.cols = {
+                k: np.zeros((self._cap, self.num_envs, *shape), dtype=bool if k == "sat" else float)
+                for k, shape in shapes.items()
+            }
+        if self._t == self._cap:
+            self._cap *= 2
+            self.cols = {k: np.concatenate([v, np.zeros_like(v)]) for k, v in self.cols.items()}
+        for k, v in values.items():
+            self.cols[k][self._t] = v
+        self._t += 1
+        self.length[active] = self._t
+
+    def episode(self, i: int, termination: str | None, wall_s: float) -> Episode:
+        """Environment i's episode so far (copies)."""
+        n = int(self.length[i])
+        c = {k: v[:n, i].copy() for k, v in self.cols.items()}
+        traj = Trajectory(
+            time=c["time"],
+            position=c["position"],
+            velocity=c["velocity"],
+            euler=c["euler"],
+            reference_position=c["ref"],
+            reference_yaw=c["ref_yaw"],
+            attitude_setpoint=c["setpoint"],
+            thrusts=c["thrusts"],
+            saturated=c["sat"],
+            gains=c["gains"],
+            reward=c["reward"],
+            feedforward=c["feedforward"],
+        )
+        return Episode(traj, termination or "time_limit", wall_s, self.start_position[i])
+
+
 def run_episode(
     env,
     controller,

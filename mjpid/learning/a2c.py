@@ -10,14 +10,11 @@ one torch thread and seeded generators, so a run is bit-for-bit reproducible.
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
 import torch
 
-from mjpid.eval.rollout import EpisodeRecorder
 from mjpid.learning.agent import AdaptivePID, apply_update
-from mjpid.learning.episodes import EpisodeStats, Stopped, episode_summary
+from mjpid.learning.episodes import episode_summary
+from mjpid.learning.lockstep import fly_round
 from mjpid.learning.run_folder import RunState, make_batched_env
 
 
@@ -51,45 +48,10 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
         state.updates += 1
         return terms
 
-    zeros = np.zeros((lockstep, batch.params.n_rotors))
     try:
         while state.episodes < config.episodes:
             n = min(lockstep, config.episodes - state.episodes)
-            agent.reset()
-            stats = EpisodeStats()
-            first = batch.reset(range(n))
-            rows = [batch.row(first, i) for i in range(n)]
-            recorders = [EpisodeRecorder(row["position"]) for row in rows]
-            active = np.zeros(lockstep, dtype=bool)
-            active[:n] = True
-            episodes = [None] * n
-            t0 = time.perf_counter()
-            while active.any():
-                obs = rows + [None] * (lockstep - n)
-                outs = agent.act_batch(obs, active)
-                thrusts = zeros.copy()
-                live = np.nonzero(active)[0]
-                for i in live:
-                    thrusts[i] = outs[i].thrusts
-                now = batch.plant.time.copy()
-                step = batch.step(thrusts, active)
-                for i in live:
-                    row = batch.row(step.observation, i)
-                    recorders[i].add(float(now[i]), obs[i], outs[i], float(step.reward[i]))
-                    rows[i] = row
-                    if step.done[i]:
-                        failed = batch.termination[i] is not None
-                        agent.finish_episode(i, row, failed)
-                        active[i] = False
-                        episodes[i] = recorders[i].episode(
-                            batch.termination[i], time.perf_counter() - t0
-                        )
-                if agent.ready():
-                    stats.add(update(False))
-                    if should_stop():
-                        raise Stopped
-            if agent.pending():
-                stats.add(update(True))
+            episodes, stats = fly_round(batch, agent, n, update, should_stop)
             for i in range(n):
                 state.episodes += 1
                 log(i, episode_summary(episodes[i], views[i], stats))

@@ -9,21 +9,28 @@ runs before the outer loop (its inputs are from t-1), so both loops fly the gain
 same step. The `ControlOutput` stays the inner four axes' (its gains (4, 3)); the
 outer loop's gains of the last step are `last_outer_gains`.
 
-One `AdaptivePID` drives E environments at once (E = 1: a plain `Controller`; E = W for
-A2C's lockstep environments), with one batched forward pass of the tuner nets per
-step. Rollouts run without autograd; an update recomputes the gains with gradients on
-the stored inputs (`objectives.compute_losses`).
+One `AdaptivePID` drives E environments at once (E = 1: a plain `Controller`; E = W x E
+for A2C's lockstep environments, E per A3C worker): every step is array arithmetic over
+the environments, axes first, (A, E, ...): one numpy forward of the tuner net and one
+of the identifier for all E, the cascade PID over E (`mjpid.control.batched`: the
+batched 2-DOF PID, or the scalar one at E = 1 and for the band design), the residual
+filter, the delayed inputs and the step records as (A, E, ...) arrays. Environment i of
+E gets the numbers it gets alone (tests/test_batched_agent.py). Rollouts run without
+autograd; an update recomputes the gains with gradients on the stored inputs
+(`objectives.compute_losses`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
 import torch
 
-from mjpid.control import CascadeDesign, CascadePID, ControlOutput
+from mjpid.control import CascadeDesign, ControlOutput
+from mjpid.control.batched import BatchControlOutput, batched_cascade
 from mjpid.errors import TrainingError
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
@@ -59,42 +66,100 @@ def _fields(tuner_inputs: int, policy: bool) -> dict[str, tuple[int, ...]]:
 #: Fields of step t+1 that complete transition t (value_input: when recorded).
 _NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 
+#: Observation keys the agent and its cascade read.
+_OBS_KEYS = (
+    "position",
+    "velocity",
+    "euler",
+    "euler_rates",
+    "reference_position",
+    "reference_velocity",
+    "reference_yaw",
+)
 
-class _Slot:
-    """One environment's delayed inputs for the tuner, and its pending step records.
 
-    hist (A, 7), raw units: u(t-1), u(t-2), s(t-1), s(t-2), e_p(t-1), e_i(t-1), e_d(t-1).
-    ref_prev (A,): the axis references of the step before (the value net's reference rate).
-    Records live in preallocated arrays (steps first), grown if a trainer lags.
-    """
+class _Records:
+    """The E environments' pending step records: one array per field, shape=(A, E,
+    capacity, ...) (axes first, then environment, then step: a batch is a slice of it),
+    and each environment's count. Grown if a trainer lags."""
 
-    def __init__(
-        self,
-        capacity: int,
-        fields: dict[str, tuple[int, ...]],
-        residual: ResidualFilter | None,
-        axes: int,
-    ):
-        self.hist: np.ndarray | None = None
-        self.ref_prev: np.ndarray | None = None
-        self.residual = residual  # the identifier's residual (plant inputs, feed-forward)
-        self.n = 0
-        self.terminal = False
-        self.buf = {k: np.empty((capacity, axes, *shape)) for k, shape in fields.items()}
+    def __init__(self, capacity: int, fields: dict[str, tuple[int, ...]], envs: int, axes: int):
+        self.buf = {k: np.empty((axes, envs, capacity, *shape)) for k, shape in fields.items()}
+        self.n = np.zeros(envs, dtype=int)
+        self.terminal = np.zeros(envs, dtype=bool)
+        self.envs = envs
 
-    def append(self, **values) -> None:
-        if self.n == len(self.buf["u"]):
-            self.buf = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self.buf.items()}
+    def append(self, rows, values: dict[str, np.ndarray]) -> None:
+        """One step of environments `rows` (None: all); values (A, R, ...)."""
+        n = self.n if rows is None else self.n[rows]
+        top = int(n.max())
+        if top == self.buf["u"].shape[2]:
+            self.buf = {
+                k: np.concatenate([v, np.empty_like(v)], axis=2) for k, v in self.buf.items()
+            }
+        if rows is None and top == n.min():  # lockstep: one slice
+            for k, v in values.items():
+                self.buf[k][:, :, top] = v
+            self.n += 1
+            return
+        cols = np.arange(self.envs) if rows is None else rows
         for k, v in values.items():
-            self.buf[k][self.n] = v
-        self.n += 1
+            self.buf[k][:, cols, n] = v
+        self.n[cols] += 1
 
-    def drop_front(self, count: int) -> None:
-        """Forget the first `count` records (keep the rest at the front)."""
-        keep = self.n - count
-        for v in self.buf.values():
-            v[:keep] = v[count : self.n]
-        self.n = keep
+    def take(self, length: int, flush: bool):
+        """Pop complete transitions: `length` of each environment holding that many (all
+        of each if flush). Returns (now, next, taken per environment) or None: now/next
+        map a field to its (A, B, ...) array (environment after environment, each in time
+        order) of steps t and t+1."""
+        available = self.n - 1
+        take = available if flush else np.where(available >= length, length, 0)
+        envs = np.nonzero(take > 0)[0]
+        if len(envs) == 0:
+            if flush:
+                self.n[:] = 0
+            return None
+        counts = take[envs]
+        now, nxt = {}, {}
+        if counts.min() == counts.max():  # the usual case: one slice per field
+            t = int(counts[0])
+            sel = slice(None) if len(envs) == self.envs else envs
+            for k, v in self.buf.items():
+                part = v[:, sel, : t + 1]
+                a, e = part.shape[:2]
+                now[k] = part[:, :, :t].reshape(a, e * t, *part.shape[3:])
+                nxt[k] = part[:, :, 1:].reshape(a, e * t, *part.shape[3:])
+        else:
+            for k, v in self.buf.items():
+                now[k] = np.concatenate([v[:, i, :c] for i, c in zip(envs, counts, strict=True)], 1)
+                nxt[k] = np.concatenate(
+                    [v[:, i, 1 : c + 1] for i, c in zip(envs, counts, strict=True)], 1
+                )
+        # Copies: the buffer is reused (the front dropped) before the batch is used.
+        now = {k: np.array(v) for k, v in now.items()}
+        nxt = {k: np.array(v) for k, v in nxt.items()}
+        boot = []
+        for i, c in zip(envs, counts, strict=True):
+            b = np.ones(int(c))
+            # The window ends at the terminal observation: no bootstrap from it.
+            if self.terminal[i] and c + 1 == self.n[i]:
+                b[-1] = 0.0
+            boot.append(b)
+        if flush:
+            self.n[:] = 0
+        else:  # keep the rest at the front
+            keep = self.n[envs] - counts
+            if keep.min() == keep.max():
+                k0, t = int(keep[0]), int(counts[0])
+                sel = slice(None) if len(envs) == self.envs else envs
+                for v in self.buf.values():
+                    v[:, sel, :k0] = v[:, sel, t : t + k0]
+            else:
+                for i, c, k0 in zip(envs, counts, keep, strict=True):
+                    for v in self.buf.values():
+                        v[:, i, :k0] = v[:, i, c : c + k0]
+            self.n[envs] = keep
+        return now, nxt, boot
 
 
 class AdaptivePID:
@@ -134,25 +199,28 @@ class AdaptivePID:
         self.dt = dt
         self.label = label
         self.axes = config.n_axes
+        self.n_envs = n_envs
         if getattr(nets, "axes", self.axes) != self.axes:
             raise TrainingError(
                 f"nets for {nets.axes} axes, but the config asks for {self.axes} agents "
                 "(outer_agents); build them with AgentNets.for_config"
             )
         self._outer = config.outer_agents
-        self.cascades = [CascadePID(params, design, dt) for _ in range(n_envs)]
-        self.design = self.cascades[0].design
-        static = self.cascades[0].static_gains
+        self.pid = batched_cascade(params, n_envs, design, dt)
+        """The cascade over the E environments (`mjpid.control.batched`)."""
+        self.design = self.pid.design
+        static = self.pid.static_gains
         self.static_gains = torch.tensor(static, dtype=DTYPE)
         """K^s of the four inner loops, shape=(4, 3) (what `ControlOutput.gains` scales;
         the x/y agents' are the cascade's `static_xy_gains`)."""
         if self._outer:  # x, y after the inner four
-            static = np.concatenate([static, self.cascades[0].static_xy_gains])
+            static = np.concatenate([static, self.pid.static_xy_gains])
         self._static_torch = torch.tensor(static, dtype=DTYPE)  # every agent's, (A, 3)
         self.scales = Scales.from_config(config, dt)
-        self._static_np = static
+        self._static_np = static[:, None, :]  # (A, 1, 3)
         self.last_outer_gains: np.ndarray | None = None
-        """outer_agents: (Kp, Ki, Kd) of x and y flown in the last step, shape=(2, 3)."""
+        """outer_agents: (Kp, Ki, Kd) of x and y flown in the last step (by the last of
+        the environments acted on), shape=(2, 3)."""
         command, state = (
             np.array(config.axis_scales("command")),
             np.array(config.axis_scales("state")),
@@ -163,7 +231,7 @@ class AdaptivePID:
         )
         self._input_scale = np.stack(
             [command, command, state, state, state, integral, rate], axis=1
-        )  # (A, 7)
+        )[:, None, :]  # (A, 1, 7)
         self.record = record or optimizer is not None
         self.optimizer = optimizer
         self.generator = torch.Generator().manual_seed(0 if seed is None else seed)
@@ -177,179 +245,225 @@ class AdaptivePID:
             raise TrainingError("the return objective needs nets with a policy log-std")
         self._log_std = None if nets.log_std is None else nets.log_std.detach().numpy()
         self._rng = np.random.default_rng(0 if seed is None else seed)
-        self._value_scale = np.stack(
-            [state, integral, rate, rate, rate, command], axis=1
-        )  # (A, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
+        self._value_scale = np.stack([state, integral, rate, rate, rate, command], axis=1)[
+            :, None, :
+        ]  # (A, 1, 6): e_p, e_i, e_d, rate, reference rate, u(t-1)
         # The identifier's residual is tracked when the tuner sees it or it drives the
         # feed-forward (`mjpid.learning.disturbance`).
         self._plant = config.tuner_inputs == "plant"
         self._feedforward = config.feedforward == "identifier"
         self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
         self._nominal = config.identifier_prior == "nominal"
-        self._sysid_scales = {"command": command, "state": state, "rate": rate}
-        self.slots = [self._new_slot() for _ in range(n_envs)]
+        self._sysid_scales = {
+            "command": command[:, None],
+            "state": state[:, None],
+            "rate": rate[:, None],
+        }
+        self._command = command[:, None]
+        self._start_state()
 
-    def _new_slot(self) -> _Slot:
-        residual = None
+    def _start_state(self) -> None:
+        """Every environment before its first step: no history, no records."""
+        e, a = self.n_envs, self.axes
+        self._hist = np.zeros((a, e, 7))
+        """The tuner's delayed inputs, raw units, shape=(A, E, 7): u(t-1), u(t-2), s(t-1),
+        s(t-2), e_p(t-1), e_i(t-1), e_d(t-1)."""
+        self._started = np.zeros(e, dtype=bool)
+        self._ref_prev = np.zeros((a, e))  # the axis references of the step before
+        self._has_ref_prev = np.zeros(e, dtype=bool)
+        self.residual = None
+        """The identifier's residual filter over E (plant inputs, feed-forward), or None."""
         if self._plant or self._feedforward:
             c = self.config
-            residual = ResidualFilter(
+            self.residual = ResidualFilter(
                 c.axis_scales("command"),
                 self.dt,
                 c.residual_tau,
                 c.feedforward_tau,
                 c.feedforward_limit,
                 c.feedforward_washout_tau,
+                num_envs=e,
             )
-        return _Slot(self.config.rollout_length + 2, self._fields, residual, self.axes)
+        self._records = _Records(self.config.rollout_length + 2, self._fields, e, self.axes)
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
-        for cascade in self.cascades:
-            cascade.reset()
-        self.slots = [self._new_slot() for _ in self.cascades]
+        self.pid.reset()
+        self._start_state()
 
     def act(self, observation: Mapping[str, np.ndarray]) -> ControlOutput:
         """One control step for a single environment (the `Controller` interface)."""
-        out = self.act_batch([observation])[0]
+        if self.n_envs != 1:
+            raise TrainingError(f"act flies one environment; this agent has {self.n_envs}")
+        obs = {key: observation[key][None] for key in _OBS_KEYS}
+        out = self._step(obs, None).row(0)
         if self.optimizer is not None and self.ready():
             self.update_online()
         return out
 
-    def act_batch(
-        self, observations: Sequence[Mapping[str, np.ndarray] | None], active=None
-    ) -> list:
-        """One control step for each environment; `active` masks environments that ended."""
-        idx = [i for i in range(len(observations)) if active is None or active[i]]
-        observed = [self._observe(i, observations[i]) for i in idx]
-        if len(observed) == 1:
-            x = observed[0][0][:, None, :]
-        else:
-            x = np.stack([p[0] for p in observed], axis=1)  # (A, E, 7)
-        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, E, 3) pre-tanh
+    def act_batch(self, observation: Mapping[str, np.ndarray], active=None) -> BatchControlOutput:
+        """One control step of the E environments: observation named (E, k) arrays;
+        active (E,) bool masks environments that ended (their rows of the result are
+        zeros, their state untouched)."""
+        if active is None or active.all():
+            return self._step({key: observation[key] for key in _OBS_KEYS}, None)
+        rows = np.nonzero(active)[0]
+        out = self._step({key: observation[key][rows] for key in _OBS_KEYS}, rows)
+        full = {}
+        for f in dataclasses.fields(BatchControlOutput):
+            value = getattr(out, f.name)
+            if isinstance(value, np.ndarray):
+                whole = np.zeros((self.n_envs, *value.shape[1:]), dtype=value.dtype)
+                whole[rows] = value
+                full[f.name] = whole
+        return BatchControlOutput(**full)
+
+    def _step(self, obs, rows) -> BatchControlOutput:
+        """One control step of environments `rows` (None: all); obs: their (R, k) arrays."""
+        x, meas = self._observe(obs, rows)
+        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, R, 3) pre-tanh
         if self._sample:
             f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
-        adjust = np.tanh(f)
-        outputs: list[ControlOutput | None] = [None] * len(observations)
-        for j, i in enumerate(idx):
-            x_i, meas = observed[j]
-            gains = self._static_np * gain_multiplier(adjust[:, j, :], self.config.gain_bounds)
-            slot = self.slots[i]
-            u_prev = slot.hist[:, 0].copy() if self._policy else None
-            ff = self._feedforward_of(slot)
-            refs, errors, rate, value_input, outer_u = self._errors(i, observations[i], gains, ff)
-            # errors[:4] is a view: a bumpless rescale of e_i shows in errors
-            out = self.cascades[i].apply_gains(
-                observations[i],
-                gains[:4],
-                refs[:4],
-                meas[:4],
-                errors[:4],
-                feedforward=None if ff is None else ff[:4],
+        gains = self._static_np * gain_multiplier(np.tanh(f), self.config.gain_bounds)
+        hist = self._hist if rows is None else self._hist[:, rows]
+        u_prev = hist[:, :, 0].copy() if self._policy else None
+        ff = self._feedforward_of(rows)
+        refs, errors, rate, value_input, outer_u = self._errors(obs, rows, gains, hist, ff)
+        # errors[:, :4] is a view: a bumpless rescale of e_i shows in errors
+        out = self.pid.apply_gains(
+            obs,
+            np.moveaxis(gains[:4], 0, 1),
+            np.moveaxis(refs[:4], 0, 1),
+            np.moveaxis(meas[:4], 0, 1),
+            np.moveaxis(errors[:4], 0, 1),
+            feedforward=None if ff is None else np.moveaxis(ff[:4], 0, 1),
+            rows=rows,
+        )
+        u = out.commands.T
+        if outer_u is not None:
+            u = np.concatenate([u, outer_u])
+        if self.residual is not None:  # predict s(t+1) from the applied u(t)
+            self.residual.predict(
+                identifier_mean(
+                    self._sysid_layers,
+                    u,
+                    meas,
+                    hist[:, :, 2],
+                    self._sysid_scales,
+                    self.dt,
+                    self._nominal,
+                ),
+                rows,
             )
-            outputs[i] = out
-            u = out.commands if outer_u is None else np.concatenate([out.commands, outer_u])
-            if slot.residual is not None:  # predict s(t+1) from the applied u(t)
-                slot.residual.predict(
-                    identifier_mean(
-                        self._sysid_layers,
-                        u,
-                        meas,
-                        slot.hist[:, 2],
-                        self._sysid_scales,
-                        self.dt,
-                        self._nominal,
-                    )
-                )
-            if self.record:
-                policy = {}
-                if self._policy:
-                    policy = {"u_prev": u_prev, "action": f[:, j, :], "value_input": value_input}
-                slot.append(
-                    tuner_input=x_i,
-                    errors=errors,
-                    u=u,
-                    s=meas,
-                    s_prev=slot.hist[:, 2],
-                    rate=rate,
-                    reference=refs,
-                    **policy,
-                )
-            _shift_history(slot.hist, u, meas, errors)
-            slot.ref_prev = refs
-        return outputs
+        if self.record:
+            values = {
+                "tuner_input": x,
+                "errors": errors,
+                "u": u,
+                "s": meas,
+                "s_prev": hist[:, :, 2],
+                "rate": rate,
+                "reference": refs,
+            }
+            if self._policy:
+                values.update({"u_prev": u_prev, "action": f, "value_input": value_input})
+            self._records.append(rows, values)
+        _shift_history(hist, u, meas, errors)
+        if rows is None:
+            self._ref_prev = refs
+        else:
+            self._hist[:, rows] = hist
+            self._ref_prev[:, rows] = refs
+        return out
 
     def _tuner(self, x: np.ndarray) -> np.ndarray:
         """f_st's mean on normalised inputs (A, E, n) -> tanh outputs (A, E, 3), no autograd."""
         return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
 
-    def _observe(self, i: int, obs) -> tuple[np.ndarray, np.ndarray]:
-        """The tuner's (delayed) input (A, n) at t for env i and the measured s(t) (A,);
-        steps the residual filter. Needs nothing of this step's outer loop."""
-        slot = self.slots[i]
+    def _observe(self, obs, rows) -> tuple[np.ndarray, np.ndarray]:
+        """The tuner's (delayed) input (A, R, n) at t for environments `rows` and the
+        measured s(t) (A, R); steps the residual filter. Needs nothing of this step's
+        outer loop."""
         euler, pos = obs["euler"], obs["position"]
-        axes = [euler[0], euler[1], float(euler[2]), pos[2]]
+        axes = [euler[:, 0], euler[:, 1], euler[:, 2], pos[:, 2]]
         if self._outer:
-            axes += [pos[0], pos[1]]
-        meas = np.array(axes)
-        if slot.hist is None:  # first step: no past commands or errors, past states = now
-            slot.hist = np.zeros((self.axes, 7))
-            slot.hist[:, 2] = slot.hist[:, 3] = meas
-        x = slot.hist / self._input_scale
-        if slot.residual is not None:
-            slot.residual.observe(meas)
+            axes += [pos[:, 0], pos[:, 1]]
+        meas = np.stack(axes)
+        started = self._started if rows is None else self._started[rows]
+        if not started.all():  # first step: no past commands or errors, past states = now
+            new = np.nonzero(~started)[0]
+            idx = new if rows is None else rows[new]
+            self._hist[:, idx] = 0.0
+            self._hist[:, idx, 2] = self._hist[:, idx, 3] = meas[:, new]
+            self._started[idx] = True
+        hist = self._hist if rows is None else self._hist[:, rows]
+        x = hist / self._input_scale
+        if self.residual is not None:
+            self.residual.observe(meas, rows)
         if self._plant:
-            ff = self._feedforward_of(slot)
+            ff = self._feedforward_of(rows)
             if ff is None:
-                ff = np.zeros(self.axes)
-            plant = np.stack([slot.residual.residual, ff / self._sysid_scales["command"]], 1)
-            x = np.concatenate([x, plant], axis=1)
+                ff = np.zeros(meas.shape)
+            residual = self.residual.residual if rows is None else self.residual.residual[:, rows]
+            plant = np.stack([residual, ff / self._command], 2)
+            x = np.concatenate([x, plant], axis=2)
         return x, meas
 
-    def _feedforward_of(self, slot: _Slot) -> np.ndarray | None:
-        """The feed-forward per axis (A,), or None without one. x and y get none: their
+    def _feedforward_of(self, rows) -> np.ndarray | None:
+        """The feed-forward per axis (A, R), or None without one. x and y get none: their
         nominal model (the commanded world acceleration) leaves out the attitude loop's
         lag, and an untrained nominal identifier's x/y feed-forward crashed the nominal
         square at 37.7 s (measured); their residual is still tracked (plant inputs)."""
         if not self._feedforward:
             return None
-        ff = slot.residual.feedforward()
+        ff = self.residual.feedforward(rows)
         if self._outer:
             ff[4:] = 0.0
         return ff
 
-    def _errors(self, i: int, obs, gains: np.ndarray, ff: np.ndarray | None):
-        """Run env i's outer loop (with the x/y agents' gains and feed-forward when there
-        are outer agents) -> per-axis references (A,), errors (A, 3), rates (A,), the value
-        net's input (A, 6) or None, and the x/y commands (2,) or None."""
-        slot = self.slots[i]
-        cascade = self.cascades[i]
+    def _errors(self, obs, rows, gains: np.ndarray, hist: np.ndarray, ff: np.ndarray | None):
+        """Run the outer loop of environments `rows` (with the x/y agents' gains and
+        feed-forward when there are outer agents) -> per-axis references (A, R), errors
+        (A, R, 3), rates (A, R), the value net's input (A, R, 6) or None, and the x/y
+        commands (2, R) or None."""
         if self._outer:
-            self.last_outer_gains = gains[4:]
-            refs, _, errors = cascade.axis_errors(obs, gains[4:], None if ff is None else ff[4:])
-            outer_errors, outer_u = cascade.last_outer
+            self.last_outer_gains = gains[4:, -1]
+            refs, _, errors = self.pid.axis_errors(
+                obs,
+                np.moveaxis(gains[4:], 0, 1),
+                None if ff is None else ff[4:].T,
+                rows=rows,
+            )
+            outer_errors, outer_u = self.pid.last_outer
             ref_pos = obs["reference_position"]
-            refs = np.concatenate([refs, [ref_pos[0], ref_pos[1]]])
-            errors = np.concatenate([errors, outer_errors])
+            refs = np.concatenate([refs.T, ref_pos[:, :2].T])
+            errors = np.concatenate([np.moveaxis(errors, 0, 1), np.moveaxis(outer_errors, 0, 1)])
+            outer_u = outer_u.T
         else:
-            refs, _, errors = cascade.axis_errors(obs)
+            refs, _, errors = self.pid.axis_errors(obs, rows=rows)
+            refs, errors = refs.T, np.ascontiguousarray(np.moveaxis(errors, 0, 1))
             outer_u = None
-        if slot.ref_prev is None:
-            slot.ref_prev = refs
+        has_prev = self._has_ref_prev if rows is None else self._has_ref_prev[rows]
+        if not has_prev.all():
+            new = np.nonzero(~has_prev)[0]
+            idx = new if rows is None else rows[new]
+            self._ref_prev[:, idx] = refs[:, new]
+            self._has_ref_prev[idx] = True
         rates, vel = obs["euler_rates"], obs["velocity"]
-        axes = [rates[0], rates[1], rates[2], vel[2]]
+        axes = [rates[:, 0], rates[:, 1], rates[:, 2], vel[:, 2]]
         if self._outer:
-            axes += [vel[0], vel[1]]
-        rate = np.array(axes)
+            axes += [vel[:, 0], vel[:, 1]]
+        rate = np.stack(axes)
         value_input = None
         if self._policy:
-            value_input = np.empty((self.axes, VALUE_INPUTS))
-            value_input[:, :3] = errors  # copied: a bumpless gain change rescales e_i in place
-            value_input[:, 3] = rate
-            ref_step = refs - slot.ref_prev
+            ref_prev = self._ref_prev if rows is None else self._ref_prev[:, rows]
+            value_input = np.empty((*rate.shape, VALUE_INPUTS))
+            value_input[..., :3] = errors  # copied: a bumpless gain change rescales e_i in place
+            value_input[..., 3] = rate
+            ref_step = refs - ref_prev
             ref_step[2] = (ref_step[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
-            value_input[:, 4] = ref_step / self.dt
-            value_input[:, 5] = slot.hist[:, 0]
+            value_input[..., 4] = ref_step / self.dt
+            value_input[..., 5] = hist[:, :, 0]
             value_input /= self._value_scale
         return refs, errors, rate, value_input, outer_u
 
@@ -358,97 +472,89 @@ class AdaptivePID:
 
         terminal: the episode ended by a failure (no bootstrap from the last state).
         """
-        slot = self.slots[i]
-        if not self.record or slot.n == 0:
+        obs = {key: observation[key][None] for key in _OBS_KEYS}
+        self.finish_episodes(obs, np.array([i]), np.array([terminal]))
+
+    def finish_episodes(self, observation: Mapping[str, np.ndarray], rows, terminal) -> None:
+        """`finish_episode` of environments `rows` (indices (R,)); observation: their
+        (R, k) arrays; terminal (R,) bool."""
+        if not self.record:
             return
-        x, meas = self._observe(i, observation)
-        gains = self._static_np * gain_multiplier(
-            self._tuner(x[:, None, :])[:, 0, :], self.config.gain_bounds
-        )
-        ff = self._feedforward_of(slot)
-        refs, errors, rate, value_input, _ = self._errors(i, observation, gains, ff)
-        u = (gains * errors).sum(axis=1)  # the critic's input at the last state (not applied)
+        rows = np.asarray(rows, dtype=int)
+        recorded = self._records.n[rows] > 0
+        if not recorded.any():
+            return
+        obs = {key: observation[key] for key in _OBS_KEYS}
+        if not recorded.all():
+            rows, terminal = rows[recorded], np.asarray(terminal)[recorded]
+            obs = {key: value[recorded] for key, value in obs.items()}
+        x, meas = self._observe(obs, rows)
+        gains = self._static_np * gain_multiplier(self._tuner(x), self.config.gain_bounds)
+        hist = self._hist[:, rows]
+        ff = self._feedforward_of(rows)
+        refs, errors, rate, value_input, _ = self._errors(obs, rows, gains, hist, ff)
+        u = (gains * errors).sum(axis=2)  # the critic's input at the last state (not applied)
         if ff is not None:
             u = u + ff
-        policy = {}
+        values = {
+            "tuner_input": x,
+            "errors": errors,
+            "u": u,
+            "s": meas,
+            "s_prev": hist[:, :, 2],
+            "rate": rate,
+            "reference": refs,
+        }
         if self._policy:  # the action is not applied: only the state (the bootstrap) is used
-            policy = {
-                "u_prev": slot.hist[:, 0],
-                "action": np.zeros((self.axes, 3)),
-                "value_input": value_input,
-            }
-        slot.append(
-            tuner_input=x,
-            errors=errors,
-            u=u,
-            s=meas,
-            s_prev=slot.hist[:, 2],
-            rate=rate,
-            reference=refs,
-            **policy,
-        )
-        slot.terminal = terminal
+            values.update(
+                {
+                    "u_prev": hist[:, :, 0],
+                    "action": np.zeros((self.axes, len(rows), 3)),
+                    "value_input": value_input,
+                }
+            )
+        self._records.append(rows, values)
+        self._records.terminal[rows] = terminal
 
     # learning --------------------------------------------------------------------------
     def ready(self) -> bool:
         """Whether some environment holds a full rollout (rollout_length transitions)."""
-        need = self.config.rollout_length + 1
-        return any(slot.n >= need for slot in self.slots)
+        return bool(self._records.n.max() >= self.config.rollout_length + 1)
 
     def pending(self) -> bool:
         """Whether any transition is waiting (e.g. the tail of an episode)."""
-        return any(slot.n >= 2 for slot in self.slots)
+        return bool(self._records.n.max() >= 2)
 
     def take_batch(self, flush: bool = False) -> Batch | None:
         """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
-        length = self.config.rollout_length
-        now = {k: [] for k in self._fields}
-        nxt = {k: [] for k in _NEXT if k in self._fields}
-        boot = []
-        for slot in self.slots:
-            available = slot.n - 1
-            take = available if flush else (length if available >= length else 0)
-            if take > 0:
-                # Copies: the buffer is reused (drop_front) before the batch is assembled.
-                for k in self._fields:
-                    now[k].append(slot.buf[k][:take].copy())
-                for k in nxt:
-                    nxt[k].append(slot.buf[k][1 : take + 1].copy())
-                b = np.ones(take)
-                # The window ends at the terminal observation: no bootstrap from it.
-                if slot.terminal and take + 1 == slot.n:
-                    b[-1] = 0.0
-                boot.append(b)
-            if flush:
-                slot.n = 0
-            elif take > 0:
-                slot.drop_front(take)
-        if not boot:
+        taken = self._records.take(self.config.rollout_length, flush)
+        if taken is None:
             return None
+        now, nxt, boot = taken
 
-        def axes_first(parts):  # [(T, A, ...)] -> tensor (A, B, ...)
-            return torch.from_numpy(np.ascontiguousarray(np.swapaxes(np.concatenate(parts), 0, 1)))
+        def tensor(v):
+            return torch.from_numpy(v)
 
         n = sum(len(b) for b in boot)
         policy = {}
         if self._policy:
             policy = {
-                "action": axes_first(now["action"]),
-                "value_input": axes_first(now["value_input"]),
-                "value_input_next": axes_first(nxt["value_input"]),
-                "u_prev": axes_first(now["u_prev"]),
+                "action": tensor(now["action"]),
+                "value_input": tensor(now["value_input"]),
+                "value_input_next": tensor(nxt["value_input"]),
+                "u_prev": tensor(now["u_prev"]),
             }
         return Batch(
-            tuner_input=axes_first(now["tuner_input"]),
-            errors=axes_first(now["errors"]),
-            u=axes_first(now["u"]),
-            s=axes_first(now["s"]),
-            s_prev=axes_first(now["s_prev"]),
-            s_next=axes_first(nxt["s"]),
-            rate_next=axes_first(nxt["rate"]),
-            errors_next=axes_first(nxt["errors"]),
-            reference_next=axes_first(nxt["reference"]),
-            u_next=axes_first(nxt["u"]),
+            tuner_input=tensor(now["tuner_input"]),
+            errors=tensor(now["errors"]),
+            u=tensor(now["u"]),
+            s=tensor(now["s"]),
+            s_prev=tensor(now["s_prev"]),
+            s_next=tensor(nxt["s"]),
+            rate_next=tensor(nxt["rate"]),
+            errors_next=tensor(nxt["errors"]),
+            reference_next=tensor(nxt["reference"]),
+            u_next=tensor(nxt["u"]),
             bootstrap=torch.from_numpy(np.concatenate(boot)).reshape(1, n),
             noise=torch.randn((self.axes, n), generator=self.generator, dtype=DTYPE),
             segments=tuple(len(b) for b in boot),
@@ -482,12 +588,12 @@ class AdaptivePID:
 
 
 def _shift_history(hist: np.ndarray, u: np.ndarray, s: np.ndarray, errors: np.ndarray) -> None:
-    """Advance the tuner's delayed inputs by one step, in place."""
-    hist[:, 1] = hist[:, 0]
-    hist[:, 0] = u
-    hist[:, 3] = hist[:, 2]
-    hist[:, 2] = s
-    hist[:, 4:] = errors
+    """Advance the tuner's delayed inputs (A, R, 7) by one step, in place."""
+    hist[:, :, 1] = hist[:, :, 0]
+    hist[:, :, 0] = u
+    hist[:, :, 3] = hist[:, :, 2]
+    hist[:, :, 2] = s
+    hist[:, :, 4:] = errors
 
 
 def apply_update(nets: AgentNets, optimizer, loss: torch.Tensor, grad_clip: float) -> None:

@@ -34,21 +34,25 @@ from mjpid.learning.nets import mlp_apply_numpy
 def identifier_mean(
     layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float, nominal: bool = False
 ):
-    """mu(t) of the identification net (numpy, no autograd), shape=(A,).
+    """mu(t) of the identification net (numpy, no autograd), shape=(A,) or (A, E).
 
     layers: `numpy_layers` of the actor; u, s, s_prev: u(t), s(t), s(t-1), raw units,
-    shape=(A,); scales: "command", "state", "rate" (A,) arrays of the config. The same
+    shape=(A,), or (A, E) for E environments in one forward; scales: "command", "state",
+    "rate" arrays of the config, (A,), or (A, 1) for E environments. The same
     features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`
     (nominal: identifier_prior "nominal", the mean adds dt^2 u).
     """
     command = scales["command"]
     x = np.stack([u / command, s / scales["state"], (s - s_prev) / (dt * scales["rate"])], -1)
-    head = mlp_apply_numpy(layers, x[:, None, :])[:, 0, 0]
+    head = mlp_apply_numpy(layers, x if x.ndim == 3 else x[:, None, :])[..., 0]
+    if x.ndim == 2:
+        head = head[:, 0]
     return 2.0 * s - s_prev + dt * dt * (command * head + (u if nominal else 0.0))
 
 
 class ResidualFilter:
-    """One environment's low-passed identifier residual and disturbance estimate."""
+    """The low-passed identifier residual and disturbance estimate of one environment
+    (arrays (A,)), or of E at once (num_envs: arrays (A, E), axes first like the agent's)."""
 
     def __init__(
         self,
@@ -58,44 +62,76 @@ class ResidualFilter:
         feedforward_tau: float,
         limit: float,
         washout_tau: float = 0.0,
+        num_envs: int | None = None,
     ):
         """command_scale: c per axis (A,: 4, or 6 with the x/y agents, whose deficit is a
         world-frame acceleration, m/s^2); dt: control period, s; residual_tau,
         feedforward_tau: time constants, s; limit: largest feed-forward in units of c;
         washout_tau: time constant of the slow part of d_hat that the feed-forward leaves
-        out, s (0: none; `AgentConfig.feedforward_washout_tau`)."""
-        self.command = np.asarray(command_scale, dtype=float)
+        out, s (0: none; `AgentConfig.feedforward_washout_tau`); num_envs: E, or None for
+        one environment."""
+        command = np.asarray(command_scale, dtype=float)
+        shape = command.shape if num_envs is None else (len(command), num_envs)
+        self.command = command if num_envs is None else command[:, None]
+        self.batched = num_envs is not None
         self.prediction = dt * dt * self.command
         self.dt = dt
         self.alpha_residual = 1.0 - math.exp(-dt / residual_tau)
         self.alpha_feedforward = 1.0 - math.exp(-dt / feedforward_tau)
         self.limit = limit * self.command
-        self.mu: np.ndarray | None = None
-        self.residual = np.zeros(len(self.command))
-        self.d_hat = np.zeros(len(self.command))
+        self.mu = np.zeros(shape)
+        """The prediction of s(t+1) made at t, per axis (and environment)."""
+        self.has_mu = np.zeros(() if num_envs is None else num_envs, dtype=bool)
+        """Whether a prediction was made (not at an episode's first step)."""
+        self.residual = np.zeros(shape)
+        self.d_hat = np.zeros(shape)
         self.alpha_washout = 1.0 - math.exp(-dt / washout_tau) if washout_tau > 0 else None
-        self.d_slow = np.zeros(len(self.command))
+        self.d_slow = np.zeros(shape)
 
-    def observe(self, s: np.ndarray) -> None:
-        """Take the measured s(t): compare it with the prediction made at t-1 (nothing at
-        an episode's first step) and step both low-passes."""
-        if self.mu is None:
+    def _ix(self, rows):
+        """Index of these environments' columns (all when None; one environment: all)."""
+        if not self.batched:
+            return (...,)
+        return (slice(None), slice(None) if rows is None else rows)
+
+    def observe(self, s: np.ndarray, rows=None) -> None:
+        """Take the measured s(t) (A,), or (A, R) of environments `rows`: compare it with
+        the prediction made at t-1 (nothing at an episode's first step) and step both
+        low-passes."""
+        ix = self._ix(rows)
+        have = self.has_mu[ix[1:]]
+        if not have.any():
             return
-        error = s - self.mu
+        error = s - self.mu[ix]
         error[2] = (error[2] + math.pi) % (2.0 * math.pi) - math.pi  # yaw: wrapped
-        self.residual += self.alpha_residual * (error / self.prediction - self.residual)
-        self.d_hat += self.alpha_feedforward * (error / (self.dt * self.dt) - self.d_hat)
+        residual, d_hat = self.residual[ix], self.d_hat[ix]
+        new_residual = residual + self.alpha_residual * (error / self.prediction - residual)
+        new_d_hat = d_hat + self.alpha_feedforward * (error / (self.dt * self.dt) - d_hat)
+        new_slow = None
         if self.alpha_washout is not None:
-            self.d_slow += self.alpha_washout * (self.d_hat - self.d_slow)
+            slow = self.d_slow[ix]
+            new_slow = slow + self.alpha_washout * (new_d_hat - slow)
+        if not have.all():  # environments without a prediction keep theirs
+            new_residual = np.where(have, new_residual, residual)
+            new_d_hat = np.where(have, new_d_hat, d_hat)
+            if new_slow is not None:
+                new_slow = np.where(have, new_slow, slow)
+        self.residual[ix] = new_residual
+        self.d_hat[ix] = new_d_hat
+        if new_slow is not None:
+            self.d_slow[ix] = new_slow
 
-    def predict(self, mu: np.ndarray) -> None:
-        """The identifier's prediction of s(t+1), made once u(t) is known."""
-        self.mu = np.array(mu, dtype=float)
+    def predict(self, mu: np.ndarray, rows=None) -> None:
+        """The identifier's prediction of s(t+1) (A,) or (A, R), made once u(t) is known."""
+        ix = self._ix(rows)
+        self.mu[ix] = mu
+        self.has_mu[ix[1:]] = True
 
-    def feedforward(self) -> np.ndarray:
-        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,). With a washout,
-        -(d_hat - d_slow), d_slow = LP_washout_tau(d_hat): a standing bias of the
+    def feedforward(self, rows=None) -> np.ndarray:
+        """-d_hat, clipped to +-limit (rad/s^2, m/s^2), shape=(A,) or (A, R). With a
+        washout, -(d_hat - d_slow), d_slow = LP_washout_tau(d_hat): a standing bias of the
         identifier (a constant d_hat) is not fed forward, a change is at once and fades
         over washout_tau while the PID's integral takes it over."""
-        d = self.d_hat if self.alpha_washout is None else self.d_hat - self.d_slow
+        ix = self._ix(rows)
+        d = self.d_hat[ix] if self.alpha_washout is None else self.d_hat[ix] - self.d_slow[ix]
         return np.clip(-d, -self.limit, self.limit)
