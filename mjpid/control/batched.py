@@ -385,6 +385,23 @@ class BatchedCascadePID:
         )
 
 
+class RowObservations(Mapping):
+    """One environment's observation seen as a batch of one: obs[key] is shape=(1, k);
+    `rows` holds the observation itself, which `CascadeList` hands its controller as is."""
+
+    def __init__(self, observation: Mapping[str, np.ndarray]):
+        self.rows = (observation,)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.rows[0][key][None]
+
+    def __iter__(self):
+        return iter(self.rows[0])
+
+    def __len__(self) -> int:
+        return len(self.rows[0])
+
+
 class CascadeList:
     """E scalar `CascadePID`s behind `BatchedCascadePID`'s interface (rows, (E, ...)
     arrays): at one vehicle numpy's per-call cost makes the scalar controller the faster
@@ -406,16 +423,26 @@ class CascadeList:
         self.static_gains = first.static_gains
         self.static_xy_gains = first.static_xy_gains
         self.last_outer: tuple[np.ndarray, np.ndarray] | None = None
+        self._obs = self._singles = None
 
     def reset(self, indices=None) -> None:
+        self._obs = self._singles = None
         for i in range(self.num_envs) if indices is None else indices:
             self.cascades[int(i)].reset()
 
     def _each(self, obs: Mapping[str, np.ndarray], rows):
-        """(cascade, row j's observation) of each row."""
+        """(j, cascade, row j's observation) of each row. obs may carry `rows`, the
+        single observations it was made of (`RowObservations`)."""
         idx = range(self.num_envs) if rows is None else rows
-        for j, i in enumerate(idx):
-            yield j, self.cascades[int(i)], {key: value[j] for key, value in obs.items()}
+        singles = getattr(obs, "rows", None)
+        if singles is None:
+            if obs is not self._obs:  # made once per step, for both halves of the step
+                self._obs = obs
+                self._singles = [
+                    {key: value[j] for key, value in obs.items()} for j in range(len(idx))
+                ]
+            singles = self._singles
+        return [(j, self.cascades[int(i)], singles[j]) for j, i in enumerate(idx)]
 
     def axis_errors(self, obs, xy_gains=None, xy_feedforward=None, *, rows=None):
         """`BatchedCascadePID.axis_errors`, one scalar controller per row."""

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from mjpid.control import CascadeDesign, ControlOutput
-from mjpid.control.batched import BatchControlOutput, batched_cascade
+from mjpid.control.batched import BatchControlOutput, RowObservations, batched_cascade
 from mjpid.errors import TrainingError
 from mjpid.learning.bounds import gain_multiplier
 from mjpid.learning.config import AgentConfig
@@ -88,24 +88,43 @@ class _Records:
         self.n = np.zeros(envs, dtype=int)
         self.terminal = np.zeros(envs, dtype=bool)
         self.envs = envs
+        self.uniform = True  # every environment holds `count` records
+        self.count = 0
+        self.most = 0  # the largest count
+
+    @property
+    def largest(self) -> int:
+        """The most records an environment holds."""
+        return self.count if self.uniform else self.most
 
     def append(self, rows, values: dict[str, np.ndarray]) -> None:
         """One step of environments `rows` (None: all); values (A, R, ...)."""
-        n = self.n if rows is None else self.n[rows]
-        top = int(n.max())
-        if top == self.buf["u"].shape[2]:
-            self.buf = {
-                k: np.concatenate([v, np.empty_like(v)], axis=2) for k, v in self.buf.items()
-            }
-        if rows is None and top == n.min():  # lockstep: one slice
+        if rows is None and self.uniform:  # lockstep: one slice per field
+            top = self.count
+            if top == self.buf["u"].shape[2]:
+                self._grow()
             for k, v in values.items():
                 self.buf[k][:, :, top] = v
             self.n += 1
+            self.count += 1
             return
         cols = np.arange(self.envs) if rows is None else rows
+        n = self.n[cols]
+        if n.max() == self.buf["u"].shape[2]:
+            self._grow()
         for k, v in values.items():
             self.buf[k][:, cols, n] = v
         self.n[cols] += 1
+        self._counted()
+
+    def _grow(self) -> None:
+        self.buf = {k: np.concatenate([v, np.empty_like(v)], axis=2) for k, v in self.buf.items()}
+
+    def _counted(self) -> None:
+        """After the counts changed other than all at once."""
+        self.uniform = bool(self.n.min() == self.n.max())
+        self.count = int(self.n[0])
+        self.most = int(self.n.max())
 
     def take(self, length: int, flush: bool):
         """Pop complete transitions: `length` of each environment holding that many (all
@@ -118,6 +137,7 @@ class _Records:
         if len(envs) == 0:
             if flush:
                 self.n[:] = 0
+                self._counted()
             return None
         counts = take[envs]
         now, nxt = {}, {}
@@ -147,18 +167,20 @@ class _Records:
             boot.append(b)
         if flush:
             self.n[:] = 0
-        else:  # keep the rest at the front
-            keep = self.n[envs] - counts
-            if keep.min() == keep.max():
-                k0, t = int(keep[0]), int(counts[0])
-                sel = slice(None) if len(envs) == self.envs else envs
+            self._counted()
+            return now, nxt, boot
+        keep = self.n[envs] - counts  # keep the rest at the front
+        if keep.min() == keep.max() and counts.min() == counts.max():
+            k0, t = int(keep[0]), int(counts[0])
+            sel = slice(None) if len(envs) == self.envs else envs
+            for v in self.buf.values():
+                v[:, sel, :k0] = v[:, sel, t : t + k0]
+        else:
+            for i, c, k0 in zip(envs, counts, keep, strict=True):
                 for v in self.buf.values():
-                    v[:, sel, :k0] = v[:, sel, t : t + k0]
-            else:
-                for i, c, k0 in zip(envs, counts, keep, strict=True):
-                    for v in self.buf.values():
-                        v[:, i, :k0] = v[:, i, c : c + k0]
-            self.n[envs] = keep
+                    v[:, i, :k0] = v[:, i, c : c + k0]
+        self.n[envs] = keep
+        self._counted()
         return now, nxt, boot
 
 
@@ -260,6 +282,7 @@ class AdaptivePID:
             "rate": rate[:, None],
         }
         self._command = command[:, None]
+        self._z_xy = slice(2, 3) if not self._outer else [2, 0, 1]  # z[, x, y] of a vector
         self._start_state()
 
     def _start_state(self) -> None:
@@ -269,8 +292,10 @@ class AdaptivePID:
         """The tuner's delayed inputs, raw units, shape=(A, E, 7): u(t-1), u(t-2), s(t-1),
         s(t-2), e_p(t-1), e_i(t-1), e_d(t-1)."""
         self._started = np.zeros(e, dtype=bool)
+        self._all_started = False
         self._ref_prev = np.zeros((a, e))  # the axis references of the step before
         self._has_ref_prev = np.zeros(e, dtype=bool)
+        self._all_ref_prev = False
         self.residual = None
         """The identifier's residual filter over E (plant inputs, feed-forward), or None."""
         if self._plant or self._feedforward:
@@ -295,8 +320,7 @@ class AdaptivePID:
         """One control step for a single environment (the `Controller` interface)."""
         if self.n_envs != 1:
             raise TrainingError(f"act flies one environment; this agent has {self.n_envs}")
-        obs = {key: observation[key][None] for key in _OBS_KEYS}
-        out = self._step(obs, None).row(0)
+        out = self._step(RowObservations(observation), None).row(0)
         if self.optimizer is not None and self.ready():
             self.update_online()
         return out
@@ -332,11 +356,11 @@ class AdaptivePID:
         # errors[:, :4] is a view: a bumpless rescale of e_i shows in errors
         out = self.pid.apply_gains(
             obs,
-            np.moveaxis(gains[:4], 0, 1),
-            np.moveaxis(refs[:4], 0, 1),
-            np.moveaxis(meas[:4], 0, 1),
-            np.moveaxis(errors[:4], 0, 1),
-            feedforward=None if ff is None else np.moveaxis(ff[:4], 0, 1),
+            gains[:4].swapaxes(0, 1),
+            refs[:4].swapaxes(0, 1),
+            meas[:4].swapaxes(0, 1),
+            errors[:4].swapaxes(0, 1),
+            feedforward=None if ff is None else ff[:4].swapaxes(0, 1),
             rows=rows,
         )
         u = out.commands.T
@@ -384,18 +408,17 @@ class AdaptivePID:
         """The tuner's (delayed) input (A, R, n) at t for environments `rows` and the
         measured s(t) (A, R); steps the residual filter. Needs nothing of this step's
         outer loop."""
-        euler, pos = obs["euler"], obs["position"]
-        axes = [euler[:, 0], euler[:, 1], euler[:, 2], pos[:, 2]]
-        if self._outer:
-            axes += [pos[:, 0], pos[:, 1]]
-        meas = np.stack(axes)
+        pos = obs["position"].T
+        meas = np.concatenate((obs["euler"].T, pos[self._z_xy]))  # roll, pitch, yaw, z[, x, y]
         started = self._started if rows is None else self._started[rows]
-        if not started.all():  # first step: no past commands or errors, past states = now
+        if not self._all_started and not started.all():
+            # first step: no past commands or errors, past states = now
             new = np.nonzero(~started)[0]
             idx = new if rows is None else rows[new]
             self._hist[:, idx] = 0.0
             self._hist[:, idx, 2] = self._hist[:, idx, 3] = meas[:, new]
             self._started[idx] = True
+            self._all_started = bool(self._started.all())
         hist = self._hist if rows is None else self._hist[:, rows]
         x = hist / self._input_scale
         if self.residual is not None:
@@ -430,30 +453,27 @@ class AdaptivePID:
             self.last_outer_gains = gains[4:, -1]
             refs, _, errors = self.pid.axis_errors(
                 obs,
-                np.moveaxis(gains[4:], 0, 1),
+                gains[4:].swapaxes(0, 1),
                 None if ff is None else ff[4:].T,
                 rows=rows,
             )
             outer_errors, outer_u = self.pid.last_outer
             ref_pos = obs["reference_position"]
             refs = np.concatenate([refs.T, ref_pos[:, :2].T])
-            errors = np.concatenate([np.moveaxis(errors, 0, 1), np.moveaxis(outer_errors, 0, 1)])
+            errors = np.concatenate([errors.swapaxes(0, 1), outer_errors.swapaxes(0, 1)])
             outer_u = outer_u.T
         else:
             refs, _, errors = self.pid.axis_errors(obs, rows=rows)
-            refs, errors = refs.T, np.ascontiguousarray(np.moveaxis(errors, 0, 1))
+            refs, errors = refs.T, np.ascontiguousarray(errors.swapaxes(0, 1))
             outer_u = None
         has_prev = self._has_ref_prev if rows is None else self._has_ref_prev[rows]
-        if not has_prev.all():
+        if not self._all_ref_prev and not has_prev.all():
             new = np.nonzero(~has_prev)[0]
             idx = new if rows is None else rows[new]
             self._ref_prev[:, idx] = refs[:, new]
             self._has_ref_prev[idx] = True
-        rates, vel = obs["euler_rates"], obs["velocity"]
-        axes = [rates[:, 0], rates[:, 1], rates[:, 2], vel[:, 2]]
-        if self._outer:
-            axes += [vel[:, 0], vel[:, 1]]
-        rate = np.stack(axes)
+            self._all_ref_prev = bool(self._has_ref_prev.all())
+        rate = np.concatenate((obs["euler_rates"].T, obs["velocity"].T[self._z_xy]))
         value_input = None
         if self._policy:
             ref_prev = self._ref_prev if rows is None else self._ref_prev[:, rows]
@@ -519,11 +539,11 @@ class AdaptivePID:
     # learning --------------------------------------------------------------------------
     def ready(self) -> bool:
         """Whether some environment holds a full rollout (rollout_length transitions)."""
-        return bool(self._records.n.max() >= self.config.rollout_length + 1)
+        return self._records.largest >= self.config.rollout_length + 1
 
     def pending(self) -> bool:
         """Whether any transition is waiting (e.g. the tail of an episode)."""
-        return bool(self._records.n.max() >= 2)
+        return self._records.largest >= 2
 
     def take_batch(self, flush: bool = False) -> Batch | None:
         """Pop complete transitions into a `Batch`: full rollouts, or everything if flush."""
