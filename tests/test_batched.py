@@ -200,5 +200,37 @@ def test_envs_config_is_checked():
 
     with pytest.raises(ConfigError, match="envs must be >= 1"):
         TrainConfig(algo="a2c", envs=0)
-    with pytest.raises(ConfigError, match="A2C only"):
-        TrainConfig(algo="a3c", envs=4)
+    assert TrainConfig(algo="a3c", envs=4).envs == 4  # W workers x E environments each
+
+
+def test_ray_engine_refuses_envs(tmp_path):
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.train import train
+
+    pytest.importorskip("ray", reason="the Ray engine is the optional extra mjpid[ray]")
+    config = TrainConfig(algo="a3c", workers=1, envs=2, episodes=2)
+    with pytest.raises(ConfigError, match="the Ray engine's A3C workers fly one environment"):
+        train(config, tmp_path / "run", progress=False, engine="ray")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow  # two A3C runs of worker processes: > 20 s
+def test_a3c_workers_with_envs_train_checkpoint_and_resume(tmp_path):
+    """A3C, 2 workers x 2 lockstep environments: episodes 1..N logged once each, E at a
+    time per worker; resume continues the count and the checkpoint agrees with the log."""
+    from mjpid.learning.checkpoint import load_checkpoint
+    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.run_folder import read_metrics_log
+    from mjpid.learning.train import train
+
+    base = {"algo": "a3c", "workers": 2, "envs": 2, "episode_seconds": 0.6, "checkpoint_every": 2}
+    run = tmp_path / "run"
+    first = train(TrainConfig(episodes=4, **base), run, progress=False)
+    assert first.episodes == 4 and first.updates > 0
+    again = train(TrainConfig(episodes=6, **base), run, resume=True, progress=False)
+    lines = read_metrics_log(run / "metrics.jsonl")
+    assert [m["episode"] for m in lines] == list(range(1, 7))
+    assert {m["worker"] for m in lines} == {0, 1}
+    assert all(m["charts/sim_seconds"] == pytest.approx(0.6) for m in lines)
+    progress = load_checkpoint(run / "checkpoint.pt")["progress"]
+    assert progress["episodes"] == 6 and progress["updates"] == again.updates > first.updates

@@ -5,7 +5,8 @@ This is the `mp` engine (one machine); `mjpid.learning.ray_engine` runs the same
 
 Each worker has its own environment and seed and a local copy of the nets. It syncs
 the local copy from the global nets, flies L control steps, computes the L-step losses
-on its local copy, copies the gradients into the global nets' .grad (explicitly, every
+on its local copy (with `envs` E > 1: a worker flies E environments in lockstep on one
+batched plant, `mjpid.learning.lockstep`, and each update is over the L steps of all E), copies the gradients into the global nets' .grad (explicitly, every
 update: since PyTorch 2.0 zero_grad() sets grads to None, which silently breaks the
 classic `shared._grad = local.grad` aliasing), and steps the shared Adam under a lock.
 
@@ -39,9 +40,11 @@ import torch.multiprocessing as mp
 
 from mjpid.errors import TrainingError
 from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.config import usable_cpus
 from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
+from mjpid.learning.lockstep import fly_round
 from mjpid.learning.nets import AgentNets
-from mjpid.learning.run_folder import RunState, make_env
+from mjpid.learning.run_folder import RunState, make_batched_env, make_env
 from mjpid.learning.shared_adam import SharedAdam
 
 POLL_S = 0.5
@@ -86,36 +89,41 @@ def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
 
 
 class A3CWorker:
-    """One A3C worker: its own environment, seed, local nets and agent (both engines).
+    """One A3C worker: its own environment (or E of them), seed, local nets and agent
+    (both engines; the Ray engine flies one environment per worker).
 
     `exchange(local)` is the engine's half of an update: called with the local nets
     holding this rollout's clipped gradients, it applies them to the global nets and
     copies the fresh global weights into `local` (Algorithm 1: synchronise before the
     next rollout). The worker's seeds depend on its index and on the episode count when
-    it started (`first_episode`), so a resumed or restarted worker flies new draws.
+    it started (`first_episode`), so a resumed or restarted worker flies new draws;
+    environment j of worker i is seeded seed + i E + j + 1000 first_episode.
     """
 
     def __init__(self, index: int, config, design, first_episode: int):
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
         self.config = config
-        self.env = make_env(config, seed=config.seed + index + 1000 * first_episode)
+        seed = config.seed + index * config.envs + 1000 * first_episode
         self.local = AgentNets.for_config(config.agent)
+        self.batch = None
+        if config.envs > 1:
+            # The workers share the cores: each steps its own vehicles on its own thread.
+            nthread = (
+                max(usable_cpus() // config.workers, 1) if usable_cpus() > config.workers else 0
+            )
+            self.batch = make_batched_env(config, seed=seed, num_envs=config.envs, nthread=nthread)
+            params, dt = self.batch.params, self.batch.control_timestep
+        else:
+            self.env = make_env(config, seed=seed)
+            params, dt = self.env.physics.params, self.env.control_timestep()
         self.agent = AdaptivePID(
-            self.env.physics.params,
-            self.local,
-            config.agent,
-            self.env.control_timestep(),
-            design=design,
-            seed=config.seed + index + 1000 * first_episode,
+            params, self.local, config.agent, dt, n_envs=config.envs, design=design, seed=seed
         )
 
-    def episode(
-        self,
-        exchange: Callable[[AgentNets], None],
-        should_stop: Callable[[], bool] | None = None,
-    ) -> dict:
-        """Fly one learning episode, an update every L steps; its `episode_summary`."""
+    def _update(self, exchange: Callable[[AgentNets], None]):
+        """update(flush) of a learning episode: the local losses, their clipped gradients
+        exchanged for the global weights."""
         local, agent = self.local, self.agent
 
         def update(flush: bool):
@@ -128,8 +136,31 @@ class A3CWorker:
             exchange(local)
             return terms
 
-        episode, stats = learning_episode(self.env, agent, update, should_stop=should_stop)
+        return update
+
+    def episode(
+        self,
+        exchange: Callable[[AgentNets], None],
+        should_stop: Callable[[], bool] | None = None,
+    ) -> dict:
+        """Fly one learning episode, an update every L steps; its `episode_summary`."""
+        update = self._update(exchange)
+        episode, stats = learning_episode(self.env, self.agent, update, should_stop=should_stop)
         return episode_summary(episode, self.env, stats)
+
+    def episodes(
+        self,
+        exchange: Callable[[AgentNets], None],
+        n: int,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> list[dict]:
+        """Fly n learning episodes (n <= E; in lockstep when E > 1); their summaries."""
+        if self.batch is None:
+            return [self.episode(exchange, should_stop) for _ in range(n)]
+        stop = should_stop or (lambda: False)
+        episodes, stats = fly_round(self.batch, self.agent, n, self._update(exchange), stop)
+        view = self.batch.episode_view(0)
+        return [episode_summary(e, view, stats) for e in episodes]
 
 
 @contextlib.contextmanager
@@ -198,12 +229,13 @@ def worker_main(
             pull_weights(local, global_nets)
 
         while not stopped():
-            with holding(lock, stopping):
+            with holding(lock, stopping):  # up to E episodes at a time
                 if claimed.value >= config.episodes:
                     break
-                claimed.value += 1
-            summary = worker.episode(exchange, should_stop=stopped)
-            messages.put(("episode", index, summary))
+                n = min(config.envs, config.episodes - claimed.value)
+                claimed.value += n
+            for summary in worker.episodes(exchange, n, should_stop=stopped):
+                messages.put(("episode", index, summary))
         messages.put(("done", index, None))
     except Stopped:
         messages.put(("done", index, None))

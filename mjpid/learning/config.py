@@ -335,7 +335,8 @@ class TrainConfig:
     envs: int = 1
     """E: environments per worker stepped together on one batched plant
     (`mjpid.sim.batched`); A2C flies W x E lockstep environments in one process (the
-    same episodes as W x E workers of 1). A3C takes 1 for now."""
+    same episodes as W x E workers of 1); each A3C worker flies E in lockstep, its
+    updates over all E (the mp engine; the Ray engine's workers take 1)."""
     episodes: int = 10
     """Total episodes to collect, over all workers (the experience budget)."""
     task: str = "square"
@@ -387,11 +388,6 @@ class TrainConfig:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
         if self.envs < 1:
             raise ConfigError(f"envs must be >= 1, got {self.envs}")
-        if self.envs > 1 and self.algo != "a2c":
-            raise ConfigError(
-                f"--envs {self.envs} (environments per worker) is built for A2C only; "
-                "A3C workers fly one environment each"
-            )
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.checkpoint_every < 1:

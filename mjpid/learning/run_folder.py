@@ -39,9 +39,10 @@ def make_env(config: TrainConfig, seed: int):
     )
 
 
-def make_batched_env(config: TrainConfig, seed: int, num_envs: int):
+def make_batched_env(config: TrainConfig, seed: int, num_envs: int, nthread: int = 2):
     """`num_envs` training environments in lockstep on one batched plant; environment i
-    flies the episodes `make_env(config, seed + i)` flies."""
+    flies the episodes `make_env(config, seed + i)` flies. nthread: MuJoCo's rollout
+    threads (0: the calling thread only)."""
     from mjpid.tasks.batched import BatchedTrackingEnv
 
     kwargs = {"random_init": config.random_init}
@@ -54,6 +55,7 @@ def make_batched_env(config: TrainConfig, seed: int, num_envs: int):
         seed=seed,
         model_path=config.model or DEFAULT_SCENE,
         scenario=config.scenario,
+        nthread=nthread,
         **kwargs,
     )
 
