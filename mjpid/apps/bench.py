@@ -393,36 +393,46 @@ def bench_training(
     }
 
 
-def bench_batched_training(sizes, seconds: float, reps: int, nthread: int = 2) -> dict:
-    """A2C with E lockstep environments on one batched plant (`train --algo a2c --envs E`):
-    one round of E episodes of `seconds`, for real (temporary folder); aggregate
-    real-time factor = the round's simulated seconds over its wall time, interleaved
-    with the one-core physics reference. Efficiency = aggregate / (cores x physics)."""
+def bench_batched_training(
+    sizes, seconds: float, reps: int, nthread: int = 2, algo: str = "a2c", workers: int = 1
+) -> dict:
+    """Training on batched environments, for real (temporary folder): A2C with E lockstep
+    environments (`train --algo a2c --envs E`), or A3C with `workers` processes of E
+    each (`train --algo a3c --workers W --envs E`), one round of E episodes of `seconds`
+    per worker. Aggregate real-time factor = each worker's simulated seconds over its
+    round's wall time, summed over the workers (they run at once), interleaved with the
+    one-core physics reference. Efficiency = aggregate / (cores x physics), cores = the
+    rollout threads (A2C) or the workers (A3C)."""
     ref_model = load_scene_model()
     ref_data = mujoco.MjData(ref_model)
     out = {}
     for e in sizes:
         config = TrainConfig(
-            algo="a2c",
-            workers=1,
+            algo=algo,
+            workers=workers,
             envs=e,
-            episodes=e,
+            episodes=workers * e,
             episode_seconds=seconds,
             seed=0,
-            checkpoint_every=e,
+            checkpoint_every=workers * e,
         )
 
         def run(config=config):
             with tempfile.TemporaryDirectory() as tmp:
                 train(config, Path(tmp) / "run", progress=False)
                 lines = read_metrics_log(Path(tmp) / "run" / "metrics.jsonl")
-            sim = sum(m["charts/sim_seconds"] for m in lines)
-            return sim / max(m["charts/wall_s"] for m in lines)
+            rate = 0.0
+            for w in {m["worker"] for m in lines}:
+                mine = [m for m in lines if m["worker"] == w]
+                rate += sum(m["charts/sim_seconds"] for m in mine) / max(
+                    m["charts/wall_s"] for m in mine
+                )
+            return rate
 
-        cores = max(1, min(nthread, e))
-        steps = max(2000, round(e * seconds * 1000 / cores))
+        cores = workers if algo == "a3c" else max(1, min(nthread, e))
+        steps = max(2000, round(e * workers * seconds * 1000 / cores))
         ref = lambda n=steps: _physics_rate(ref_model, ref_data, n)  # noqa: E731
-        out[str(e)] = _interleaved(run, ref, cores, reps)
+        out[str(e)] = {**_interleaved(run, ref, cores, reps), "workers": workers}
     return out
 
 
@@ -568,6 +578,13 @@ def run_batched_bench(quick: bool = False) -> dict:
     training = bench_batched_training(
         (1, 16) if quick else BATCH_SIZES, 1.0 if quick else 2.0, 2 if quick else 3
     )
+    a3c = bench_batched_training(
+        (1, 16) if quick else BATCH_SIZES,
+        1.0 if quick else 2.0,
+        2 if quick else 3,
+        algo="a3c",
+        workers=2,
+    )
     vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
     return {
         "gym_vector": vector,
@@ -575,6 +592,7 @@ def run_batched_bench(quick: bool = False) -> dict:
         "batched_physics": physics,
         "batched_env_static_pid": env,
         "train_a2c_batched": training,
+        "train_a3c_batched": a3c,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -676,6 +694,15 @@ def _batched_rows(r: dict) -> list[list[str]]:
         rows.append(
             [
                 f"train A2C, E = {e} lockstep envs ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.1f}x",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    for e, v in r.get("train_a3c_batched", {}).items():
+        rows.append(
+            [
+                f"train A3C, {v['workers']} workers x E = {e} envs ({v['cores']} cores)",
                 f"physics {v['physics_realtime_factor']:.0f}x",
                 f"{v['realtime_factor']:.1f}x",
                 f"{v['efficiency']:.2f} of cores x physics",

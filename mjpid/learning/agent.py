@@ -464,7 +464,7 @@ class AdaptivePID:
             outer_u = outer_u.T
         else:
             refs, _, errors = self.pid.axis_errors(obs, rows=rows)
-            refs, errors = refs.T, np.ascontiguousarray(errors.swapaxes(0, 1))
+            refs, errors = refs.T, errors.swapaxes(0, 1)  # a view: rescales show in both
             outer_u = None
         has_prev = self._has_ref_prev if rows is None else self._has_ref_prev[rows]
         if not self._all_ref_prev and not has_prev.all():
