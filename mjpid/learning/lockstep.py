@@ -10,6 +10,7 @@ waits for the others; at the end update(True) takes the tails.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -34,7 +35,7 @@ def fly_round(
     agent.reset()
     stats = EpisodeStats()
     obs = batch.reset(range(n))
-    recorder = BatchRecorder(obs["true_position"])
+    recorder = BatchRecorder(obs["true_position"], capacity=math.ceil(batch.step_limit))
     active = np.zeros(batch.num_envs, dtype=bool)
     active[:n] = True
     episodes: list[Episode | None] = [None] * n

@@ -128,6 +128,12 @@ class BatchedTrackingEnv:
         self._kin: dict[str, np.ndarray] | None = None
         self._ref: tuple | None = None
 
+    @property
+    def step_limit(self) -> float:
+        """Control steps of a full episode: the time limit over the control period (an
+        episode ends at the first step count >= it)."""
+        return self._step_limit
+
     # --------------------------------------------------------------------------------
     @staticmethod
     def row(observation: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
