@@ -55,6 +55,13 @@ def run_batched_bench(quick: bool = False) -> dict:
     training = bench_batched_training(
         (1, 16) if quick else BATCH_SIZES, 1.0 if quick else 2.0, 2 if quick else 3
     )
+    a3c = bench_batched_training(
+        (1, 16) if quick else BATCH_SIZES,
+        1.0 if quick else 2.0,
+        2 if quick else 3,
+        algo="a3c",
+        workers=2,
+    )
     vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
     return {
         "gym_vector": vector,
@@ -62,6 +69,7 @@ def run_batched_bench(quick: bool = False) -> dict:
         "batched_physics": physics,
         "batched_env_static_pid": env,
         "train_a2c_batched": training,
+        "train_a3c_batched": a3c,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -163,6 +171,15 @@ def _batched_rows(r: dict) -> list[list[str]]:
         rows.append(
             [
                 f"train A2C, E = {e} lockstep envs ({v['cores']} cores)",
+                f"physics {v['physics_realtime_factor']:.0f}x",
+                f"{v['realtime_factor']:.1f}x",
+                f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    for e, v in r.get("train_a3c_batched", {}).items():
+        rows.append(
+            [
+                f"train A3C, {v['workers']} workers x E = {e} envs ({v['cores']} cores)",
                 f"physics {v['physics_realtime_factor']:.0f}x",
                 f"{v['realtime_factor']:.1f}x",
                 f"{v['efficiency']:.2f} of cores x physics",

@@ -4,21 +4,20 @@ Every L control steps the transitions of all W x E environments form one batch a
 optimiser step; W = E = 1 is the paper's single-agent A2C. The environments are one
 batched task on one batched plant (`mjpid.tasks.batched`: MuJoCo's threaded rollout
 steps them together); environment i flies the episodes a single environment seeded
-seed + episodes + i flies, so W x 1 and 1 x W give the same run. Everything runs with
-one torch thread and seeded generators, so a run is bit-for-bit reproducible.
+seed + episodes + i flies, so W x 1 and 1 x W give the same run. W = E = 1 flies that
+single environment itself (the dm_control one: the same episodes, without the batch's
+per-call cost at one vehicle). Everything runs with one torch thread and seeded
+generators, so a run is bit-for-bit reproducible.
 """
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
 import torch
 
-from mjpid.eval.rollout import EpisodeRecorder
 from mjpid.learning.agent import AdaptivePID, apply_update
-from mjpid.learning.episodes import EpisodeStats, Stopped, episode_summary
-from mjpid.learning.run_folder import RunState, make_batched_env
+from mjpid.learning.episodes import episode_summary, learning_episode
+from mjpid.learning.lockstep import fly_round
+from mjpid.learning.run_folder import RunState, make_batched_env, make_env
 
 
 def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
@@ -30,6 +29,9 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
     config = state.config
     torch.set_num_threads(1)
     lockstep = config.workers * config.envs
+    if lockstep == 1:
+        _train_single(state, log=log, checkpoint=checkpoint, should_stop=should_stop)
+        return
     batch = make_batched_env(config, seed=config.seed + state.episodes, num_envs=lockstep)
     dt = batch.control_timestep
     agent = AdaptivePID(
@@ -51,45 +53,10 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
         state.updates += 1
         return terms
 
-    zeros = np.zeros((lockstep, batch.params.n_rotors))
     try:
         while state.episodes < config.episodes:
             n = min(lockstep, config.episodes - state.episodes)
-            agent.reset()
-            stats = EpisodeStats()
-            first = batch.reset(range(n))
-            rows = [batch.row(first, i) for i in range(n)]
-            recorders = [EpisodeRecorder(row["position"]) for row in rows]
-            active = np.zeros(lockstep, dtype=bool)
-            active[:n] = True
-            episodes = [None] * n
-            t0 = time.perf_counter()
-            while active.any():
-                obs = rows + [None] * (lockstep - n)
-                outs = agent.act_batch(obs, active)
-                thrusts = zeros.copy()
-                live = np.nonzero(active)[0]
-                for i in live:
-                    thrusts[i] = outs[i].thrusts
-                now = batch.plant.time.copy()
-                step = batch.step(thrusts, active)
-                for i in live:
-                    row = batch.row(step.observation, i)
-                    recorders[i].add(float(now[i]), obs[i], outs[i], float(step.reward[i]))
-                    rows[i] = row
-                    if step.done[i]:
-                        failed = batch.termination[i] is not None
-                        agent.finish_episode(i, row, failed)
-                        active[i] = False
-                        episodes[i] = recorders[i].episode(
-                            batch.termination[i], time.perf_counter() - t0
-                        )
-                if agent.ready():
-                    stats.add(update(False))
-                    if should_stop():
-                        raise Stopped
-            if agent.pending():
-                stats.add(update(True))
+            episodes, stats = fly_round(batch, agent, n, update, should_stop)
             for i in range(n):
                 state.episodes += 1
                 log(i, episode_summary(episodes[i], views[i], stats))
@@ -97,3 +64,33 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 checkpoint()
     finally:
         batch.close()
+
+
+def _train_single(state: RunState, *, log, checkpoint, should_stop) -> None:
+    """`train_a2c` with one environment (W = E = 1)."""
+    config = state.config
+    seed = config.seed + state.episodes
+    env = make_env(config, seed=seed)
+    agent = AdaptivePID(
+        env.physics.params,
+        state.nets,
+        config.agent,
+        env.control_timestep(),
+        design=state.design,
+        seed=seed,
+    )
+
+    def update(flush: bool):
+        terms = agent.next_losses(flush)
+        if terms is None:
+            return None
+        apply_update(state.nets, state.optimizer, terms.total, config.agent.grad_clip)
+        state.updates += 1
+        return terms
+
+    while state.episodes < config.episodes:
+        episode, stats = learning_episode(env, agent, update, should_stop=should_stop)
+        state.episodes += 1
+        log(0, episode_summary(episode, env, stats))
+        if state.episodes - state.last_checkpoint >= config.checkpoint_every:
+            checkpoint()
