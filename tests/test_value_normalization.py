@@ -191,11 +191,11 @@ def test_tracking_value_inputs_are_the_vehicles_errors():
             )
         )
         ts = env.step(agent.act(ts.observation).thrusts)
-    recorded = agent.slots[0].buf["value_input"][:30]  # (T, A, 12)
+    recorded = agent._records.buf["value_input"][:, 0, :30]  # (A, T, 12), environment 0
     for a in range(4):
-        np.testing.assert_allclose(recorded[:, a, VALUE_INPUTS:], np.array(seen))
+        np.testing.assert_allclose(recorded[a, :, VALUE_INPUTS:], np.array(seen))
     # the axis's own six are today's (scaled); an all-axis tracking state is shared
-    assert not np.allclose(recorded[:, 0, :VALUE_INPUTS], recorded[:, 3, :VALUE_INPUTS])
+    assert not np.allclose(recorded[0, :, :VALUE_INPUTS], recorded[3, :, :VALUE_INPUTS])
 
 
 def test_value_options_are_checked():
