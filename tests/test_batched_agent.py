@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from mjpid.learning.agent import AdaptivePID, apply_update, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import AgentConfig, TrainConfig
 from mjpid.learning.nets import AgentNets
 from mjpid.learning.objectives import Batch
+from mjpid.learning.optim import apply_update, make_optimizer
 from mjpid.tasks import load
 from mjpid.tasks.batched import BatchedTrackingEnv
 

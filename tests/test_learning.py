@@ -14,9 +14,10 @@ from mjpid.control import CascadePID
 from mjpid.eval.rollout import run_episode
 from mjpid.learning import objectives as obj
 from mjpid.learning.a3c import push_gradients
-from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets
+from mjpid.learning.optim import make_optimizer
 from mjpid.learning.shared_adam import SharedAdam
 from mjpid.tasks import load
 

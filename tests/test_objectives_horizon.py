@@ -12,10 +12,11 @@ import torch
 
 from mjpid.eval.rollout import run_episode
 from mjpid.learning import objectives as obj
-from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.disturbance import identifier_mean
 from mjpid.learning.nets import DTYPE, AgentNets, numpy_layers
+from mjpid.learning.optim import make_optimizer
 from mjpid.tasks import load
 
 DT = 0.01

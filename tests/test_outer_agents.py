@@ -13,10 +13,11 @@ from mjpid.apps.controllers import BAND_PID_CONFIG
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.errors import ConfigError, TrainingError
 from mjpid.eval.rollout import run_episode
-from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import AgentConfig, TrainConfig
 from mjpid.learning.episodes import EpisodeStats
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.optim import make_optimizer
 from mjpid.tasks import load
 
 SIX = AgentConfig(outer_agents=True)

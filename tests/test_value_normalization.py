@@ -206,8 +206,8 @@ def test_value_options_are_checked():
 
 
 def test_lr_value_is_the_value_nets_own_group_and_is_scheduled():
-    from mjpid.learning.agent import make_optimizer
     from mjpid.learning.lr_schedule import set_learning_rates
+    from mjpid.learning.optim import make_optimizer
 
     config = AgentConfig(
         objective="return", lr_value=0.02, lr_decay_steps=100, lr_final_fraction=0.1

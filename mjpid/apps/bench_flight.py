@@ -15,9 +15,10 @@ from mjpid.apps.bench_timing import (
     median_rate,
 )
 from mjpid.control import CascadePID
-from mjpid.learning.agent import AdaptivePID, apply_update, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.optim import apply_update, make_optimizer
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.physics import make_physics
 from mjpid.tasks import load

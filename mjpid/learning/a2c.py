@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import torch
 
-from mjpid.learning.agent import AdaptivePID, apply_update
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.episodes import episode_summary, learning_episode
 from mjpid.learning.lockstep import fly_round
+from mjpid.learning.optim import apply_update
 from mjpid.learning.run_folder import RunState, make_batched_env, make_env
 
 

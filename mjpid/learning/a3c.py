@@ -39,11 +39,12 @@ import torch
 import torch.multiprocessing as mp
 
 from mjpid.errors import TrainingError
-from mjpid.learning.agent import AdaptivePID, make_optimizer
+from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import usable_cpus
 from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
 from mjpid.learning.lockstep import fly_round
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.optim import make_optimizer
 from mjpid.learning.run_folder import RunState, make_batched_env, make_env
 from mjpid.learning.shared_adam import SharedAdam
 

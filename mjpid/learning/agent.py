@@ -45,29 +45,9 @@ from mjpid.learning.nets import (
     value_input_size,
 )
 from mjpid.learning.objectives import Batch, LossTerms, Scales, compute_losses
+from mjpid.learning.optim import apply_update
+from mjpid.learning.records import StepRecords, record_fields
 from mjpid.sim.vehicle import QuadrotorParams
-
-
-def _fields(
-    tuner_inputs: int, policy: bool, value_inputs: int = VALUE_INPUTS
-) -> dict[str, tuple[int, ...]]:
-    """Per-step record fields and their shapes per axis (policy: the return objective's)."""
-    fields = {
-        "tuner_input": (tuner_inputs,),
-        "errors": (3,),
-        "u": (),
-        "s": (),
-        "s_prev": (),
-        "rate": (),
-        "reference": (),
-    }
-    if policy:
-        fields.update({"u_prev": (), "action": (3,), "value_input": (value_inputs,)})
-    return fields
-
-
-#: Fields of step t+1 that complete transition t (value_input: when recorded).
-_NEXT = ("s", "rate", "errors", "reference", "u", "value_input")
 
 #: Observation keys the agent and its cascade read.
 _OBS_KEYS = (
@@ -79,112 +59,6 @@ _OBS_KEYS = (
     "reference_velocity",
     "reference_yaw",
 )
-
-
-class _Records:
-    """The E environments' pending step records: one array per field, shape=(A, E,
-    capacity, ...) (axes first, then environment, then step: a batch is a slice of it),
-    and each environment's count. Grown if a trainer lags."""
-
-    def __init__(self, capacity: int, fields: dict[str, tuple[int, ...]], envs: int, axes: int):
-        self.buf = {k: np.empty((axes, envs, capacity, *shape)) for k, shape in fields.items()}
-        self.n = np.zeros(envs, dtype=int)
-        self.terminal = np.zeros(envs, dtype=bool)
-        self.envs = envs
-        self.uniform = True  # every environment holds `count` records
-        self.count = 0
-        self.most = 0  # the largest count
-
-    @property
-    def largest(self) -> int:
-        """The most records an environment holds."""
-        return self.count if self.uniform else self.most
-
-    def append(self, rows, values: dict[str, np.ndarray]) -> None:
-        """One step of environments `rows` (None: all); values (A, R, ...)."""
-        if rows is None and self.uniform:  # lockstep: one slice per field
-            top = self.count
-            if top == self.buf["u"].shape[2]:
-                self._grow()
-            for k, v in values.items():
-                self.buf[k][:, :, top] = v
-            self.n += 1
-            self.count += 1
-            return
-        cols = np.arange(self.envs) if rows is None else rows
-        n = self.n[cols]
-        if n.max() == self.buf["u"].shape[2]:
-            self._grow()
-        for k, v in values.items():
-            self.buf[k][:, cols, n] = v
-        self.n[cols] += 1
-        self._counted()
-
-    def _grow(self) -> None:
-        self.buf = {k: np.concatenate([v, np.empty_like(v)], axis=2) for k, v in self.buf.items()}
-
-    def _counted(self) -> None:
-        """After the counts changed other than all at once."""
-        self.uniform = bool(self.n.min() == self.n.max())
-        self.count = int(self.n[0])
-        self.most = int(self.n.max())
-
-    def take(self, length: int, flush: bool):
-        """Pop complete transitions: `length` of each environment holding that many (all
-        of each if flush). Returns (now, next, taken per environment) or None: now/next
-        map a field to its (A, B, ...) array (environment after environment, each in time
-        order) of steps t and t+1."""
-        available = self.n - 1
-        take = available if flush else np.where(available >= length, length, 0)
-        envs = np.nonzero(take > 0)[0]
-        if len(envs) == 0:
-            if flush:
-                self.n[:] = 0
-                self._counted()
-            return None
-        counts = take[envs]
-        now, nxt = {}, {}
-        if counts.min() == counts.max():  # the usual case: one slice per field
-            t = int(counts[0])
-            sel = slice(None) if len(envs) == self.envs else envs
-            for k, v in self.buf.items():
-                part = v[:, sel, : t + 1]
-                a, e = part.shape[:2]
-                now[k] = part[:, :, :t].reshape(a, e * t, *part.shape[3:])
-                nxt[k] = part[:, :, 1:].reshape(a, e * t, *part.shape[3:])
-        else:
-            for k, v in self.buf.items():
-                now[k] = np.concatenate([v[:, i, :c] for i, c in zip(envs, counts, strict=True)], 1)
-                nxt[k] = np.concatenate(
-                    [v[:, i, 1 : c + 1] for i, c in zip(envs, counts, strict=True)], 1
-                )
-        # Copies: the buffer is reused (the front dropped) before the batch is used.
-        now = {k: np.array(v) for k, v in now.items()}
-        nxt = {k: np.array(v) for k, v in nxt.items()}
-        boot = []
-        for i, c in zip(envs, counts, strict=True):
-            b = np.ones(int(c))
-            # The window ends at the terminal observation: no bootstrap from it.
-            if self.terminal[i] and c + 1 == self.n[i]:
-                b[-1] = 0.0
-            boot.append(b)
-        if flush:
-            self.n[:] = 0
-            self._counted()
-            return now, nxt, boot
-        keep = self.n[envs] - counts  # keep the rest at the front
-        if keep.min() == keep.max() and counts.min() == counts.max():
-            k0, t = int(keep[0]), int(counts[0])
-            sel = slice(None) if len(envs) == self.envs else envs
-            for v in self.buf.values():
-                v[:, sel, :k0] = v[:, sel, t : t + k0]
-        else:
-            for i, c, k0 in zip(envs, counts, keep, strict=True):
-                for v in self.buf.values():
-                    v[:, i, :k0] = v[:, i, c : c + k0]
-        self.n[envs] = keep
-        self._counted()
-        return now, nxt, boot
 
 
 class AdaptivePID:
@@ -263,7 +137,9 @@ class AdaptivePID:
         self._tuner_layers = numpy_layers(nets.tuner.mlp.layers())  # views of the live weights
         self._policy = config.objective == "return"
         self._n_value = value_input_size(config.value_inputs)
-        self._fields = _fields(tuner_input_size(config.tuner_inputs), self._policy, self._n_value)
+        self._fields = record_fields(
+            tuner_input_size(config.tuner_inputs), self._policy, self._n_value
+        )
         # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
         # evaluation (record=False) flies the mean.
         self._sample = self.record and config.objective == "return"
@@ -314,7 +190,7 @@ class AdaptivePID:
                 c.feedforward_washout_order,
                 num_envs=e,
             )
-        self._records = _Records(self.config.rollout_length + 2, self._fields, e, self.axes)
+        self._records = StepRecords(self.config.rollout_length + 2, self._fields, e, self.axes)
 
     # --------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -622,29 +498,3 @@ def _shift_history(hist: np.ndarray, u: np.ndarray, s: np.ndarray, errors: np.nd
     hist[:, :, 3] = hist[:, :, 2]
     hist[:, :, 2] = s
     hist[:, :, 4:] = errors
-
-
-def apply_update(nets: AgentNets, optimizer, loss: torch.Tensor, grad_clip: float) -> None:
-    """backward, clip the global gradient norm, step."""
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(nets.parameters(), grad_clip)
-    optimizer.step()
-
-
-def make_optimizer(nets: AgentNets, config: AgentConfig, optimizer_cls=torch.optim.Adam, **kwargs):
-    """Adam with the tuner's and the identification nets' learning rates (and, with
-    lr_value, the value net's in a third group).
-
-    The fused implementation: one kernel for all parameters instead of one per tensor
-    (measured 150 vs 380 us per step for these nets).
-    """
-    kwargs.setdefault("fused", True)
-    own_value = config.lr_value > 0 and nets.value is not None  # a third group
-    groups = [
-        {"params": nets.tuner_parameters(with_value=not own_value), "lr": config.lr_tuner},
-        {"params": nets.sysid_parameters(), "lr": config.lr_sysid},
-    ]
-    if own_value:
-        groups.append({"params": list(nets.value.parameters()), "lr": config.lr_value})
-    return optimizer_cls(groups, **kwargs)

@@ -159,7 +159,8 @@ def load_controller(
     path: str | Path, params, dt: float, *, online: bool = False, seed: int | None = None
 ):
     """An `AdaptivePID` from a checkpoint: frozen, or learning online if asked."""
-    from mjpid.learning.agent import AdaptivePID, make_optimizer
+    from mjpid.learning.agent import AdaptivePID
+    from mjpid.learning.optim import make_optimizer
 
     payload = load_checkpoint(path)
     nets = nets_from_checkpoint(payload, checkpoint_path(path))

@@ -11,17 +11,14 @@ take their normalisation from `outer_scales`.
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import os
-import types
-import typing
 from pathlib import Path
 from typing import Any
 
 from mjpid.errors import ConfigError
 from mjpid.files import read_json_file
 from mjpid.learning.bounds import check_bounds, legacy_gain_range
+from mjpid.learning.config_types import check_types
 
 OBJECTIVES = ("paper", "tracking", "return", "horizon")
 TUNER_INPUT_SETS = ("paper", "plant")
@@ -44,74 +41,6 @@ VALIDATION_SET = (
 )
 #: Seeds are 0 .. SEED_MAX (numpy's legacy seeding takes 32-bit seeds).
 SEED_MAX = 2**32 - 1
-
-
-def _describe(hint) -> str:
-    """What a value of type `hint` is called in an error message."""
-    if hint is type(None):
-        return "null"
-    names = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
-    if hint in names:
-        return names[hint]
-    args = typing.get_args(hint)
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        return " or ".join(_describe(a) for a in args)
-    if typing.get_origin(hint) is tuple:
-        plural = {int: "integers", float: "finite numbers", str: "strings", bool: "booleans"}
-        items = plural.get(args[0], str(args[0]))
-        if len(args) == 2 and args[1] is Ellipsis:
-            return f"a non-empty list of {items}"
-        return f"a list of {len(args)} {items}"
-    return getattr(hint, "__name__", str(hint))
-
-
-def _matches(value, hint) -> bool:
-    """Whether `value` is of the (dataclass field) type `hint`; numbers must be finite."""
-    if hint is type(None):
-        return value is None
-    if hint is bool:
-        return isinstance(value, bool)
-    if hint is int:
-        return isinstance(value, int) and not isinstance(value, bool)
-    if hint is float:
-        return (
-            isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        )
-    if hint is str:
-        return isinstance(value, str)
-    args = typing.get_args(hint)
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        return any(_matches(value, a) for a in args)
-    if typing.get_origin(hint) is tuple:
-        if not isinstance(value, tuple):
-            return False
-        if len(args) == 2 and args[1] is Ellipsis:
-            return len(value) > 0 and all(_matches(v, args[0]) for v in value)
-        return len(value) == len(args) and all(
-            _matches(v, a) for v, a in zip(value, args, strict=True)
-        )
-    return isinstance(value, hint)
-
-
-def _check_types(obj, prefix: str = "") -> None:
-    """ConfigError (one line) for the first field of dataclass `obj` whose value has the wrong type."""
-    hints = typing.get_type_hints(type(obj))
-    for field in dataclasses.fields(obj):
-        value = getattr(obj, field.name)
-        if not _matches(value, hints[field.name]):
-            shown = list(value) if isinstance(value, tuple) else value
-            raise ConfigError(
-                f"{prefix}{field.name} must be {_describe(hints[field.name])}, "
-                f"got {json.dumps(shown) if _jsonable(shown) else repr(shown)}"
-            )
-
-
-def _jsonable(value) -> bool:
-    try:
-        json.dumps(value, allow_nan=False)
-    except (TypeError, ValueError):
-        return False
-    return True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,7 +203,7 @@ class AgentConfig:
         return (*values, outer, outer)
 
     def __post_init__(self):
-        _check_types(self, "agent.")
+        check_types(self, "agent.")
         if self.objective not in OBJECTIVES:
             raise ConfigError(
                 f"objective must be one of {', '.join(OBJECTIVES)}, got '{self.objective}'"
@@ -413,7 +342,7 @@ class TrainConfig:
     def __post_init__(self):
         if isinstance(self.agent, dict):  # the agent's fields as read from JSON
             object.__setattr__(self, "agent", _agent_from_dict(self.agent))
-        _check_types(self)
+        check_types(self)
         if self.algo not in ALGOS:
             raise ConfigError(f"algo must be one of {', '.join(ALGOS)}, got '{self.algo}'")
         if self.workers < 1:

@@ -37,12 +37,12 @@ from mjpid.errors import CheckpointError, ConfigError
 from mjpid.files import write_json
 from mjpid.learning.a2c import train_a2c
 from mjpid.learning.a3c import make_shared_optimizer, train_a3c
-from mjpid.learning.agent import make_optimizer
 from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint
 from mjpid.learning.config import TrainConfig, usable_cpus
 from mjpid.learning.episodes import Stopped
 from mjpid.learning.lr_schedule import set_learning_rates
 from mjpid.learning.nets import AgentNets
+from mjpid.learning.optim import make_optimizer
 from mjpid.learning.ray_engine import (
     DEFAULT_MAX_RESTARTS,
     check_engine,
