@@ -205,11 +205,13 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
     traced = [r for r in rows if "traces" in r and r["task"] == tasks[0]]
     event_scenarios = [s for s in scenarios if any(r["scenario"] == s for r in traced)]
     ncols = 1 + len(event_scenarios)
+    heat_width = max(4.0, 1.5 + 0.8 * len(labels))  # inches: every ratio legible
     fig, axes = plt.subplots(
         2 if event_scenarios else 1,
         ncols,
-        figsize=(4 + 4.5 * len(event_scenarios), 0.35 * len(names) + 2.5),
+        figsize=(2.5 + heat_width + 4.5 * len(event_scenarios), 0.35 * len(names) + 2.5),
         squeeze=False,
+        gridspec_kw={"width_ratios": [heat_width] + [4.5] * len(event_scenarios)},
     )
     ax = axes[0, 0]
     ax.set_facecolor("#d9d9d9")  # no ratio (the reference crashed): light grey
@@ -226,10 +228,13 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
                 text, colour = f"{CRASH_MARK} {c['terminated']}/{c['runs']}", "white"
             elif np.isnan(rel[i, j]):
                 text, colour = f"ref {CRASH_MARK}", "black"
-            else:
-                text, colour = f"{rel[i, j]:.2f}", "black"
+            else:  # white on the dark ends of the scale
+                dark = abs(np.log2(rel[i, j])) > 0.7
+                text, colour = f"{rel[i, j]:.2f}", "white" if dark else "black"
             ax.text(j, i, text, ha="center", va="center", fontsize=7, color=colour)
-    ax.set_title(f"headline cost / {ref}'s ({CRASH_MARK} n/N, purple: n of N runs crashed)")
+    ax.set_title(
+        f"headline cost / {ref}'s\n({CRASH_MARK} n/N, purple: n of N runs crashed)", fontsize=9
+    )
     fig.colorbar(im, ax=ax, label="log2 ratio")
     if event_scenarios:
         axes[1, 0].axis("off")
