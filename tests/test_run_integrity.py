@@ -470,8 +470,10 @@ def test_a_dead_a3c_worker_is_noticed_while_the_other_keeps_reporting(tmp_path):
         proc.kill()
     assert proc.returncode == 2 and one_line(err), err
     assert "A3C worker" in err and "died (signal 9)" in err
-    # Noticed within 0.5 s; the rest is the other worker's last update and the checkpoint.
-    assert stopped < 10, stopped
+    # It stops, not runs on for 100,000 episodes: the rest is the other worker's last update
+    # and the checkpoint (11 s on a loaded 2-core machine). That the death is noticed
+    # within the 0.5 s poll is the next test's, without wall-clock noise.
+    assert stopped < 30, stopped
     done = load_checkpoint(run)["progress"]["episodes"]
     assert episodes_in(run) == list(range(1, done + 1))
 
