@@ -11,7 +11,8 @@ Only the committed 2-DOF design (`integral_mode="back_calculation"`) is batched;
 original band form (`pid_band`) stays scalar, and a design asking for it is refused.
 
 Observations are the batched tasks' (`mjpid.tasks.batched`): named arrays of shape
-(E, k), world frame, ZYX Euler angles, SI units.
+(E, k), world frame, ZYX Euler angles, SI units. About 500 lines: the batched cascade
+and `CascadeList`, the scalar PIDs behind the same interface (E = 1, the band design).
 """
 
 from __future__ import annotations

@@ -10,6 +10,9 @@ Normalisation (scales in `AgentConfig`): states by state_scale, rates by rate_sc
 outputs by command_scale; a one-step prediction error is measured in units of
 D = dt^2 * command_scale, the change in s a full-scale command makes in one step.
 
+One idea, the losses, for all four objectives (paper, tracking, return, horizon): about
+500 lines because each objective's reward and loss sit beside the ones they share.
+
 The identification mean is parameterised as a correction to a constant-rate guess,
 mu = 2 s(t) - s(t-1) + D * head, so the net learns the second difference (the part the
 command drives) rather than re-deriving s(t) from its inputs.
