@@ -46,13 +46,7 @@ def train_a2c(state: RunState, *, log, checkpoint, should_stop) -> None:
     )
     views = [batch.episode_view(i) for i in range(lockstep)]
 
-    def update(flush: bool):
-        terms = agent.next_losses(flush)
-        if terms is None:
-            return None
-        apply_update(state.nets, state.optimizer, terms.total, config.agent.grad_clip)
-        state.updates += 1
-        return terms
+    update = _updater(state, agent)
 
     try:
         while state.episodes < config.episodes:
@@ -81,13 +75,7 @@ def _train_single(state: RunState, *, log, checkpoint, should_stop) -> None:
         seed=seed,
     )
 
-    def update(flush: bool):
-        terms = agent.next_losses(flush)
-        if terms is None:
-            return None
-        apply_update(state.nets, state.optimizer, terms.total, config.agent.grad_clip)
-        state.updates += 1
-        return terms
+    update = _updater(state, agent)
 
     while state.episodes < config.episodes:
         episode, stats = learning_episode(env, agent, update, should_stop=should_stop)
@@ -95,3 +83,18 @@ def _train_single(state: RunState, *, log, checkpoint, should_stop) -> None:
         log(0, episode_summary(episode, env, stats))
         if state.episodes - state.last_checkpoint >= config.checkpoint_every:
             checkpoint()
+
+
+def _updater(state: RunState, agent: AdaptivePID):
+    """update(flush) for `fly_round`: the agent's next losses (None while no rollout is
+    full), one optimiser step on them, counted in `state.updates`."""
+
+    def update(flush: bool):
+        terms = agent.next_losses(flush)
+        if terms is None:
+            return None
+        apply_update(state.nets, state.optimizer, terms.total, state.config.agent.grad_clip)
+        state.updates += 1
+        return terms
+
+    return update

@@ -261,15 +261,7 @@ class AdaptivePID:
                 rows,
             )
         if self.record:
-            values = {
-                "tuner_input": x,
-                "errors": errors,
-                "u": u,
-                "s": meas,
-                "s_prev": hist[:, :, 2],
-                "rate": rate,
-                "reference": refs,
-            }
+            values = _step_values(x, errors, u, meas, hist, rate, refs)
             if self._policy:
                 values.update({"u_prev": u_prev, "action": f, "value_input": value_input})
             self._records.append(rows, values)
@@ -400,15 +392,7 @@ class AdaptivePID:
         u = (gains * errors).sum(axis=2)  # the critic's input at the last state (not applied)
         if ff is not None:
             u = u + ff
-        values = {
-            "tuner_input": x,
-            "errors": errors,
-            "u": u,
-            "s": meas,
-            "s_prev": hist[:, :, 2],
-            "rate": rate,
-            "reference": refs,
-        }
+        values = _step_values(x, errors, u, meas, hist, rate, refs)
         if self._policy:  # the action is not applied: only the state (the bootstrap) is used
             values.update(
                 {
@@ -489,6 +473,21 @@ class AdaptivePID:
             return None
         apply_update(self.nets, self.optimizer, terms.total, self.config.grad_clip)
         return terms
+
+
+def _step_values(x, errors, u, meas, hist, rate, refs) -> dict[str, np.ndarray]:
+    """One step's record fields common to every objective, (A, R, ...) each: the tuner's
+    input, the PID errors, the command u, the measured s and s(t-1), the rate, the
+    reference."""
+    return {
+        "tuner_input": x,
+        "errors": errors,
+        "u": u,
+        "s": meas,
+        "s_prev": hist[:, :, 2],
+        "rate": rate,
+        "reference": refs,
+    }
 
 
 def _shift_history(hist: np.ndarray, u: np.ndarray, s: np.ndarray, errors: np.ndarray) -> None:
