@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from mjpid.apps.matrix_write import CRASH_MARK
+from mjpid.apps.matrix_write import CRASH_MARK, crash_mark
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's modules beside it
 
@@ -111,7 +111,7 @@ def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
                 if s != "nominal":
                     ratios.append(a["cost_mean_m"] / base)
             if a["terminated"]:
-                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed** (scored at the row's worst)"
+                text += f" **{crash_mark(a)}** (scored at the row's worst)"
             parts.append(text)
         mean_ratio = f"{sum(ratios) / len(ratios):.2f}×" if ratios else "–"
         lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean_ratio} |")
@@ -144,7 +144,7 @@ def _event_markdown(table, scenarios, backend) -> list[str]:
             if a["event_unrecovered"]:
                 text += f" ({a['event_unrecovered']} not back)"
             if a["terminated"]:
-                text += f" **{CRASH_MARK} {a['terminated']}/{a['runs']} crashed**"
+                text += f" **{crash_mark(a)}**"
             parts.append(text)
         lines.append(f"| {name} | " + " | ".join(parts) + " |")
     return [*lines, ""]
