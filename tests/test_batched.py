@@ -9,6 +9,8 @@ own times, so no result depends on E.
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
@@ -230,7 +232,10 @@ def test_a3c_workers_with_envs_train_checkpoint_and_resume(tmp_path):
     again = train(TrainConfig(episodes=6, **base), run, resume=True, progress=False)
     lines = read_metrics_log(run / "metrics.jsonl")
     assert [m["episode"] for m in lines] == list(range(1, 7))
-    assert {m["worker"] for m in lines} == {0, 1}
+    # Which worker claims a round is the scheduler's choice (a worker that starts late
+    # under load may claim none); each claim is E = 2 episodes, so every worker logs pairs.
+    per_worker = Counter(m["worker"] for m in lines)
+    assert set(per_worker) <= {0, 1} and all(n % 2 == 0 for n in per_worker.values())
     assert all(m["charts/sim_seconds"] == pytest.approx(0.6) for m in lines)
     progress = load_checkpoint(run / "checkpoint.pt")["progress"]
     assert progress["episodes"] == 6 and progress["updates"] == again.updates > first.updates

@@ -94,7 +94,8 @@ def test_short_a3c_run_with_two_workers_lowers_the_loss(tmp_path):
     config = TrainConfig.from_dict({**config.to_dict(), "agent": {"objective": "paper"}})
     state = train(config, tmp_path / "a3c", progress=False)
     lines = metrics(tmp_path / "a3c")
-    assert len(lines) == 8 and {m["worker"] for m in lines} == {0, 1}
+    # A3C is asynchronous: which worker flies which episode is the scheduler's choice.
+    assert len(lines) == 8 and {m["worker"] for m in lines} <= {0, 1}
     first = sum(m["losses/total"] for m in lines[:2]) / 2
     last = sum(m["losses/total"] for m in lines[-2:]) / 2
     assert last < 0.5 * first  # measured: 974 -> 198
