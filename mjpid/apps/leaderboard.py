@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from mjpid.apps.benchmark_protocol import Protocol, load_protocol
-from mjpid.apps.matrix_write import CRASH_MARK
-from mjpid.apps.scorecard import crash_text, format_number
+from mjpid.apps.matrix_write import CRASH_MARK, crash_text
+from mjpid.apps.scorecard import format_number
 from mjpid.errors import ConfigError
 
 

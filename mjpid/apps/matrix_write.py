@@ -89,10 +89,15 @@ CRASH_MARK = "✗"
 CRASH_COLOUR = "#4b0082"
 
 
+def crash_text(crashed: int, runs: int) -> str:
+    """The crash mark for `crashed` of `runs` episodes ending early: "✗ 2/4 crashed", or
+    "" when none did."""
+    return f"{CRASH_MARK} {crashed}/{runs} crashed" if crashed else ""
+
+
 def crash_mark(cell: dict) -> str:
-    """'✗ n/N crashed' for a cell with runs that ended early, '' else."""
-    n = cell["terminated"]
-    return f"{CRASH_MARK} {n}/{cell['runs']} crashed" if n else ""
+    """A matrix cell's crash mark (`crash_text` of its runs that ended early)."""
+    return crash_text(cell["terminated"], cell["runs"])
 
 
 def relative_cost(cells, t, s, label, ref) -> float | None:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 from mjpid.apps.benchmark_protocol import Protocol
-from mjpid.apps.matrix_write import CRASH_MARK
+from mjpid.apps.matrix_write import CRASH_MARK, crash_text
 
 
 # Scoring
@@ -102,11 +102,6 @@ def scorecard(runs: list[dict], label: str, ref_label: str, protocol: Protocol) 
 
 def format_number(value, fmt: str) -> str:
     return "–" if value is None else fmt.format(value)
-
-
-def crash_text(crashed: int, runs: int) -> str:
-    """The crash mark of a cell: "✗ 2/4 crashed", or "" when none did."""
-    return f"{CRASH_MARK} {crashed}/{runs} crashed" if crashed else ""
 
 
 def scorecard_markdown(card: dict) -> str:
