@@ -338,6 +338,19 @@ def gain_trace_families(labels: list[str], size: int = FAMILY_SIZE) -> dict[str,
     return {" / ".join(row): row for row in rows}
 
 
+def _share_limits(axes, end: float) -> None:
+    """What sharex=True, sharey="col" would show, set once: one x range (to `end`, s) for
+    every panel, one y range per column, x tick labels on the bottom row only."""
+    x0 = min(ax.get_xlim()[0] for ax in axes.flat)
+    for c in range(axes.shape[1]):
+        lows, highs = zip(*(ax.get_ylim() for ax in axes[:, c]), strict=True)
+        for ax in axes[:, c]:
+            ax.set_ylim(min(lows), max(highs))
+            ax.set_xlim(x0, max(end, x0 + 1e-9))
+    for ax in axes[:-1].flat:
+        ax.tick_params(labelbottom=False)
+
+
 def plot_gain_traces(
     panels: dict, path: str | Path, title: str = "", families: dict[str, list[str]] | None = None
 ) -> None:
@@ -359,14 +372,11 @@ def plot_gain_traces(
     families = families or gain_trace_families(labels)
     events = list(panels)
     ncols, nrows = len(events) * len(_GAIN_TRACE_COLUMNS), len(families)
-    fig, axes = plt.subplots(
-        nrows,
-        ncols,
-        figsize=(2.7 * ncols, 1.9 * nrows + 1.2),
-        sharex=True,
-        sharey="col",
-        squeeze=False,
-    )
+    # Limits are shared by hand below, and the margins fixed in inches: with sharex/sharey
+    # and tight_layout, laying out a study's ~30 rows x 12 columns took over 15 minutes
+    # (each axis walks all its siblings for each spine, quadratic in the axes).
+    width, height = 2.7 * ncols + 2.2, 1.9 * nrows + 1.6
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False)
     end = max(
         (float(np.max(tr["time_s"])) for p in panels.values() for tr in p.values()), default=0.0
     )
@@ -409,6 +419,7 @@ def plot_gain_traces(
                 f"{event.split(':')[0]}\n{name}", fontsize=8
             )
             axes[-1, e * len(_GAIN_TRACE_COLUMNS) + c].set_xlabel("s from the event", fontsize=8)
+    _share_limits(axes, end)
     style_handles = [Line2D([], [], color="k", ls=s) for s in styles]
     fig.legend(
         style_handles,
@@ -418,7 +429,16 @@ def plot_gain_traces(
         fontsize=8,
         frameon=False,
     )
-    fig.tight_layout(rect=(0, 0.03, 0.88, 0.96))
+    # Margins, in: left 0.6 (tick labels), right 2.2 (the row legends), top 1.0 (titles),
+    # bottom 0.9 (x labels and the style legend).
+    fig.subplots_adjust(
+        left=0.6 / width,
+        right=1 - 2.2 / width,
+        top=1 - 1.0 / height,
+        bottom=0.9 / height,
+        wspace=0.35,
+        hspace=0.2,
+    )
     if title:
         fig.suptitle(f"Gains and feed-forward around the events ({title})")
     _save(fig, path)
