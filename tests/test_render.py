@@ -150,3 +150,28 @@ def test_nothing_works_gives_one_line_naming_both_options(monkeypatch):
     assert "\n" not in message
     for needle in ("--gl egl (no egl)", "--gl osmesa (no osmesa)", "apt-get install libosmesa6"):
         assert needle in message
+
+
+@pytest.mark.slow  # a render long enough to stop: > 10 s
+def test_sigterm_stops_a_render_in_one_line_and_leaves_no_file(tmp_path, offscreen_gl):
+    import signal
+    import time
+
+    out = tmp_path / "v.mp4"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CLI, "render", "--task", "square", "--seconds", "60",
+         "--fps", "30", "--width", "160", "--height", "120", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while not any(tmp_path.glob(".v.*.partial.mp4")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert any(tmp_path.glob(".v.*.partial.mp4")), "no partial video appeared"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "mjpid render: stopped by SIGTERM; no video written" in err
+    assert list(tmp_path.iterdir()) == []  # neither the video nor its partial file

@@ -395,6 +395,62 @@ def test_sighup_stops_an_a3c_run_like_ctrl_c(tmp_path):
     assert done >= 1 and episodes_in(run) == list(range(1, done + 1))
 
 
+def test_stop_signals_raise_once_and_restore_the_handlers():
+    from mjpid.stopping import Stopped, stop_signals_raise
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Stopped) as stopped, stop_signals_raise():
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(1.0)  # the handler runs at the next bytecode; never reached
+    assert stopped.value.signum == signal.SIGHUP and stopped.value.exit_code == 129
+    assert str(stopped.value) == "SIGHUP" and signal.getsignal(signal.SIGTERM) is before
+
+
+def _matrix_lines(log: Path) -> list[str]:
+    """The finished episodes of a matrix log (whole lines)."""
+    if not log.exists():
+        return []
+    return [line for line in log.read_text().splitlines(keepends=True) if line.endswith("\n")]
+
+
+@pytest.mark.slow  # three matrix runs: > 20 s
+def test_a_stopped_matrix_says_so_in_one_line_and_the_same_command_finishes_it(tmp_path):
+    out = tmp_path / "m"
+    log = out / "episodes.jsonl"
+    command = [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid,pid_band",
+               "--scenarios", "nominal,sensor_noise", "--tasks", "hover", "--seeds", "3",
+               "--seconds", "6", "--workers", "2", "--out", str(out)]  # fmt: skip
+
+    def stop_after(n: int, stop) -> tuple[int, str]:
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)  # fmt: skip
+        try:
+            assert wait_until(lambda: len(_matrix_lines(log)) >= n, 300), "nothing flown"
+            stop(proc)
+            _, err = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        return proc.returncode, err
+
+    # Ctrl-C in a terminal reaches the whole process group: the pool's workers leave it
+    # to the parent, so nothing prints a traceback.
+    code, err = stop_after(1, lambda p: os.killpg(p.pid, signal.SIGINT))
+    assert code == 130 and "Traceback" not in err, err
+    assert "mjpid matrix: interrupted; every finished episode is kept" in err, err
+    first = _matrix_lines(log)
+    # A scheduler's SIGTERM to the main process.
+    code, err = stop_after(len(first) + 1, lambda p: p.send_signal(signal.SIGTERM))
+    assert code == 143 and "Traceback" not in err, err
+    assert "mjpid matrix: stopped by SIGTERM" in err and "run the same command to resume" in err
+    second = _matrix_lines(log)
+    assert second[: len(first)] == first and len(first) < len(second) < 12
+    r = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert f"{len(second)} of 12 episodes already flown" in r.stderr
+    final = _matrix_lines(log)
+    assert final[: len(second)] == second and len(final) == 12  # each episode flown once
+
+
 # --------------------------------------------------------------------------------------
 # A3C processes: no orphans, dead workers noticed, two trains never mix
 

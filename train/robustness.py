@@ -250,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
     from mjpid.learning.train import Interrupted
+    from mjpid.stopping import Stopped
 
     try:
         return _main(args, "python train/robustness.py " + " ".join(argv))
@@ -258,6 +259,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Interrupted as exc:  # the run in training saved its checkpoint
         print(f"train/robustness.py: {exc}; run the same command to resume", file=sys.stderr)
+        return exc.exit_code
+    except Stopped as exc:  # outside training: the matrix keeps every episode it finished
+        print(
+            f"\ntrain/robustness.py: stopped by {exc}; run the same command to resume",
+            file=sys.stderr,
+        )
         return exc.exit_code
     except KeyboardInterrupt:
         print("train/robustness.py: interrupted; run the same command to resume", file=sys.stderr)
@@ -269,8 +276,11 @@ def _main(args, command: str) -> int:
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    from mjpid.stopping import stop_signals_raise
+
     check_engine(args.engine, args.address)
-    with session(args.engine, args.address):
+    # Training overrides these handlers with its own (a flag read between episodes).
+    with stop_signals_raise(), session(args.engine, args.address):
         return _study(args, command)
 
 

@@ -84,11 +84,15 @@ def _static_gains(ctrl, params):
     return np.asarray(gains, dtype=float)
 
 
-def _one_thread() -> None:
+def _worker_start() -> None:
     """Worker start-up: one torch/OpenMP thread per process (the pool already fills the
     cores; two intra-op threads per worker made an online-learning episode take 2.6x the
-    CPU time and 3.5x the wall time on 2 cores). Read by torch when a job imports it."""
+    CPU time and 3.5x the wall time on 2 cores; read by torch when a job imports it), and
+    Ctrl-C left to the parent, which stops the pool."""
+    from mjpid.stopping import ignore_interrupts
+
     os.environ["OMP_NUM_THREADS"] = "1"
+    ignore_interrupts()
 
 
 def _numpy_scalar(value):
@@ -271,7 +275,7 @@ def _run_matrix(
     elif pending:
         # spawn: MuJoCo and torch state must not be forked mid-flight.
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(processes=min(workers, len(pending)), initializer=_one_thread) as pool:
+        with ctx.Pool(processes=min(workers, len(pending)), initializer=_worker_start) as pool:
             for row in pool.imap_unordered(_run_job, pending):
                 arrived(row)
     if progress:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from mjpid.errors import ConfigError
 
@@ -75,9 +76,11 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     from mjpid.apps.matrix import run_matrices
+    from mjpid.apps.matrix_log import EPISODES_NAME
     from mjpid.apps.matrix_plan import plan_matrices
     from mjpid.files import check_output_dir
     from mjpid.learning.ray_engine import check_engine
+    from mjpid.stopping import Stopped, stop_signals_raise
 
     check_engine(args.engine, args.address)
 
@@ -86,19 +89,29 @@ def run(args: argparse.Namespace) -> int:
         _split(args.controllers), _split(args.scenarios), _split(args.tasks), backends, args.seconds
     )
     check_output_dir(args.out, "--out")  # bad input first, then the folder, then the work
-    summaries = run_matrices(
-        controllers=controllers,
-        scenarios=scenarios,
-        tasks=tasks,
-        seeds=args.seeds,
-        out=args.out,
-        backends=backends,
-        seconds=args.seconds,
-        workers=args.workers,
-        progress=True,
-        engine=args.engine,
-        address=args.address,
-    )
+    try:
+        with stop_signals_raise():
+            summaries = run_matrices(
+                controllers=controllers,
+                scenarios=scenarios,
+                tasks=tasks,
+                seeds=args.seeds,
+                out=args.out,
+                backends=backends,
+                seconds=args.seconds,
+                workers=args.workers,
+                progress=True,
+                engine=args.engine,
+                address=args.address,
+            )
+    except (Stopped, KeyboardInterrupt) as exc:
+        how = f"stopped by {exc}" if isinstance(exc, Stopped) else "interrupted"
+        print(
+            f"\nmjpid matrix: {how}; every finished episode is kept in {args.out} "
+            f"({EPISODES_NAME}); run the same command to resume",
+            file=sys.stderr,
+        )
+        return exc.exit_code if isinstance(exc, Stopped) else 130
     for backend, summary in summaries.items():
         if len(summaries) > 1:
             print(f"\n## backend {backend}\n")

@@ -15,54 +15,20 @@ and the command exits with 128 + the signal number and one line on stderr.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 import subprocess
 import sys
-import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from mjpid.commands import add_flight_arguments
+from mjpid.stopping import Stopped, stop_signals_raise
 from mjpid.viz.gl import GL_BACKENDS
 
 #: Set in the environment of the fresh process: its --gl was already tried; never re-run.
 CHILD_ENV = "MJPID_RENDER_CHILD"
-#: Signals that stop a render like Ctrl-C does: the partial video is removed.
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 #: How long a fresh render process may take to clean up after being stopped, s.
 CHILD_STOP_TIMEOUT_S = 30.0
-
-
-class Stopped(Exception):
-    """A stop signal arrived (SIGTERM, SIGHUP) while rendering."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def _stop_signals_raise() -> Iterator[None]:
-    """Within: SIGTERM and SIGHUP raise `Stopped` (once; repeats are ignored so that the
-    clean-up they trigger is not cut short). Only in the main thread (where Python
-    delivers signals); elsewhere a no-op."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        for s in STOP_SIGNALS:
-            signal.signal(s, signal.SIG_IGN)
-        raise Stopped(signum)
-
-    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -112,14 +78,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Render; exit status 128 + signal number (with one line) when stopped by SIGTERM/SIGHUP."""
     try:
-        with _stop_signals_raise():
+        with stop_signals_raise():
             return _render(args)
     except Stopped as exc:
         print(
             f"mjpid render: stopped by {exc}; no video written (its partial file was removed)",
             file=sys.stderr,
         )
-        return 128 + exc.signum
+        return exc.exit_code
 
 
 def _render(args: argparse.Namespace) -> int:
