@@ -440,5 +440,7 @@ def plot_gain_traces(
         hspace=0.2,
     )
     if title:
-        fig.suptitle(f"Gains and feed-forward around the events ({title})")
+        fig.suptitle(  # 0.15 in from the top, above the column titles, however tall
+            f"Gains and feed-forward around the events ({title})", y=1 - 0.15 / height
+        )
     _save(fig, path)
