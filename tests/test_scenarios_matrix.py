@@ -255,3 +255,23 @@ def test_a_crashed_cell_has_its_own_colour_in_the_figure(tmp_path):
     # The crashed cell, once read as parity, is now a block of the crash colour
     assert _purple_pixels(tmp_path / "fine.png") == 0
     assert _purple_pixels(tmp_path / "crashed.png") > 1000
+
+
+def test_many_controllers_are_drawn_down_the_heat_map(tmp_path):
+    """More controllers than (task, scenario) rows: one heat-map row per controller, so
+    the figure grows in height, not into a strip (a study's 68 controllers were 67 in
+    wide)."""
+    import matplotlib.image
+
+    from mjpid.apps.matrix_write import plot_matrix
+
+    tasks, scenarios = ["square"], ["nominal", "payload_60"]
+    sizes = {}
+    for n in (2, 20):
+        labels = ["pid"] + [f"c{k}" for k in range(n - 1)]
+        rows = [{**_row(lb, 0.02), "scenario": s} for lb in labels for s in scenarios]
+        cells = summarize(rows, labels, tasks, scenarios)
+        plot_matrix(cells, rows, labels, tasks, scenarios, tmp_path / f"{n}.png")
+        sizes[n] = matplotlib.image.imread(tmp_path / f"{n}.png").shape[:2]
+    (h2, w2), (h20, w20) = sizes[2], sizes[20]
+    assert h20 > 2.5 * h2 and w20 < 1.2 * w2, sizes  # across, 20 were 3x as wide

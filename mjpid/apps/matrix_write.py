@@ -183,6 +183,10 @@ def markdown(cells, labels, tasks, scenarios, seeds) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The most controllers the event panels of `plot_matrix` name in a legend.
+LEGEND_MAX = 12
+
+
 def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
     """Heat map of cost relative to the first controller; traces around the events."""
     import matplotlib
@@ -209,23 +213,34 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
     )
     traced = [r for r in rows if "traces" in r and r["task"] == tasks[0]]
     event_scenarios = [s for s in scenarios if any(r["scenario"] == s for r in traced)]
+    # Controllers across when they are fewer than the (task, scenario) rows, else down
+    # (a study's 68 controllers across made a 67-inch-wide strip).
+    across = len(labels) <= len(names)
+    grid, marks = (rel, crashed) if across else (rel.T, crashed.T)
+    n_rows, n_cols = grid.shape
     ncols = 1 + len(event_scenarios)
-    heat_width = max(4.0, 1.5 + 0.8 * len(labels))  # inches: every ratio legible
+    heat_width = max(4.0, 1.5 + 0.8 * n_cols)  # inches: every ratio legible
     fig, axes = plt.subplots(
         2 if event_scenarios else 1,
         ncols,
-        figsize=(2.5 + heat_width + 4.5 * len(event_scenarios), 0.35 * len(names) + 2.5),
+        figsize=(2.5 + heat_width + 4.5 * len(event_scenarios), 0.35 * n_rows + 2.5),
         squeeze=False,
         gridspec_kw={"width_ratios": [heat_width] + [4.5] * len(event_scenarios)},
     )
+    if event_scenarios and not across:  # the tall heat map takes the whole first column
+        spec = axes[0, 0].get_subplotspec().get_gridspec()
+        for a in axes[:, 0]:
+            a.remove()
+        axes[0, 0] = fig.add_subplot(spec[:, 0])
     ax = axes[0, 0]
     ax.set_facecolor("#d9d9d9")  # no ratio (the reference crashed): light grey
-    im = ax.imshow(np.log2(rel), cmap="RdYlGn_r", vmin=-1, vmax=1, aspect="auto")
+    im = ax.imshow(np.log2(grid), cmap="RdYlGn_r", vmin=-1, vmax=1, aspect="auto")
     ax.imshow(  # crashed cells on top, in a colour of their own, off the cost scale
-        np.where(crashed, 1.0, np.nan), cmap=ListedColormap([CRASH_COLOUR]), aspect="auto"
+        np.where(marks, 1.0, np.nan), cmap=ListedColormap([CRASH_COLOUR]), aspect="auto"
     )
-    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right")
-    ax.set_yticks(range(len(names)), names, fontsize=7)
+    x_names, y_names = (labels, names) if across else (names, labels)
+    ax.set_xticks(range(n_cols), x_names, rotation=30, ha="right")
+    ax.set_yticks(range(n_rows), y_names, fontsize=7)
     for i, (t, s) in enumerate(pairs):
         for j, label in enumerate(labels):
             c = _cell(cells, t, s, label)
@@ -236,12 +251,13 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
             else:  # white on the dark ends of the scale
                 dark = abs(np.log2(rel[i, j])) > 0.7
                 text, colour = f"{rel[i, j]:.2f}", "white" if dark else "black"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, color=colour)
+            x, y = (j, i) if across else (i, j)
+            ax.text(x, y, text, ha="center", va="center", fontsize=7, color=colour)
     ax.set_title(
         f"headline cost / {ref}'s\n({CRASH_MARK} n/N, purple: n of N runs crashed)", fontsize=9
     )
-    fig.colorbar(im, ax=ax, label="log2 ratio")
-    if event_scenarios:
+    fig.colorbar(im, ax=ax, label="log2 ratio", fraction=0.15 if across else 0.04)
+    if event_scenarios and across:
         axes[1, 0].axis("off")
     for k, s in enumerate(event_scenarios, 1):
         for label in labels:
@@ -257,7 +273,8 @@ def plot_matrix(cells, rows, labels, tasks, scenarios, path: Path) -> None:
             title="3-D distance from the reference", xlabel="time from event, s", ylabel="m"
         )
         axes[1, k].axhline(0.05, color="grey", lw=0.8, ls="--")
-        axes[0, k].legend(fontsize=7)
+        if len(labels) <= LEGEND_MAX:  # more lines than colours: the heat map names them
+            axes[0, k].legend(fontsize=7)
     from mjpid.files import atomic_savefig
 
     fig.tight_layout()
