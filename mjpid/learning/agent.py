@@ -32,7 +32,7 @@ import torch
 from mjpid.control import CascadeDesign, ControlOutput
 from mjpid.control.batched import BatchControlOutput, RowObservations, batched_cascade
 from mjpid.errors import TrainingError
-from mjpid.learning.bounds import gain_multiplier
+from mjpid.learning.bounds import gain_multiplier, unit_gain
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.disturbance import ResidualFilter, identifier_mean
 from mjpid.learning.nets import (
@@ -138,7 +138,10 @@ class AdaptivePID:
         self._policy = config.objective == "return"
         self._n_value = value_input_size(config.value_inputs)
         self._fields = record_fields(
-            tuner_input_size(config.tuner_inputs), self._policy, self._n_value
+            tuner_input_size(config.tuner_inputs),
+            self._policy,
+            self._n_value,
+            config.tuner_outputs,
         )
         # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
         # evaluation (record=False) flies the mean.
@@ -154,6 +157,8 @@ class AdaptivePID:
         # feed-forward (`mjpid.learning.disturbance`).
         self._plant = config.tuner_inputs == "plant"
         self._feedforward = config.feedforward == "identifier"
+        self._scheduled = config.feedforward_gain == "learned"
+        self._gain_step = config.feedforward_gain_rate * dt  # largest change per step
         self._sysid_layers = numpy_layers(nets.actor.mlp.layers())
         self._nominal = config.identifier_prior == "nominal"
         self._sysid_scales = {
@@ -190,6 +195,12 @@ class AdaptivePID:
                 c.feedforward_washout_order,
                 num_envs=e,
             )
+        self.ff_gain: np.ndarray | None = None
+        """feedforward_gain "learned": the feed-forward gain applied in each environment's
+        last step, shape=(A, E) (x and y, which get no feed-forward, have one too)."""
+        if self._scheduled:
+            self.ff_gain = np.zeros((a, e))
+            self._gain_started = np.zeros(e, dtype=bool)
         self._records = StepRecords(self.config.rollout_length + 2, self._fields, e, self.axes)
 
     # --------------------------------------------------------------------------------
@@ -226,13 +237,13 @@ class AdaptivePID:
     def _step(self, obs, rows) -> BatchControlOutput:
         """One control step of environments `rows` (None: all); obs: their (R, k) arrays."""
         x, meas = self._observe(obs, rows)
-        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, R, 3) pre-tanh
+        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, R, 3 or 4) pre-squash
         if self._sample:
             f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
-        gains = self._static_np * gain_multiplier(np.tanh(f), self.config.gain_bounds)
+        gains = self._static_np * gain_multiplier(np.tanh(f[..., :3]), self.config.gain_bounds)
         hist = self._hist if rows is None else self._hist[:, rows]
         u_prev = hist[:, :, 0].copy() if self._policy else None
-        ff = self._feedforward_of(rows)
+        ff = self._feedforward_of(rows, f, commit=True)
         refs, errors, rate, value_input, outer_u = self._errors(obs, rows, gains, hist, ff)
         # errors[:, :4] is a view: a bumpless rescale of e_i shows in errors
         out = self.pid.apply_gains(
@@ -273,10 +284,6 @@ class AdaptivePID:
             self._ref_prev[:, rows] = refs
         return out
 
-    def _tuner(self, x: np.ndarray) -> np.ndarray:
-        """f_st's mean on normalised inputs (A, E, n) -> tanh outputs (A, E, 3), no autograd."""
-        return np.tanh(mlp_apply_numpy(self._tuner_layers, x))
-
     def _observe(self, obs, rows) -> tuple[np.ndarray, np.ndarray]:
         """The tuner's (delayed) input (A, R, n) at t for environments `rows` and the
         measured s(t) (A, R); steps the residual filter. Needs nothing of this step's
@@ -305,17 +312,46 @@ class AdaptivePID:
             x = np.concatenate([x, plant], axis=2)
         return x, meas
 
-    def _feedforward_of(self, rows) -> np.ndarray | None:
+    def _feedforward_of(self, rows, f=None, commit: bool = False) -> np.ndarray | None:
         """The feed-forward per axis (A, R), or None without one. x and y get none: their
         nominal model (the commanded world acceleration) leaves out the attitude loop's
         lag, and an untrained nominal identifier's x/y feed-forward crashed the nominal
-        square at 37.7 s (measured); their residual is still tracked (plant inputs)."""
+        square at 37.7 s (measured); their residual is still tracked (plant inputs).
+
+        f: the tuner's outputs (A, R, 4) of this step, with feedforward_gain "learned":
+        the feed-forward is then scaled by the applied gain `_gain_of` (commit: this step
+        is flown, the gain's state moves; without f, the unscaled estimate, what the
+        plant tuner inputs see)."""
         if not self._feedforward:
             return None
         ff = self.residual.feedforward(rows)
         if self._outer:
             ff[4:] = 0.0
+        if self._scheduled and f is not None:
+            ff = ff * self._gain_of(f[..., 3], rows, commit)
         return ff
+
+    def _gain_of(self, f_gain: np.ndarray, rows, commit: bool) -> np.ndarray:
+        """The feed-forward gain applied at this step, shape=(A, R): the tuner's target
+        g = unit_gain(f_gain) in (0, 1), followed from the last applied gain by at most
+        feedforward_gain_rate dt (bumpless: the command's step due to the gain change,
+        (g(t) - g(t-1)) ff(t), is within that times |ff(t)|; a rate limit rather than
+        a velocity form g(t) (ff(t) - ff(t-1)) summed, which would keep, as a standing
+        bias, whatever an on-off gain history left behind). An environment's first
+        step takes the target: there is no command before it to bump."""
+        target = unit_gain(f_gain, self.config.feedforward_gain_init)
+        started = self._gain_started if rows is None else self._gain_started[rows]
+        last = self.ff_gain if rows is None else self.ff_gain[:, rows]
+        step = self._gain_step
+        gain = np.where(started, last + np.clip(target - last, -step, step), target)
+        if commit:
+            if rows is None:
+                self.ff_gain[:] = gain
+                self._gain_started[:] = True
+            else:
+                self.ff_gain[:, rows] = gain
+                self._gain_started[rows] = True
+        return gain
 
     def _errors(self, obs, rows, gains: np.ndarray, hist: np.ndarray, ff: np.ndarray | None):
         """Run the outer loop of environments `rows` (with the x/y agents' gains and
@@ -385,9 +421,10 @@ class AdaptivePID:
             rows, terminal = rows[recorded], np.asarray(terminal)[recorded]
             obs = {key: value[recorded] for key, value in obs.items()}
         x, meas = self._observe(obs, rows)
-        gains = self._static_np * gain_multiplier(self._tuner(x), self.config.gain_bounds)
+        f = mlp_apply_numpy(self._tuner_layers, x)  # the mean: nothing is applied
+        gains = self._static_np * gain_multiplier(np.tanh(f[..., :3]), self.config.gain_bounds)
         hist = self._hist[:, rows]
-        ff = self._feedforward_of(rows)
+        ff = self._feedforward_of(rows, f)
         refs, errors, rate, value_input, _ = self._errors(obs, rows, gains, hist, ff)
         u = (gains * errors).sum(axis=2)  # the critic's input at the last state (not applied)
         if ff is not None:
@@ -397,7 +434,7 @@ class AdaptivePID:
             values.update(
                 {
                     "u_prev": hist[:, :, 0],
-                    "action": np.zeros((self.axes, len(rows), 3)),
+                    "action": np.zeros((self.axes, len(rows), self.config.tuner_outputs)),
                     "value_input": value_input,
                 }
             )

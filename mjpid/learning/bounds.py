@@ -1,4 +1,5 @@
-"""Gain bounds: how a tuner's output becomes a multiplier of the static gains K^s.
+"""Gain bounds: how a tuner's output becomes a multiplier of the static gains K^s (and,
+with `AgentConfig.feedforward_gain = "learned"`, the feed-forward's gain, `unit_gain`).
 
 One home for the mapping used by the adaptive PID's rollout (numpy), its objectives
 (torch) and the Gymnasium gain-tuning env. With bounds (lo, hi), lo < 1 < hi, and f the
@@ -18,6 +19,10 @@ which is exactly 1 at a = 0, lo at a = -1 and hi at a = +1; for symmetric bounds
 """
 
 from __future__ import annotations
+
+import math
+
+import numpy as np
 
 from mjpid.errors import ConfigError
 
@@ -61,3 +66,15 @@ def legacy_gain_range(r: float) -> tuple[float, float]:
     if isinstance(r, bool) or not isinstance(r, int | float) or not 0.0 <= r < 1.0:
         raise ConfigError(f"gain_range must be a number in [0, 1) (gains stay positive), got {r!r}")
     return (1.0 - r, 1.0 + r)
+
+
+def unit_gain(f, init: float):
+    """The feed-forward gain g in (0, 1) of a tuner output f (pre-squash), elementwise:
+    g = sigmoid(2 f + b), sigmoid(b) = init, so a zero output (an untrained tuner) gives
+    `init`; the same slope in f as `gain_multiplier`'s sigmoid(2 f + b). A numpy array
+    or a torch tensor (autograd passes through); numpy saturates to exactly 0 or 1 for
+    |2 f + b| > ~37."""
+    z = 2.0 * f + math.log(init / (1.0 - init))
+    if isinstance(z, np.ndarray | float):
+        return 0.5 + 0.5 * np.tanh(0.5 * z)  # sigmoid without overflow
+    return z.sigmoid()  # a torch tensor (not imported here: the gym envs need no torch)

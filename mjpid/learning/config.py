@@ -24,6 +24,7 @@ OBJECTIVES = ("paper", "tracking", "return", "horizon")
 TUNER_INPUT_SETS = ("paper", "plant")
 VALUE_INPUT_SETS = ("axis", "tracking")
 FEEDFORWARDS = ("none", "identifier")
+FEEDFORWARD_GAINS = ("fixed", "learned")
 IDENTIFIER_PRIORS = ("none", "nominal")
 ALGOS = ("a3c", "a2c")
 #: Where A3C's workers run (`mjpid train --engine`): this machine's processes, or Ray actors.
@@ -132,6 +133,21 @@ class AgentConfig:
     """1: the washout above. 2: two such high-passes in series, -(h - LP(h)), h = d_hat -
     d_slow: a bias's response then integrates to zero over a flight instead of to
     feedforward_washout_tau times the bias (`disturbance.ResidualFilter.feedforward`)."""
+    feedforward_gain: str = "fixed"
+    """"fixed": the feed-forward enters the command at gain 1 (u = PID + ff). "learned":
+    the self-tuning net schedules it, per axis: a fourth output f_g sets the gain g =
+    sigmoid(2 f_g + b) in (0, 1), sigmoid(b) = feedforward_gain_init
+    (`bounds.unit_gain`), and u = PID + g_applied ff, g_applied following g at most
+    feedforward_gain_rate per second (bumpless: a change of g moves the command by at
+    most feedforward_gain_rate dt |ff| in a step). The return objective only (f_g is a
+    fourth component of its Gaussian policy, learned as the gains are); needs
+    feedforward = "identifier"."""
+    feedforward_gain_init: float = 0.5
+    """feedforward_gain "learned": the gain at a zero tuner output (an untrained tuner),
+    in (0, 1); dimensionless."""
+    feedforward_gain_rate: float = 2.0
+    """feedforward_gain "learned": the largest change of the applied gain, per second
+    (1/s; 2: 0 to 1 in 0.5 s, 0.02 a step at 100 Hz)."""
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     lr_decay_steps: int = 0
@@ -184,6 +200,12 @@ class AgentConfig:
     and e_d (m/s), e_i (m s; the x/y integral limit) and commands (m/s^2)."""
 
     @property
+    def tuner_outputs(self) -> int:
+        """Outputs of the self-tuning net per axis: (Kp, Ki, Kd), and the feed-forward's
+        gain with feedforward_gain "learned"."""
+        return 4 if self.feedforward_gain == "learned" else 3
+
+    @property
     def n_axes(self) -> int:
         """How many SISO agents: 4, or 6 with outer_agents."""
         return len(self.axes)
@@ -223,6 +245,30 @@ class AgentConfig:
         if self.feedforward not in FEEDFORWARDS:
             raise ConfigError(
                 f"feedforward must be one of {', '.join(FEEDFORWARDS)}, got '{self.feedforward}'"
+            )
+        if self.feedforward_gain not in FEEDFORWARD_GAINS:
+            raise ConfigError(
+                f"feedforward_gain must be one of {', '.join(FEEDFORWARD_GAINS)}, "
+                f"got '{self.feedforward_gain}'"
+            )
+        if self.feedforward_gain == "learned":
+            if self.feedforward != "identifier":
+                raise ConfigError(
+                    "feedforward_gain 'learned' schedules a feed-forward: set feedforward "
+                    f"to 'identifier' (got '{self.feedforward}')"
+                )
+            if self.objective != "return":
+                raise ConfigError(
+                    "feedforward_gain 'learned' is implemented for the return objective "
+                    f"only (got '{self.objective}')"
+                )
+        if not 0.0 < self.feedforward_gain_init < 1.0:
+            raise ConfigError(
+                f"feedforward_gain_init must be in (0, 1), got {self.feedforward_gain_init}"
+            )
+        if not self.feedforward_gain_rate > 0:
+            raise ConfigError(
+                f"feedforward_gain_rate must be positive (1/s), got {self.feedforward_gain_rate}"
             )
         if self.identifier_prior not in IDENTIFIER_PRIORS:
             raise ConfigError(

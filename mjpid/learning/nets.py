@@ -18,6 +18,8 @@ transitions). float64 throughout, like the rest of mjpid.
   the tracking state (`value`, 6 inputs, see `VALUE_INPUTS`; 12 with
   value_inputs = "tracking"), optionally with running statistics (`value_norm`).
 - With `tuner_inputs = "plant"` the tuner takes 9 inputs (`tuner_input_size`).
+- With `feedforward_gain = "learned"` the tuner has a fourth output per axis, the
+  feed-forward's gain (`bounds.unit_gain`), and the log-std covers it: (A, 1, 4).
 """
 
 from __future__ import annotations
@@ -132,15 +134,22 @@ def mlp_apply_numpy(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray) 
 
 class SelfTuningNet(nn.Module):
     """f_st: normalised (u(t-1), u(t-2), s(t-1), s(t-2), e(t-1)[, plant inputs]) -> tanh(.)
-    per gain."""
+    per gain; `mlp` gives the pre-squash outputs f, the gains' three first (then, with
+    n_out = 4, the feed-forward gain's, squashed by `bounds.unit_gain`)."""
 
-    def __init__(self, hidden: tuple[int, ...], n_in: int = TUNER_INPUTS, axes: int = N_AXES):
+    def __init__(
+        self,
+        hidden: tuple[int, ...],
+        n_in: int = TUNER_INPUTS,
+        axes: int = N_AXES,
+        n_out: int = 3,
+    ):
         super().__init__()
-        self.mlp = AxisMLP(n_in, hidden, 3, zero_last=True, axes=axes)
+        self.mlp = AxisMLP(n_in, hidden, n_out, zero_last=True, axes=axes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x shape=(A, B, n_in) -> (A, B, 3) in (-1, 1): the (Kp, Ki, Kd) adjustments."""
-        return torch.tanh(self.mlp(x))
+        return torch.tanh(self.mlp(x)[..., :3])
 
 
 class SysIdActor(nn.Module):
@@ -248,15 +257,17 @@ class AgentNets(nn.Module):
         axes: int = N_AXES,
         value_inputs: int = VALUE_INPUTS,
         value_normalization: bool = False,
+        tuner_outputs: int = 3,
     ):
         """hidden: hidden-layer sizes; tuner_inputs: the tuner's input count;
         policy_log_std: if given, add the return objective's log-std (this initial value
         for every axis and gain) and value net; axes: SISO agents (4, or 6 with the x/y
         outer loop); value_inputs: the value net's input count; value_normalization:
-        add its running statistics (`ValueNormalizer`, `value_norm`)."""
+        add its running statistics (`ValueNormalizer`, `value_norm`); tuner_outputs: 3
+        gains, or 4 with the feed-forward's gain (`AgentConfig.tuner_outputs`)."""
         super().__init__()
         self.axes = axes
-        self.tuner = SelfTuningNet(hidden, tuner_inputs, axes)
+        self.tuner = SelfTuningNet(hidden, tuner_inputs, axes, tuner_outputs)
         self.actor = SysIdActor(hidden, axes)
         self.critic = Critic(hidden, axes)
         # Registered after the paper's nets, so their parameter order (and an older
@@ -265,7 +276,7 @@ class AgentNets(nn.Module):
         self.value: AxisMLP | None = None
         self.value_norm: ValueNormalizer | None = None
         if policy_log_std is not None:
-            self.log_std = nn.Parameter(torch.full((axes, 1, 3), policy_log_std, dtype=DTYPE))
+            self.log_std = nn.Parameter(torch.full((axes, 1, tuner_outputs), policy_log_std, dtype=DTYPE))
             self.value = AxisMLP(value_inputs, hidden, 1, axes=axes)
             if value_normalization:
                 self.value_norm = ValueNormalizer(axes, value_inputs)
@@ -280,6 +291,7 @@ class AgentNets(nn.Module):
             axes=config.n_axes,
             value_inputs=value_input_size(config.value_inputs),
             value_normalization=config.value_normalization,
+            tuner_outputs=config.tuner_outputs,
         )
         if config.identifier_prior == "nominal":  # start as the nominal plant: head_mu = 0
             with torch.no_grad():

@@ -25,7 +25,7 @@ import math
 
 import torch
 
-from mjpid.learning.bounds import gain_multiplier
+from mjpid.learning.bounds import gain_multiplier, unit_gain
 from mjpid.learning.config import AgentConfig
 from mjpid.learning.nets import DTYPE, AgentNets, mlp_apply
 
@@ -91,7 +91,8 @@ class Batch:
     """Standard-normal draws for the sample s_m = mu + sigma * noise, shape=(A, B)."""
     action: torch.Tensor | None = None
     """return objective: the tuner's pre-tanh output f(t) that was applied (sampled),
-    shape=(A, B, 3)."""
+    shape=(A, B, 3), or (A, B, 4) with the feed-forward gain's (feedforward_gain
+    "learned")."""
     value_input: torch.Tensor | None = None
     """return objective: the value net's normalised input at t, shape=(A, B, 6)."""
     value_input_next: torch.Tensor | None = None
@@ -206,7 +207,8 @@ LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 def gaussian_log_prob(f, mean, log_std) -> torch.Tensor:
-    """log N(f; mean, exp(log_std)^2) summed over the last axis (the three gains)."""
+    """log N(f; mean, exp(log_std)^2) summed over the last axis (the three gains, and the
+    feed-forward's gain with feedforward_gain "learned")."""
     z = (f - mean) * torch.exp(-log_std)
     return (-0.5 * z**2 - log_std - LOG_SQRT_2PI).sum(-1)
 
@@ -485,9 +487,13 @@ def compute_return_losses(
         l_policy = l_policy + config.anchor_weight * (mean**2).sum(-1)
     l_value = config.value_coef * ((v - returns) / value_unit) ** 2
     l_tuner = l_policy + l_value
-    gains = static_gains[:, None, :] * gain_multiplier(torch.tanh(batch.action), config.gain_bounds)
+    gains = static_gains[:, None, :] * gain_multiplier(
+        torch.tanh(batch.action[..., :3]), config.gain_bounds
+    )
     terms = _loss_terms(l_actor, l_critic, l_tuner, reward, gains, value=l_value, entropy=entropy)
     diag = return_diagnostics(raw_adv, returns, v_now, mean.detach(), nets.log_std.detach())
+    if mean.shape[-1] == 4:  # the policy mean's feed-forward gain (before the rate limit)
+        diag["ff_gain"] = unit_gain(mean[..., 3].detach(), config.feedforward_gain_init).mean(1)
     return dataclasses.replace(terms, diag=diag)
 
 
@@ -506,15 +512,15 @@ SATURATION = 0.95
 def return_diagnostics(adv, returns, v, mean, log_std) -> dict[str, torch.Tensor]:
     """Per-axis (shape=(A,)) diagnostics of one return-objective update: the raw GAE
     advantages' std and mean, the value's explained variance 1 - Var(G - V) / Var(G),
-    the mean |f| of the policy mean (pre-tanh), the fraction of its gains at their bound
-    (|tanh f| > SATURATION) and the mean log-std."""
+    the mean |f| of the policy mean's gains (pre-tanh), the fraction of its gains at their
+    bound (|tanh f| > SATURATION) and the mean log-std (every output)."""
     var_g = returns.var(dim=1, unbiased=False)
     explained = 1.0 - (returns - v).var(dim=1, unbiased=False) / var_g.clamp_min(1e-12)
     return {
         "adv_std": adv.std(dim=1, unbiased=False),
         "adv_mean": adv.mean(dim=1),
         "value_explained_var": explained,
-        "policy_mean_abs_f": mean.abs().mean(dim=(1, 2)),
-        "saturated": (torch.tanh(mean).abs() > SATURATION).double().mean(dim=(1, 2)),
+        "policy_mean_abs_f": mean[..., :3].abs().mean(dim=(1, 2)),
+        "saturated": (torch.tanh(mean[..., :3]).abs() > SATURATION).double().mean(dim=(1, 2)),
         "log_std": log_std.mean(dim=(1, 2)),
     }

@@ -10,9 +10,10 @@ from mjpid.learning.nets import VALUE_INPUTS
 
 
 def record_fields(
-    tuner_inputs: int, policy: bool, value_inputs: int = VALUE_INPUTS
+    tuner_inputs: int, policy: bool, value_inputs: int = VALUE_INPUTS, tuner_outputs: int = 3
 ) -> dict[str, tuple[int, ...]]:
-    """Per-step record fields and their shapes per axis (policy: the return objective's)."""
+    """Per-step record fields and their shapes per axis (policy: the return objective's;
+    its action is the tuner's tuner_outputs pre-squash outputs)."""
     fields = {
         "tuner_input": (tuner_inputs,),
         "errors": (3,),
@@ -23,7 +24,7 @@ def record_fields(
         "reference": (),
     }
     if policy:
-        fields.update({"u_prev": (), "action": (3,), "value_input": (value_inputs,)})
+        fields.update({"u_prev": (), "action": (tuner_outputs,), "value_input": (value_inputs,)})
     return fields
 
 
