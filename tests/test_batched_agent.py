@@ -30,6 +30,13 @@ CONFIGS = {
     # the policy's spread set to 0 below: the sampled action is the mean, so every
     # environment's draws are the same alone and in the batch
     "return": AgentConfig(rollout_length=25, objective="return", feedforward="identifier"),
+    # the tuner's fourth output schedules the feed-forward (rate-limited gain per env)
+    "return_scheduled": AgentConfig(
+        rollout_length=25,
+        objective="return",
+        feedforward="identifier",
+        feedforward_gain="learned",
+    ),
 }
 
 
@@ -105,6 +112,8 @@ def test_batched_agent_equals_each_environment_flown_alone(name):
             single = alone[i].act(alone_obs[i])
             np.testing.assert_allclose(out.thrusts[i], single.thrusts, rtol=0, atol=TOL)
             np.testing.assert_allclose(out.gains[i], single.gains, rtol=0, atol=TOL)
+            if batched.ff_gain is not None:
+                np.testing.assert_allclose(batched.ff_gain[:, i], alone[i].ff_gain[:, 0], atol=TOL)
             alone_obs[i] = alone_envs[i].step(single.thrusts).observation
             if ends.get(i) == t:
                 active[i] = False
