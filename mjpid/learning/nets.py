@@ -276,7 +276,9 @@ class AgentNets(nn.Module):
         self.value: AxisMLP | None = None
         self.value_norm: ValueNormalizer | None = None
         if policy_log_std is not None:
-            self.log_std = nn.Parameter(torch.full((axes, 1, tuner_outputs), policy_log_std, dtype=DTYPE))
+            self.log_std = nn.Parameter(
+                torch.full((axes, 1, tuner_outputs), policy_log_std, dtype=DTYPE)
+            )
             self.value = AxisMLP(value_inputs, hidden, 1, axes=axes)
             if value_normalization:
                 self.value_norm = ValueNormalizer(axes, value_inputs)
