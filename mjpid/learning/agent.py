@@ -9,6 +9,10 @@ runs before the outer loop (its inputs are from t-1), so both loops fly the gain
 same step. The `ControlOutput` stays the inner four axes' (its gains (4, 3)); the
 outer loop's gains of the last step are `last_outer_gains`.
 
+With `AgentConfig.feedforward_gain = "learned"` the tuner's fourth output per axis sets
+the feed-forward's gain, rate-limited (`_gain_of`); the gain flown is `ff_gain`, and
+`ControlOutput.feedforward` is the scaled feed-forward that was added.
+
 One `AdaptivePID` drives E environments at once (E = 1: a plain `Controller`; E = W x E
 for A2C's lockstep environments, E per A3C worker): every step is array arithmetic over
 the environments, axes first, (A, E, ...): one numpy forward of the tuner net and one
