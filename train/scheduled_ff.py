@@ -69,13 +69,15 @@ def fly(spec: str, scenario: str, constant_gain: bool = False) -> dict:
     return out
 
 
-def validation_log(run: Path) -> list[tuple[int, float]]:
-    """(steps, validation mean ratio) of each validation in DIR/metrics.jsonl."""
+def validation_log(run: Path) -> list[tuple[int, float, dict]]:
+    """(steps, validation mean ratio, the policy mean's feed-forward gain per axis or {})
+    of each validation in DIR/metrics.jsonl."""
     out = []
     for line in (run / "metrics.jsonl").read_text().splitlines():
         row = json.loads(line)
         if "validation/mean_ratio" in row:
-            out.append((int(row["validation/steps"]), float(row["validation/mean_ratio"])))
+            gain = {a: row[f"diag/ff_gain/{a}"] for a in AXES if f"diag/ff_gain/{a}" in row}
+            out.append((int(row["validation/steps"]), float(row["validation/mean_ratio"]), gain))
     return out
 
 
@@ -131,15 +133,21 @@ def _plot(report: dict, traces: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     label = "scheduled/best" if "scheduled/best" in traces else "scheduled/checkpoint"
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.2))
     for name, log in report["validation"].items():
         if log:
-            steps, values = zip(*log, strict=True)
-            axes[0].plot(np.array(steps) / 1e3, values, "o-", label=name)
+            steps = np.array([row[0] for row in log]) / 1e3
+            axes[0].plot(steps, [row[1] for row in log], "o-", label=name)
+            if log[0][2]:
+                for axis in AXES:
+                    axes[1].plot(steps, [row[2][axis] for row in log], "o-", label=axis)
     axes[0].axhline(1.0, color="gray", lw=0.8)
     axes[0].set(xlabel="control steps (k)", ylabel="validation mean (x pid)", title="validation")
     axes[0].legend()
-    for ax, scenario in zip(axes[1:], ("payload_60_step", "sensor_noise"), strict=True):
+    axes[1].set(xlabel="control steps (k)", ylabel="ff gain (policy mean)", ylim=(-0.02, 1.02))
+    axes[1].set_title("scheduled: gain while training")
+    axes[1].legend(fontsize=7, ncol=4)
+    for ax, scenario in zip(axes[2:], ("payload_60_step", "sensor_noise"), strict=True):
         gain = traces.get(label, {}).get(scenario)
         if gain is None:
             continue
