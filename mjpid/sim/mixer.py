@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from mjpid.errors import ModelError
+from mjpid.sim.state import rows_times
 from mjpid.sim.vehicle import QuadrotorParams, allocation_inverse
 
 
@@ -76,15 +77,15 @@ class Mixer:
     # The allocation and its inverse ---------------------------------------------------
     def inputs_from_omega(self, omega: np.ndarray) -> np.ndarray:
         """(T N, tau_x, tau_y, tau_z N m) from rotor speeds Omega, rad/s, shape=(..., N)."""
-        return np.asarray(omega, dtype=float) ** 2 @ self.eq2.T
+        return rows_times(np.asarray(omega, dtype=float) ** 2, self.eq2)
 
     def inputs(self, thrusts: np.ndarray) -> np.ndarray:
         """Body wrench (T N, tau_x, tau_y, tau_z N m), shape=(..., 4), from commands f, N."""
-        return np.asarray(thrusts, dtype=float) @ self.allocation.T
+        return rows_times(np.asarray(thrusts, dtype=float), self.allocation)
 
     def thrusts(self, inputs: np.ndarray) -> np.ndarray:
         """Actuator commands f, N, shape=(..., N), that realise a wrench (no limits)."""
-        return np.asarray(inputs, dtype=float) @ self.allocation_inv.T
+        return rows_times(np.asarray(inputs, dtype=float), self.allocation_inv)
 
     def max_total_thrust(self, roll_pitch: tuple[float, float]) -> float:
         """The largest total thrust, N, that leaves every actuator room for the roll and
@@ -107,7 +108,7 @@ class Mixer:
         """
         u = np.atleast_2d(np.asarray(inputs, dtype=float))
         lo, hi = self.thrust_min, self.thrust_max
-        exact = u @ self.allocation_inv.T
+        exact = rows_times(u, self.allocation_inv)
         if np.all(exact >= lo) and np.all(exact <= hi):  # the common case: nothing to fit
             return MixResult(thrusts=exact, saturated=np.zeros(len(u), dtype=bool))
         if len(u) == 1:  # one vehicle (the control loop): the same fit in scalar math

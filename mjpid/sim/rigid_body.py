@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from mjpid.sim.integrate import AnalyticModel
-from mjpid.sim.state import QuadState
+from mjpid.sim.state import QuadState, rows_times
 from mjpid.sim.vehicle import QuadrotorParams
 
 POS, QUAT, VEL, OMEGA = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
@@ -103,8 +103,8 @@ class RigidBodyModel(AnalyticModel):
             dx[:, 12] = (wrench[:, 3] - (jy - jx) * wx * wy) / jz
         else:
             omega = x[:, OMEGA]
-            gyro = np.cross(omega, omega @ self._tensor.T)
-            dx[:, OMEGA] = (wrench[:, 1:] - gyro) @ self._tensor_inv.T
+            gyro = np.cross(omega, rows_times(omega, self._tensor))
+            dx[:, OMEGA] = rows_times(wrench[:, 1:] - gyro, self._tensor_inv)
         if self._offset:
             # The origin's acceleration: a_c - R (omega' x c + omega x (omega x c)).
             omega = x[:, OMEGA]

@@ -14,6 +14,15 @@ import math
 import numpy as np
 
 
+def rows_times(x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """x @ matrix.T row by row: matrix (m, n) times each row of x, shape=(..., n) ->
+    (..., m). The same sums in the same order whatever x's leading shape: matmul hands a
+    stack of rows to BLAS, whose sums (blocking, fused multiply-adds) depend on how many
+    rows there are, so a vehicle's numbers would depend on the batch it flies in; einsum's
+    own loop does not (and gives a single 4-vector what matmul gives it)."""
+    return np.einsum("...j,ij->...i", x, matrix)
+
+
 def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (phi, theta, psi), rad, shape=(..., 3), from quaternions (..., 4)."""
     q = np.asarray(quat, dtype=float)
