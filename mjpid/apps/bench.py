@@ -12,6 +12,7 @@ per wall-clock second (100 Hz control, 1 ms physics).
 - gym_gain_tuning: the static PID's flight through `mjpid/GainTuning-v0` (action 0: the
   same flight) against the dm_env loop, repetitions interleaved, and their ratio;
 - training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C;
+- matrix_batched: `mjpid matrix`'s episodes per second in batches against alone;
 - ray (full bench only, where Ray is installed; a local Ray instance): A3C with 2 worker
   actors beside the `mp` engine's 2 workers (per-worker ratio), and the parameter
   server's update rate with no environment work (`bench_parameter_server`), the bytes of
@@ -35,6 +36,7 @@ from mjpid.apps.bench_batched import (
     bench_batched_physics,
     bench_batched_training,
     bench_gym_vector,
+    bench_matrix,
 )
 from mjpid.apps.bench_flight import bench_controllers, bench_env, bench_gym, bench_physics
 from mjpid.apps.bench_training import bench_ray, bench_training
@@ -42,6 +44,8 @@ from mjpid.sim.eq1 import Eq1Model
 from mjpid.sim.rigid_body import RigidBodyModel
 
 BATCH_SIZES = (1, 16, 64, 256)
+#: The matrix bench's controllers: the static PID and a shipped learned checkpoint.
+MATRIX_CONTROLLERS = ("pid", "a2c16_return")
 
 
 def run_batched_bench(quick: bool = False) -> dict:
@@ -63,8 +67,10 @@ def run_batched_bench(quick: bool = False) -> dict:
         workers=2,
     )
     vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
+    matrix = bench_matrix(MATRIX_CONTROLLERS, 2.0 if quick else 10.0, 2, 2 if quick else 3)
     return {
         "gym_vector": vector,
+        "matrix_batched": matrix,
         "quick": quick,
         "batched_physics": physics,
         "batched_env_static_pid": env,
@@ -183,6 +189,15 @@ def _batched_rows(r: dict) -> list[list[str]]:
                 f"physics {v['physics_realtime_factor']:.0f}x",
                 f"{v['realtime_factor']:.1f}x",
                 f"{v['efficiency']:.2f} of cores x physics",
+            ]
+        )
+    for spec, v in r.get("matrix_batched", {}).items():
+        rows.append(
+            [
+                f"matrix, {spec}, {v['episodes']} episodes of {v['episode_seconds']:g} s, one core",
+                f"alone {v['alone_episodes_per_s']:.2f} episodes/s",
+                f"batched {v['batched_episodes_per_s']:.2f} episodes/s",
+                f"{v['ratio']:.2f}x alone",
             ]
         )
     v = r["gym_vector"]

@@ -261,3 +261,58 @@ def bench_gym_vector(num_envs: int, seconds: float, reps: int) -> dict:
         "async_realtime_factor": statistics.median(b for _, b in pairs),
         "ratio_to_async": statistics.median(a / b for a, b in pairs),
     }
+
+
+#: The matrix bench's scenarios: a nominal plant, per-physics-step plant effects drawn
+#: per seed (gusts, motor lag), sensor noise, and a payload changing the mass properties.
+MATRIX_SCENARIOS = ("nominal", "wind_dryden", "motor_lag", "sensor_noise", "payload_60")
+
+
+def bench_matrix(
+    controllers, seconds: float, seeds: int, reps: int, scenarios=MATRIX_SCENARIOS
+) -> dict:
+    """`mjpid matrix`'s episodes per second, batched against alone, in this process (one
+    core, what each pool worker does): per controller, its square x `scenarios` x `seeds`
+    episodes of `seconds` on MuJoCo, flown as the matrix's units at one worker (one
+    batch, `plan_units`, `_run_unit`) and one at a time (`_run_job`), alternating A B A
+    B; ratio = the median over the pairs of batched / alone. Both include building the
+    environments and controllers and the rows' metrics."""
+    from mjpid.apps.matrix import _run_job, _run_unit, plan_units
+
+    out = {}
+    for spec in controllers:
+        jobs = [
+            {
+                "controller": spec,
+                "task": "square",
+                "scenario": s,
+                "seed": k,
+                "backend": "mujoco",
+                "seconds": seconds,
+                "trace_seed": 0,
+            }
+            for s in scenarios
+            for k in range(seeds)
+        ]
+
+        def alone(jobs=jobs):
+            t0 = time.perf_counter()
+            for job in jobs:
+                _run_job(job)
+            return len(jobs) / (time.perf_counter() - t0)
+
+        def batched(jobs=jobs):
+            t0 = time.perf_counter()
+            for unit in plan_units(jobs, workers=1):
+                _run_unit(unit)
+            return len(jobs) / (time.perf_counter() - t0)
+
+        pairs = [(alone(), batched()) for _ in range(reps)]
+        out[spec] = {
+            "episodes": len(jobs),
+            "episode_seconds": seconds,
+            "alone_episodes_per_s": statistics.median(a for a, _ in pairs),
+            "batched_episodes_per_s": statistics.median(b for _, b in pairs),
+            "ratio": statistics.median(b / a for a, b in pairs),
+        }
+    return out

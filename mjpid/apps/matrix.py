@@ -107,8 +107,6 @@ def _cell_of(job_or_row: dict) -> tuple:
 
 def _run_job(job: dict) -> dict:
     """One episode (in a worker process): its compact metrics, and traces for events."""
-    import numpy as np
-
     from mjpid.apps.controllers import make_controller
     from mjpid.apps.evaluate import evaluate
 
@@ -129,6 +127,70 @@ def _run_job(job: dict) -> dict:
         random_init=True,
         scenario=job["scenario"],
     )
+    return _episode_row(job, result, episode, _static_gains(built["ctrl"], built["params"]))
+
+
+def batchable(controller: str) -> bool:
+    """Whether the matrix flies this controller spec's episodes in batches (`_run_batch`):
+    the built-in controllers, gains files and frozen checkpoints. Online learning, sb3
+    policies and plug-ins fly one episode per job (`_run_job`)."""
+    from mjpid.apps.controllers import CONTROLLER_NAMES, is_plugin_spec, shipped_checkpoints
+
+    spec, online = parse_controller(controller)
+    if online or spec.startswith("sb3:"):
+        return False
+    if spec in CONTROLLER_NAMES or spec.startswith("gains:") or spec in shipped_checkpoints():
+        return True
+    return not is_plugin_spec(spec) and ":" not in spec  # a checkpoint path, not a name
+
+
+def _run_batch(jobs: list[dict]) -> list[dict]:
+    """The episodes of `jobs` (one controller, task, backend and length; any scenarios
+    and seeds) flown together on one batched plant (in a worker process): the rows
+    `_run_job` gives for each, in order. Each vehicle is the single episode's (its seed's
+    initial state and scenario draws, `BatchedTrackingEnv`), each controller the one
+    `_run_job` builds (`ControllerRows`)."""
+    from mjpid.apps.controllers import make_controller
+    from mjpid.control.batched import ControllerRows
+    from mjpid.eval.metrics import episode_metrics
+    from mjpid.eval.rollout import run_batch
+    from mjpid.tasks.batched import BatchedTrackingEnv
+
+    first = jobs[0]
+    spec, online = parse_controller(first["controller"])
+    options = {"random_init": True}
+    if first["seconds"] is not None:
+        options["time_limit"] = first["seconds"]
+    env = BatchedTrackingEnv(
+        first["task"],
+        len(jobs),
+        backend=first["backend"],
+        seeds=[j["seed"] for j in jobs],
+        scenarios=[j["scenario"] for j in jobs],
+        nthread=0,  # the pool fills the cores
+        **options,
+    )
+    try:
+        params, dt = env.params, env.control_timestep
+        ctrls = [make_controller(spec, params, dt, online=online, seed=j["seed"]) for j in jobs]
+        episodes = run_batch(env, ControllerRows(ctrls))
+        rows = []
+        for i, (job, episode) in enumerate(zip(jobs, episodes, strict=True)):
+            events = env.episode_scenarios[i].events
+            result = episode_metrics(episode, env.task.reference, params.hover_thrust, events)
+            rows.append(_episode_row(job, result, episode, _static_gains(ctrls[i], params)))
+        return rows
+    finally:
+        env.close()
+
+
+def _episode_row(job: dict, result: dict, episode, static_gains) -> dict:
+    """A matrix row (the log's and matrix.json's) of one flown episode, whichever way it
+    was flown: its compact metrics from `result` (`episode_metrics`' dict), and for the
+    trace seed's episodes with events, the traces around each event (K / K^s against
+    `static_gains`, shape=(4, 3))."""
+    import numpy as np
+
     keep = (
         "headline_cost_m",
         "settled_rmse_m",
@@ -144,6 +206,7 @@ def _run_job(job: dict) -> dict:
         "saturation_frac",
         "wall_s",
     )
+    _, online = parse_controller(job["controller"])
     row = {k: job[k] for k in ("controller", "task", "scenario", "seed")}
     row["label"] = controller_label(job["controller"])
     row["learning"] = "online" if online else "frozen"
@@ -155,7 +218,7 @@ def _run_job(job: dict) -> dict:
     if result["events"] and job["seed"] == job["trace_seed"]:
         traj = episode.trajectory
         err = traj.reference_position - traj.position
-        static = _static_gains(built["ctrl"], built["params"])
+        static = static_gains
         with np.errstate(divide="ignore", invalid="ignore"):
             mult = np.where(static != 0, traj.gains / static, 1.0)  # K / K^s
         ff = traj.feedforward  # per axis (zeros for controllers without one)
@@ -193,11 +256,14 @@ def run_matrix(
     workers: int = 1,
     progress: bool = False,
     engine: str = "mp",
+    batch: bool = True,
 ) -> str:
     """Fly every combination, write matrix.json, matrix.md, matrix.png into `out`; returns
     the markdown table. engine "mp": a pool of `workers` processes; "ray": Ray tasks (Ray
-    connected), the same episodes, the same rows. Holds `out` as its one writer; the
-    episodes its log (`EPISODES_NAME`) already holds are not flown again."""
+    connected), the same episodes, the same rows. batch: fly the episodes of `batchable`
+    controllers in batches (`plan_units`; the same rows, faster), else every episode
+    alone. Holds `out` as its one writer; the episodes its log (`EPISODES_NAME`) already
+    holds are not flown again."""
     from mjpid.files import one_writer
 
     controllers, scenarios, tasks = plan_matrix(controllers, scenarios, tasks, backend, seconds)
@@ -205,12 +271,59 @@ def run_matrix(
         return _run_matrix(
             controllers=controllers, scenarios=scenarios, tasks=tasks, seeds=seeds,
             out=Path(out), backend=backend, seconds=seconds, workers=workers,
-            progress=progress, engine=engine,
+            progress=progress, engine=engine, batch=batch,
         )  # fmt: skip
 
 
+#: The most episodes one batch flies: larger batches gain little (the per-vehicle Python
+#: of the task and controllers dominates) and log their rows later.
+MAX_BATCH = 64
+
+
+def plan_units(jobs: list[dict], workers: int, batch: bool = True) -> list[list[dict]]:
+    """The matrix's work units, largest first: the jobs of each batchable controller and
+    task (all their scenarios and seeds) in batches of at most `MAX_BATCH`, split further
+    so that there are at least `workers` units where the jobs allow, and every other job
+    alone (a unit of one, `_run_job`)."""
+    import math
+
+    groups: dict[tuple, list[dict]] = {}
+    alone = []
+    for j in jobs:
+        if batch and batchable(j["controller"]):
+            groups.setdefault((j["controller"], j["task"]), []).append(j)
+        else:
+            alone.append([j])
+    batched = sum(len(g) for g in groups.values())
+    size = max(1, min(MAX_BATCH, math.ceil(batched / max(1, workers - len(alone)))))
+    units = []
+    for group in groups.values():
+        parts = math.ceil(len(group) / size)
+        step = math.ceil(len(group) / parts)
+        units += [group[k : k + step] for k in range(0, len(group), step)]
+    return sorted(units, key=len, reverse=True) + alone
+
+
+def _run_unit(unit: list[dict]) -> list[dict]:
+    """A work unit's rows (in a worker process): a batch (`_run_batch`) or one job."""
+    if len(unit) == 1 and not batchable(unit[0]["controller"]):
+        return [_run_job(unit[0])]
+    return _run_batch(unit)
+
+
 def _run_matrix(
-    *, controllers, scenarios, tasks, seeds, out: Path, backend, seconds, workers, progress, engine
+    *,
+    controllers,
+    scenarios,
+    tasks,
+    seeds,
+    out: Path,
+    backend,
+    seconds,
+    workers,
+    progress,
+    engine,
+    batch,
 ) -> str:
     import json
     import multiprocessing
@@ -264,16 +377,23 @@ def _run_matrix(
                 flush=True,
             )
 
-    if pending and engine == "ray":
+    # A unit's rows arrive together when it has finished: a stopped batch logs nothing.
+    units = plan_units(pending, workers, batch)
+    if units and engine == "ray":
         from mjpid.learning.ray_engine import map_tasks
 
-        map_tasks(_run_job, pending, on_result=lambda k, row: arrived(row))
-    elif pending:
+        def arrived_unit(k: int, unit_rows: list[dict]) -> None:
+            for row in unit_rows:
+                arrived(row)
+
+        map_tasks(_run_unit, units, on_result=arrived_unit)
+    elif units:
         # spawn: MuJoCo and torch state must not be forked mid-flight.
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(processes=min(workers, len(pending)), initializer=_one_thread) as pool:
-            for row in pool.imap_unordered(_run_job, pending):
-                arrived(row)
+        with ctx.Pool(processes=min(workers, len(units)), initializer=_one_thread) as pool:
+            for unit_rows in pool.imap_unordered(_run_unit, units):
+                for row in unit_rows:
+                    arrived(row)
     if progress:
         print(file=sys.stderr)
     order = {cell: n for n, cell in enumerate(keys)}
@@ -292,6 +412,7 @@ def _run_matrix(
             "seconds": seconds,
             "wall_s": time.perf_counter() - t0,
             "workers": workers,
+            "batched": batch,
             "cells": cells,
             "runs": rows,
         },

@@ -1,8 +1,10 @@
 """`mjpid matrix --controllers pid[,pid_band,RUN,online:RUN...] --scenarios all|NAME,...
 --tasks square,figure_eight --seeds N --out DIR [--backend B[,B...]] [--workers W]
-[--seconds S] [--engine mp|ray [--address ADDR]]`: every controller x task x scenario x
-seed, in parallel over the machine's cores (mp) or as Ray tasks (ray; on a cluster the
-files the controller specs name must be at the same path on every node).
+[--seconds S] [--engine mp|ray [--address ADDR]] [--no-batch]`: every controller x task x
+scenario x seed, in parallel over the machine's cores (mp) or as Ray tasks (ray; on a
+cluster the files the controller specs name must be at the same path on every node),
+in batches where the controller allows (`mjpid.apps.matrix.plan_units`; --no-batch: every
+episode alone).
 
 Parse, call, print: the matrix is planned by `mjpid.apps.matrix_plan`, flown by
 `mjpid.apps.matrix.run_matrices` and written by `mjpid.apps.matrix_write`.
@@ -62,6 +64,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ADDR",
         help="Ray cluster to join (with --engine ray; default: a local Ray instance)",
     )
+    parser.add_argument(
+        "--no-batch",
+        dest="batch",
+        action="store_false",
+        help="fly every episode alone (default: the episodes of the built-in controllers, "
+        "gains files and frozen checkpoints fly in batches, one batched plant per "
+        "controller x task: the same rows, faster)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -98,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         progress=True,
         engine=args.engine,
         address=args.address,
+        batch=args.batch,
     )
     for backend, summary in summaries.items():
         if len(summaries) > 1:

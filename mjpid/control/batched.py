@@ -500,6 +500,48 @@ class CascadeList:
         )
 
 
+class ControllerRows:
+    """E scalar controllers (any `Controller`: built by one factory, one per environment)
+    acting on the rows of a batched observation: the numbers each gives alone, bit for
+    bit, for controllers no batched form exists of (pid_dob, se3, indi, ...), so that a
+    batch of them still steps its plant and task together."""
+
+    def __init__(self, controllers):
+        self.controllers = list(controllers)
+        self.num_envs = len(self.controllers)
+        self.name = self.controllers[0].name
+        self._last: list[ControlOutput | None] = [None] * self.num_envs
+
+    def reset(self, indices=None) -> None:
+        for i in range(self.num_envs) if indices is None else indices:
+            self.controllers[int(i)].reset()
+            self._last[int(i)] = None
+
+    def act(self, obs: Mapping[str, np.ndarray], active=None) -> BatchControlOutput:
+        """Each active row's controller acts on its row of `obs` (an inactive row repeats
+        its last output: an environment that has ended asks its controller nothing)."""
+        live = np.ones(self.num_envs, bool) if active is None else np.asarray(active, bool)
+        for i, ctrl in enumerate(self.controllers):
+            if live[i] or self._last[i] is None:
+                self._last[i] = ctrl.act({key: value[i] for key, value in obs.items()})
+        outs = tuple(self._last)
+        ff = [o.feedforward for o in outs]
+        return BatchControlOutput(
+            thrusts=np.stack([o.thrusts for o in outs]),
+            inputs=np.stack([o.inputs for o in outs]),
+            saturated=np.array([o.saturated for o in outs]),
+            references=np.stack([o.references for o in outs]),
+            measurements=np.stack([o.measurements for o in outs]),
+            errors=np.stack([o.errors for o in outs]),
+            commands=np.stack([o.commands for o in outs]),
+            gains=np.stack([o.gains for o in outs]),
+            feedforward=None
+            if all(f is None for f in ff)
+            else np.stack([np.zeros(4) if f is None else f for f in ff]),
+            outputs=outs,
+        )
+
+
 def batched_cascade(
     params: QuadrotorParams, num_envs: int, design: CascadeDesign | None = None, dt: float = 0.01
 ):

@@ -5,6 +5,7 @@ loop itself. The metrics computed from them are in `mjpid.eval.metrics`."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 
@@ -235,3 +236,26 @@ def run_episode(
         if ts.last() or (max_steps is not None and len(recorder) >= max_steps):
             break
     return recorder.episode(env.task.termination, time.perf_counter() - t0)
+
+
+def run_batch(env, controller) -> list[Episode]:
+    """`run_episode` for the E environments of a `mjpid.tasks.batched.BatchedTrackingEnv`
+    in lockstep: reset both, fly until every episode has ended, record each. controller:
+    a batched controller, act(observation (E, k), active (E,)) -> `BatchControlOutput`
+    (e.g. `mjpid.control.batched.ControllerRows`). An environment whose episode ended
+    waits, inactive, for the others. Each episode's wall_s is its share of the batch's
+    wall time (the batch's over E)."""
+    controller.reset()
+    obs = env.reset()
+    recorder = BatchRecorder(obs["true_position"], capacity=math.ceil(env.step_limit))
+    active = np.ones(env.num_envs, dtype=bool)
+    t0 = time.perf_counter()
+    while active.any():
+        out = controller.act(obs, active)
+        now = env.plant.time.copy()
+        step = env.step(out.thrusts, active)
+        recorder.add(now, obs, out, step.reward, active)
+        obs = step.observation
+        active &= ~step.done
+    wall = (time.perf_counter() - t0) / env.num_envs
+    return [recorder.episode(i, env.termination[i], wall) for i in range(env.num_envs)]

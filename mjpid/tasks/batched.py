@@ -29,6 +29,7 @@ from mjpid.sim.batched import make_batched_plant
 from mjpid.sim.physics import Kinematics
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
 from mjpid.tasks.quadrotor import _GAUSSIAN_SCALE, REWARD_BOUND, load
+from mjpid.tasks.scenarios import get_scenario
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,6 +88,7 @@ class BatchedTrackingEnv:
         backend: str = "mujoco",
         seed: int | None = None,
         seeds=None,
+        scenarios=None,
         model_path: str | Path = DEFAULT_SCENE,
         nthread: int = 2,
         **task_kwargs,
@@ -96,8 +98,13 @@ class BatchedTrackingEnv:
         num_envs: E.
         seed: vehicle i is seeded seed + i (None: unseeded).
         seeds: one seed per vehicle instead (len E).
+        scenarios: one scenario (preset name, JSON file or `Scenario`) per vehicle (len
+          E), instead of task_kwargs' one `scenario` for all: vehicle i flies the episode
+          `load(task_name, seed=seeds[i], scenario=scenarios[i], ...)` flies.
         nthread: MuJoCo rollout threads (0: the calling thread only).
         """
+        if scenarios is not None and "scenario" in task_kwargs:
+            raise ValueError("give one scenario for all vehicles or one per vehicle, not both")
         # The single environment of the task validates the options and holds the task.
         template = load(task_name, backend=backend, seed=0, model_path=model_path, **task_kwargs)
         self.task = template.task
@@ -107,6 +114,13 @@ class BatchedTrackingEnv:
         if len(seeds) != num_envs:
             raise ValueError(f"need {num_envs} seeds, got {len(seeds)}")
         self.seeds = list(seeds)
+        if scenarios is None:
+            self.scenarios = [self.task.scenario] * num_envs
+        elif len(scenarios) != num_envs:
+            raise ValueError(f"need {num_envs} scenarios, got {len(scenarios)}")
+        else:
+            self.scenarios = [get_scenario(s) for s in scenarios]
+        """The scenario each vehicle flies (as defined; `episode_scenarios`: as drawn)."""
         self.plant = make_batched_plant(backend, model_path, num_envs, nthread=nthread)
         self.params = self.plant.params
         h = self.plant.timestep
@@ -118,7 +132,7 @@ class BatchedTrackingEnv:
         self._views = [_VehicleView(self, i) for i in range(num_envs)]
         self._plants: list = [None] * num_envs
         self._sensors: list = [None] * num_envs
-        self.episode_scenarios: list = [self.task.scenario] * num_envs
+        self.episode_scenarios: list = list(self.scenarios)
         """Each vehicle's scenario as drawn for its current episode."""
         self.termination: list[str | None] = [None] * num_envs
         """Why each vehicle's episode ended (None: running or truncated)."""
@@ -150,7 +164,9 @@ class BatchedTrackingEnv:
         task = self.task
         states = []
         for i in idx:
-            start = task.draw_episode(self.params, self._scenario_rng[i], self._random[i])
+            start = task.draw_episode(
+                self.params, self._scenario_rng[i], self._random[i], self.scenarios[i]
+            )
             self.episode_scenarios[i] = start.scenario
             self._plants[i] = start.plant
             self._sensors[i] = start.sensor

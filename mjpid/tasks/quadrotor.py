@@ -131,12 +131,14 @@ class TrackingTask(base.Task):
         """The scenario as drawn for the current episode."""
         self._sensor: scen.SensorRuntime | None = None
 
-    def draw_episode(self, params, scenario_rng, random) -> EpisodeStart:
+    def draw_episode(self, params, scenario_rng, random, scenario=None) -> EpisodeStart:
         """The next episode's draws: the scenario (a randomized one drawn anew), its plant
         and sensor runtimes and the initial state, from the scenario's generator and the
         initial-state `random` (numpy RandomState). The one home of these draws: the
-        batched environments (`mjpid.tasks.batched`) make them per vehicle through it."""
-        drawn = self.scenario.realize(scenario_rng)
+        batched environments (`mjpid.tasks.batched`) make them per vehicle through it.
+        scenario: fly this `Scenario` instead of the task's own (a batch whose vehicles
+        fly different scenarios of one task)."""
+        drawn = (self.scenario if scenario is None else scenario).realize(scenario_rng)
         plant = any(isinstance(e, scen.PLANT_EFFECTS) for e in drawn.effects)
         runtime = scen.PlantRuntime(drawn, params, scenario_rng) if plant else None
         sensors = drawn.of_type(scen.SensorNoise)
