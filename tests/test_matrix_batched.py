@@ -25,6 +25,13 @@ EVENT = {
     ],
 }
 SECONDS = 6.5
+# Static gains with the z loop nearly off: the payload brings the vehicle down (a crash
+# mid-batch, the others flying on); the gusts alone do not.
+WEAK_Z = {
+    "format": "mjpid-gains",
+    "label": "weak_z",
+    "multipliers": [[1, 1, 1], [1, 1, 1], [1, 1, 1], [0.02, 0, 0.02]],
+}
 
 
 def _differences(a, b, path="row"):
@@ -52,7 +59,7 @@ def _runs(folder):
 @pytest.mark.parametrize(
     "backend, controllers",
     [
-        ("mujoco", ["pid"]),
+        ("mujoco", ["pid", "gains:WEAK_Z"]),
         # ~25 s each on a quiet machine (Eq. 1's numpy steps; two more controllers, one
         # of them a frozen learned checkpoint acting through its own scalar forward)
         pytest.param("eq1", ["pid"], marks=pytest.mark.slow),
@@ -62,6 +69,9 @@ def _runs(folder):
 def test_batched_matrix_rows_equal_the_single_path(tmp_path, backend, controllers):
     event = tmp_path / "payload_1s_noisy.json"
     event.write_text(json.dumps(EVENT))
+    weak = tmp_path / "weak_z.json"
+    weak.write_text(json.dumps(WEAK_Z))
+    controllers = [c.replace("WEAK_Z", str(weak)) for c in controllers]
     common = dict(
         controllers=controllers,
         scenarios=["wind_dryden", str(event)],
@@ -84,10 +94,14 @@ def test_batched_matrix_rows_equal_the_single_path(tmp_path, backend, controller
     assert len(with_event) == 2 * len(controllers)
     assert all(r["events"][0]["kind"] == "payload_pickup" for r in with_event)
     assert any(r.get("traces") for r in with_event)
-    assert all(r["steady_state_error_m"]["z"] is not None for r in single)
+    assert all(r["steady_state_error_m"]["z"] is not None for r in single if not r["crashed"])
     by_seed = {(r["controller"], r["scenario"], r["seed"]): r["headline_cost_m"] for r in single}
     for c in controllers:
         assert by_seed[(c, "wind_dryden", 0)] != by_seed[(c, "wind_dryden", 1)]
+    if str(weak) in controllers:
+        crashed = [r for r in batched if r["crashed"]]
+        assert {r["controller"] for r in crashed} == {str(weak)} and len(crashed) == 2
+        assert all(r["seconds"] < SECONDS for r in crashed)
 
 
 def _jobs(controllers, tasks=("square",), scenarios=("a", "b", "c"), seeds=2):
@@ -124,4 +138,6 @@ def test_units_split_so_every_worker_has_one_and_stay_under_the_cap():
     assert sorted(len(u) for u in plan_units(jobs, workers=4)) == [2, 2, 2]
     big = _jobs(["pid"], scenarios=[str(i) for i in range(50)], seeds=3)  # 150
     sizes = [len(u) for u in plan_units(big, workers=1)]
-    assert sum(sizes) == 150 and max(sizes) <= MAX_BATCH and len(sizes) == 3
+    assert (
+        sum(sizes) == 150 and max(sizes) <= MAX_BATCH and len(sizes) == math.ceil(150 / MAX_BATCH)
+    )

@@ -7,6 +7,16 @@ Controllers are `make_controller` specs (names, checkpoints, `sb3:PATH`, ...), a
 `online:RUN`: checkpoint RUN learning online during each episode (labelled "RUN
 (online)"; plain RUN flies frozen weights).
 
+Batched (the default; `batch=False`, `mjpid matrix --no-batch`: every episode alone): the
+episodes of a `batchable` controller (built-in names, gains files, frozen checkpoints)
+fly in work units of up to `MAX_BATCH` (`plan_units`: per controller x task, its
+scenarios x seeds), each unit one `BatchedTrackingEnv` stepped in lockstep with one
+scalar controller per environment (`ControllerRows`), in the same pool; the rest one
+episode per job as before. A vehicle of a batch flies the episode it flies alone (its
+seed's start and scenario draws, its own controller), so the rows are the same, bit for
+bit (`tests/test_matrix_batched.py`), except `wall_s`, a batch's wall time shared
+equally by its episodes.
+
 Writes DIR/matrix.json (every run's metrics), DIR/matrix.md (mean +- std of the headline
 cost per cell, crash counts, event metrics), DIR/matrix.png (heat map of the cost
 relative to the first controller, and z / 3-D deviation traces around the scenario
@@ -276,8 +286,9 @@ def run_matrix(
 
 
 #: The most episodes one batch flies: larger batches gain little (the per-vehicle Python
-#: of the task and controllers dominates) and log their rows later.
-MAX_BATCH = 64
+#: of the task and controllers dominates), log their rows later and hold more recorded
+#: steps (a 100 s episode: about 3 MB per environment).
+MAX_BATCH = 32
 
 
 def plan_units(jobs: list[dict], workers: int, batch: bool = True) -> list[list[dict]]:
