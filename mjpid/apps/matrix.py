@@ -143,15 +143,22 @@ def _run_job(job: dict) -> dict:
 def batchable(controller: str) -> bool:
     """Whether the matrix flies this controller spec's episodes in batches (`_run_batch`):
     the built-in controllers, gains files and frozen checkpoints. Online learning, sb3
-    policies and plug-ins fly one episode per job (`_run_job`)."""
-    from mjpid.apps.controllers import CONTROLLER_NAMES, is_plugin_spec, shipped_checkpoints
+    policies and plug-ins (whose state is theirs to keep) fly one episode per job
+    (`_run_job`)."""
+    from mjpid.apps.controllers import (
+        CONTROLLER_NAMES,
+        installed_controllers,
+        is_plugin_spec,
+        shipped_checkpoints,
+    )
 
     spec, online = parse_controller(controller)
     if online or spec.startswith("sb3:"):
         return False
     if spec in CONTROLLER_NAMES or spec.startswith("gains:") or spec in shipped_checkpoints():
         return True
-    return not is_plugin_spec(spec) and ":" not in spec  # a checkpoint path, not a name
+    # what is left: a checkpoint path, or a plug-in's spec or name
+    return not (":" in spec or is_plugin_spec(spec) or spec in installed_controllers())
 
 
 def _run_batch(jobs: list[dict]) -> list[dict]:
@@ -161,7 +168,6 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
     initial state and scenario draws, `BatchedTrackingEnv`), each controller the one
     `_run_job` builds (`ControllerRows`)."""
     from mjpid.apps.controllers import make_controller
-    from mjpid.control.batched import ControllerRows
     from mjpid.eval.metrics import episode_metrics
     from mjpid.eval.rollout import run_batch
     from mjpid.tasks.batched import BatchedTrackingEnv
@@ -183,7 +189,7 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
     try:
         params, dt = env.params, env.control_timestep
         ctrls = [make_controller(spec, params, dt, online=online, seed=j["seed"]) for j in jobs]
-        episodes = run_batch(env, ControllerRows(ctrls))
+        episodes = run_batch(env, _batched_controller(ctrls, params, dt))
         rows = []
         for i, (job, episode) in enumerate(zip(jobs, episodes, strict=True)):
             events = env.episode_scenarios[i].events
@@ -192,6 +198,27 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
         return rows
     finally:
         env.close()
+
+
+def _batched_controller(ctrls: list, params, dt: float):
+    """The E controllers of a batch as one: the static PIDs of the 2-DOF design as the
+    batched cascade (`BatchedCascadePID`, numpy over E: the scalar one's numbers, the
+    same arithmetic row by row), any other as themselves row by row (`ControllerRows`)."""
+    import numpy as np
+
+    from mjpid.control import CascadePID
+    from mjpid.control.batched import BatchedCascadePID, ControllerRows
+
+    first = ctrls[0]
+    design = getattr(first, "design", None)
+    if (
+        len(ctrls) > 1
+        and all(type(c) is CascadePID for c in ctrls)
+        and design.integral_mode == "back_calculation"
+        and np.array_equal(first.static_gains, design.axis_gains())
+    ):
+        return BatchedCascadePID(params, len(ctrls), design, dt)
+    return ControllerRows(ctrls)
 
 
 def _episode_row(job: dict, result: dict, episode, static_gains) -> dict:
@@ -300,8 +327,9 @@ def plan_units(jobs: list[dict], workers: int, batch: bool = True) -> list[list[
 
     groups: dict[tuple, list[dict]] = {}
     alone = []
+    together = {c: batch and batchable(c) for c in {j["controller"] for j in jobs}}
     for j in jobs:
-        if batch and batchable(j["controller"]):
+        if together[j["controller"]]:
             groups.setdefault((j["controller"], j["task"]), []).append(j)
         else:
             alone.append([j])

@@ -316,10 +316,12 @@ class BatchedCascadePID:
         return applied
 
     def act(
-        self, obs: Mapping[str, np.ndarray], gains: np.ndarray | None = None
+        self, obs: Mapping[str, np.ndarray], gains: np.ndarray | None = None, active=None
     ) -> BatchControlOutput:
         """One control step of every vehicle. gains: (E, 4, 3) of the inner loops, or
-        (E, 6, 3) with x and y after them; default static."""
+        (E, 6, 3) with x and y after them; default static. active: accepted for the
+        batched-controller interface (`mjpid.eval.rollout.run_batch`); every row acts
+        (row by row, so an ended row's numbers reach no other)."""
         xy = None
         if gains is None:
             k = np.broadcast_to(self.static_gains, (self.num_envs, 4, 3))

@@ -241,7 +241,7 @@ def run_episode(
 def run_batch(env, controller) -> list[Episode]:
     """`run_episode` for the E environments of a `mjpid.tasks.batched.BatchedTrackingEnv`
     in lockstep: reset both, fly until every episode has ended, record each. controller:
-    a batched controller, act(observation (E, k), active (E,)) -> `BatchControlOutput`
+    a batched controller, act(observation (E, k), active=(E,)) -> `BatchControlOutput`
     (e.g. `mjpid.control.batched.ControllerRows`). An environment whose episode ended
     waits, inactive, for the others. Each episode's wall_s is its share of the batch's
     wall time (the batch's over E)."""
@@ -251,7 +251,7 @@ def run_batch(env, controller) -> list[Episode]:
     active = np.ones(env.num_envs, dtype=bool)
     t0 = time.perf_counter()
     while active.any():
-        out = controller.act(obs, active)
+        out = controller.act(obs, active=active)
         now = env.plant.time.copy()
         step = env.step(out.thrusts, active)
         recorder.add(now, obs, out, step.reward, active)
