@@ -11,11 +11,12 @@ Batched (the default; `batch=False`, `mjpid matrix --no-batch`: every episode al
 episodes of a `batchable` controller (built-in names, gains files, frozen checkpoints)
 fly in work units of up to `MAX_BATCH` (`plan_units`: per controller x task, its
 scenarios x seeds), each unit one `BatchedTrackingEnv` stepped in lockstep with one
-scalar controller per environment (`ControllerRows`), in the same pool; the rest one
-episode per job as before. A vehicle of a batch flies the episode it flies alone (its
-seed's start and scenario draws, its own controller), so the rows are the same, bit for
-bit (`tests/test_matrix_batched.py`), except `wall_s`, a batch's wall time shared
-equally by its episodes.
+scalar controller per environment (`ControllerRows`; the plain static PID as the
+batched cascade, `_batched_controller`), in the same pool; the rest one episode per job
+as before. A vehicle of a batch flies the episode it flies alone (its seed's start and
+scenario draws, its own controller), so the rows are the same, bit for bit in
+`tests/test_matrix_batched.py`, except `wall_s`, a batch's wall time shared equally by
+its episodes.
 
 Writes DIR/matrix.json (every run's metrics), DIR/matrix.md (mean +- std of the headline
 cost per cell, crash counts, event metrics), DIR/matrix.png (heat map of the cost
