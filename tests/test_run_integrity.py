@@ -419,7 +419,9 @@ def test_a_stopped_matrix_says_so_in_one_line_and_the_same_command_finishes_it(t
     log = out / "episodes.jsonl"
     command = [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid,pid_band",
                "--scenarios", "nominal,sensor_noise", "--tasks", "hover", "--seeds", "3",
-               "--seconds", "6", "--workers", "2", "--out", str(out)]  # fmt: skip
+               "--seconds", "6", "--workers", "2", "--no-batch", "--out", str(out)]  # fmt: skip
+    # --no-batch: twelve one-episode units to stop between (batched, these twelve
+    # episodes are two units that finish together in about 2 s).
 
     def stop_after(n: int, stop) -> tuple[int, str]:
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
