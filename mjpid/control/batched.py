@@ -11,8 +11,10 @@ Only the committed 2-DOF design (`integral_mode="back_calculation"`) is batched;
 original band form (`pid_band`) stays scalar, and a design asking for it is refused.
 
 Observations are the batched tasks' (`mjpid.tasks.batched`): named arrays of shape
-(E, k), world frame, ZYX Euler angles, SI units. About 500 lines: the batched cascade
-and `CascadeList`, the scalar PIDs behind the same interface (E = 1, the band design).
+(E, k), world frame, ZYX Euler angles, SI units. About 550 lines, one idea (a cascade
+over E): the batched cascade, and behind the same interface `CascadeList` (the scalar
+PIDs: E = 1, the band design) and `ControllerRows` (any scalar controller per row, for
+the matrix's batches).
 """
 
 from __future__ import annotations

@@ -21,7 +21,9 @@ batched 2-DOF PID, or the scalar one at E = 1 and for the band design), the resi
 filter, the delayed inputs and the step records as (A, E, ...) arrays. Environment i of
 E gets the numbers it gets alone (tests/test_batched_agent.py). Rollouts run without
 autograd; an update recomputes the gains with gradients on the stored inputs
-(`objectives.compute_losses`).
+(`objectives.compute_losses`). About 540 lines, one idea: the controller's acting step
+and the bootstrap step share every array they record (the records' layout is
+`records.py`, the optimiser `optim.py`).
 """
 
 from __future__ import annotations

@@ -6,6 +6,9 @@ rad, positions m, rates per second, PID commands are accelerations (rad/s^2 for 
 attitude axes, m/s^2 for z). With `outer_agents` the agents' axes are `LEARNING_AXES`
 (those four, then x and y: the outer loop's world-frame position loops), and x and y
 take their normalisation from `outer_scales`.
+
+About 520 lines, most of them the fields' docstrings: the two dataclasses and their
+checks in one place (the type checks are `config_types.py`).
 """
 
 from __future__ import annotations
