@@ -12,7 +12,7 @@ PACKAGE = Path(mjpid.__file__).parent
 
 #: Bottom to top. A module may import from its own layer and the layers below it.
 LAYERS = (
-    ("errors", "paths", "files"),  # plumbing
+    ("errors", "paths", "files", "stopping"),  # plumbing
     ("sim",),  # the plant
     ("tasks",),  # references, the dm_control task, scenarios
     ("control",),  # controllers
