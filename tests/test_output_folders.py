@@ -76,9 +76,10 @@ def _rows(folder) -> list[dict]:
 def test_a_second_matrix_into_a_folder_in_use_is_refused_and_the_first_survives(tmp_path):
     out = tmp_path / "m"
     first = subprocess.Popen(
-        # long enough (16 episodes of 30 s) that the second starts while the first flies
+        # long enough (16 episodes of 30 s, one at a time: batched they would arrive
+        # together at the end) that the second starts while the first flies
         [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid", "--seeds", "16",
-         *MATRIX, "--seconds", "30", "--out", str(out)],
+         *MATRIX, "--seconds", "30", "--no-batch", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:

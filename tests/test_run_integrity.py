@@ -419,13 +419,19 @@ def test_a_stopped_matrix_says_so_in_one_line_and_the_same_command_finishes_it(t
     log = out / "episodes.jsonl"
     command = [sys.executable, "-m", "mjpid.cli", "matrix", "--controllers", "pid,pid_band",
                "--scenarios", "nominal,sensor_noise", "--tasks", "hover", "--seeds", "3",
-               "--seconds", "6", "--workers", "2", "--no-batch", "--out", str(out)]  # fmt: skip
+               "--seconds", "20", "--workers", "2", "--no-batch", "--out", str(out)]  # fmt: skip
     # --no-batch: twelve one-episode units to stop between (batched, these twelve
-    # episodes are two units that finish together in about 2 s).
+    # episodes are two units that finish together).
+
+    def as_in_a_terminal() -> None:
+        # A shell without job control starts background jobs with SIGINT ignored, and
+        # Python then keeps it ignored (as `nohup` wants): CI may run us so.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     def stop_after(n: int, stop) -> tuple[int, str]:
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)  # fmt: skip
+                                text=True, start_new_session=True,
+                                preexec_fn=as_in_a_terminal)  # fmt: skip
         try:
             assert wait_until(lambda: len(_matrix_lines(log)) >= n, 300), "nothing flown"
             stop(proc)
