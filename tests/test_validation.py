@@ -321,7 +321,8 @@ def test_the_converged_study_plan_loads_and_every_run_validates():
     for variant in plan["variants"]:
         for algo in plan["algos"]:
             config = study.train_config(plan, variant, algo, 0)
-            assert config.validate_every == 100_000 and config.plateau_min_steps == 1_000_000
+            assert config.validate_every == 200_000 and config.plateau_min_steps == 1_000_000
+            assert config.envs == 16  # batched: 2 workers x 16 (A3C), 16 lockstep (A2C)
             assert config.episodes * config.episode_seconds * 100 == 10_000_000
     assert robustness.learned_specs([{"path": "/nowhere/run"}], False) == ["/nowhere/run"]
 

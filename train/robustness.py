@@ -85,7 +85,19 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
     p.add_argument("--quick", action="store_true", help="a tiny run of every stage (tests)")
     p.add_argument(
+        "--train-only",
+        action="store_true",
+        help="stage (i) only: train the runs, then stop (run again without it for the rest)",
+    )
+    p.add_argument(
         "--variants", type=_names, help="train only these variants of the plan (comma-separated)"
+    )
+    p.add_argument(
+        "--algos",
+        type=_names,
+        help="train only these algorithms of the plan (comma-separated: a3c, a2c); two studies "
+        "into two folders can then train side by side, and a third folder holding copies of "
+        "both folders' runs/ flies them together (its runs are found finished)",
     )
     p.add_argument(
         "--baselines",
@@ -293,6 +305,7 @@ def _study(args, command: str) -> int:
         seeds=args.seeds,
         episodes=args.episodes,
         variants=args.variants,
+        algos=args.algos,
         baselines=args.baselines,
         backends=args.backends,
         online=not args.no_online,
@@ -320,6 +333,9 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     print(f"(i) training {n} runs", flush=True)
     runs = train_all(plan, out, args.engine)
     times["train_s"] = time.perf_counter() - t0
+    if args.train_only:
+        print(f"trained {n} runs into {out / 'runs'} in {times['train_s']:.0f} s (--train-only)")
+        return 0
 
     print("(ii) the matrix", flush=True)
     t1 = time.perf_counter()

@@ -53,9 +53,10 @@ def load_plan(
     baselines: list[str] | None = None,
     backends: list[str] | None = None,
     online: bool = True,
+    algos: list[str] | None = None,
 ) -> dict:
     """The study's plan from its JSON file, with --quick / --seeds / --episodes applied
-    and narrowed to the chosen variants, baselines and backends (None: all of the plan's;
+    and narrowed to the chosen variants, algorithms, baselines and backends (None: all of the plan's;
     online False: no backend flies `online:`); `ConfigError` (one line) for a malformed
     one or a name the plan does not have."""
     from mjpid.files import read_json_file
@@ -78,7 +79,13 @@ def load_plan(
         plan["seeds"] = seeds
     if episodes is not None:
         plan["train"] = {**plan["train"], "episodes": episodes}
-    for key, chosen in (("variants", variants), ("baselines", baselines), ("backends", backends)):
+    chosen_lists = (
+        ("variants", variants),
+        ("algos", algos),
+        ("baselines", baselines),
+        ("backends", backends),
+    )
+    for key, chosen in chosen_lists:
         if chosen is None or not isinstance(plan[key], dict | list):
             continue
         unknown = [n for n in chosen if n not in plan[key]]
