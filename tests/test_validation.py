@@ -212,6 +212,17 @@ def test_validation_logs_costs_keeps_the_best_and_caches_the_pid(tmp_path, monke
     assert progress["validation_mean_ratio"] == pytest.approx(best)
     assert logged[-1]["validation/best_mean_ratio"] == pytest.approx(best)
     assert json.loads((run / "stopped.json").read_text())["reason"].startswith("budget")
+    # every validation's weights are kept, with that validation's numbers
+    kept = validation.snapshot_paths(run)
+    assert [s for s, _ in kept] == [line["validation/steps"] for line in logged]
+    for (steps, path), line in zip(kept, logged, strict=True):
+        p = load_checkpoint(path)["progress"]
+        assert p["validation_steps"] == steps
+        assert p["validation_mean_ratio"] == line["validation/mean_ratio"]
+    best_at = logged[-1]["validation/best_steps"]
+    best_nets = load_checkpoint(run / validation.BEST_NAME)["nets"]
+    kept_nets = load_checkpoint(validation.snapshot_path(run, best_at))["nets"]
+    assert all(torch.equal(best_nets[k], kept_nets[k]) for k in best_nets)
 
     # resume: the cached pid costs are used, best.pt and its value are kept
     before = (run / validation.BEST_NAME).read_bytes()

@@ -20,7 +20,9 @@ The static PID's costs are computed once per run and cached in DIR/validation_pi
 (with the settings they hold for). The best-on-validation weights go to DIR/best.pt
 (a checkpoint, written atomically, flown like any other: `--controller DIR/best.pt`);
 its progress records `validation_mean_ratio` and `validation_steps`, so a resumed run
-keeps it and keeps comparing against it.
+keeps it and keeps comparing against it. Every validation's weights are also kept, as
+DIR/validated/steps_<N>.pt (same format, about 60 kB each), so that the held-out test
+set can be flown along the run afterwards (test curves; `snapshot_paths`).
 
 The plateau rule (`plateau_min_steps` > 0): at a validation at S >= plateau_min_steps
 steps, with b(S) the best mean ratio of the validations up to S, the run stops when
@@ -51,6 +53,9 @@ from mjpid.tasks import load
 #: The ratio a validation flight that ended early counts as (at least).
 CRASH_RATIO = 10.0
 BEST_NAME = "best.pt"
+#: Every validation's frozen weights, DIR/validated/steps_<N>.pt: the study flies the
+#: held-out test set on them for the test curves (nothing selects on those).
+SNAPSHOT_DIR = "validated"
 PID_CACHE_NAME = "validation_pid.json"
 
 
@@ -116,6 +121,17 @@ def plateau(history: list[tuple[int, float]], fraction: float, tolerance: float)
         return False
     before, now = min(earlier), min(v for _, v in history)
     return (before - now) / before < tolerance
+
+
+def snapshot_path(folder: str | Path, steps: int) -> Path:
+    """Where the validation at `steps` control steps keeps its frozen weights."""
+    return Path(folder) / SNAPSHOT_DIR / f"steps_{steps:010d}.pt"
+
+
+def snapshot_paths(folder: str | Path) -> list[tuple[int, Path]]:
+    """A run's kept validation weights as (control steps, path), in step order."""
+    found = sorted((Path(folder) / SNAPSHOT_DIR).glob("steps_*.pt"))
+    return [(int(p.stem.removeprefix("steps_")), p) for p in found]
 
 
 def snapshot(nets: AgentNets, agent: AgentConfig) -> AgentNets:
@@ -207,23 +223,26 @@ class Validator:
         out["validation/mean_cost_m"] = float(np.mean([r["cost_m"] for r in flights.values()]))
         out["validation/crashes"] = sum(r["terminated"] for r in flights.values())
         out["validation/steps"] = steps
+        frozen = {
+            "config": state.config,
+            "design": state.design,
+            "nets": nets,
+            "optimizer_state": None,
+            "progress": {
+                "episodes": state.episodes,
+                "updates": state.updates,
+                "wall_s": state.wall_s,
+                "sim_seconds": state.sim_seconds,
+                "validation_mean_ratio": mean,
+                "validation_steps": steps,
+            },
+        }
+        kept = snapshot_path(self.folder, steps)
+        kept.parent.mkdir(exist_ok=True)
+        save_checkpoint(kept, **frozen)
         if mean < self.best:
             self.best, self.best_steps = mean, steps
-            save_checkpoint(
-                self.best_path,
-                config=state.config,
-                design=state.design,
-                nets=nets,
-                optimizer_state=None,
-                progress={
-                    "episodes": state.episodes,
-                    "updates": state.updates,
-                    "wall_s": state.wall_s,
-                    "sim_seconds": state.sim_seconds,
-                    "validation_mean_ratio": mean,
-                    "validation_steps": steps,
-                },
-            )
+            save_checkpoint(self.best_path, **frozen)
         self.history.append((steps, mean))
         wall = time.perf_counter() - t0
         self.total_wall_s += wall
