@@ -136,6 +136,11 @@ def test_controller_specs_and_their_labels():
     assert controller_label("gains:mjpid/configs/gains/best_fixed_pm50.json") == "best_fixed_pm50"
     assert controller_label("sb3:runs/sb3/ppo_gains.zip") == "ppo_gains.zip"
     assert controller_label("pid") == "pid"
+    # a run's best-on-validation and validation weights are named by their run
+    assert controller_label("out/runs/a2c_return_s1/best.pt") == "a2c_return_s1 (best)"
+    snap = "out/runs/a3c_paper_s0/validated/steps_0000400000.pt"
+    assert controller_label(snap) == "a3c_paper_s0 @400000"
+    assert controller_label("runs/x/checkpoint.pt") == "checkpoint.pt"
 
 
 @pytest.fixture(scope="module")

@@ -355,3 +355,11 @@ def test_the_converged_study_runs_quick(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert {r["variant"] for r in summary["runs"]} == {"return_ff"}
     assert (out / "report.md").exists()
+    # --quick validates at every episode: each run's best.pt is what flies, by its run's name
+    for run in summary["runs"]:
+        assert (Path(run["path"]) / "best.pt").exists()
+    labels = set(json.loads((out / "matrix" / "mujoco" / "matrix.json").read_text())["labels"])
+    assert {f"{r['name']} (best)" for r in summary["runs"]} <= labels
+    for algo in ("A3C", "A2C"):
+        cells = summary["matrix"]["mujoco"][f"{algo} return_ff"]
+        assert all(cell is not None and cell["members"] == 1 for cell in cells.values())

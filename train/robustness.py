@@ -65,6 +65,7 @@ from robustness_plan import (
     check_buildable,
     claim_folder,
     drop_missing,
+    learned_specs,
     load_plan,
     run_name,
     train_config,
@@ -204,14 +205,6 @@ def run_status(folder: Path, config) -> str:
     from mjpid.learning.run_folder import RunFolder
 
     return RunFolder(folder).status(config)
-
-
-def learned_specs(runs: list[dict], online: bool) -> list[str]:
-    """Each run's checkpoint to fly: its best-on-validation DIR/best.pt when it validated
-    (docs/convergence.md), else its last one (the folder)."""
-    specs = [str(Path(r["path"]) / "best.pt") if (Path(r["path"]) / "best.pt").exists() else r["path"]
-             for r in runs]  # fmt: skip
-    return specs + ([f"online:{r['path']}" for r in runs] if online else [])
 
 
 def matrix_all(

@@ -34,6 +34,8 @@ QUICK = {
     "eval_seconds": 35.0,
     "eval_seeds": 1,
 }
+#: --quick on a plan that validates: a short validation at every episode's end.
+QUICK_VALIDATION = {"validate_every": 1, "validation_seconds": 3.5}
 
 
 REFERENCE = "pid"  # the relative cost is against the static PID
@@ -75,6 +77,8 @@ def load_plan(
         for key, value in QUICK.items():
             plan[key] = {**plan[key], **value} if isinstance(value, dict) else value
         plan["oracles"] = {s: c for s, c in plan["oracles"].items() if s in plan["scenarios"]}
+        if plan["train"].get("validate_every"):  # validate (and keep best.pt) at every episode
+            plan["train"] = {**plan["train"], **QUICK_VALIDATION}
     if seeds is not None:
         plan["seeds"] = seeds
     if episodes is not None:
@@ -151,6 +155,21 @@ def train_config(plan: dict, variant: str, algo: str, seed: int):
     agent = {**base.get("agent", {}), **plan["variants"][variant]}
     data = {**base, **plan["train"], "task": plan["task"], "seed": seed, "agent": agent}
     return TrainConfig.from_dict(data)
+
+
+def learned_specs(runs: list[dict], online: bool) -> list[str]:
+    """Each run's checkpoint to fly: its best-on-validation DIR/best.pt when it validated
+    (docs/convergence.md), else its last one (the folder)."""
+    specs = [str(Path(r["path"]) / "best.pt") if (Path(r["path"]) / "best.pt").exists() else r["path"]
+             for r in runs]  # fmt: skip
+    return specs + ([f"online:{r['path']}" for r in runs] if online else [])
+
+
+def frozen_label(run: dict) -> str:
+    """The matrix label of a run's frozen flight (of the checkpoint `learned_specs` flies)."""
+    from mjpid.apps.matrix_plan import controller_label
+
+    return controller_label(learned_specs([run], False)[0])
 
 
 def check_buildable(plan: dict) -> dict[str, str]:

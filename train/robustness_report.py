@@ -14,7 +14,7 @@ from mjpid.apps.matrix_write import CRASH_MARK, crash_mark
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's modules beside it
 
-from robustness_plan import REFERENCE
+from robustness_plan import REFERENCE, frozen_label
 
 
 def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
@@ -26,9 +26,10 @@ def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
     for variant in plan["variants"]:
         for algo in plan["algos"]:
             members = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
-            frozen = [controller_label(r["path"]) for r in members]
+            frozen = [frozen_label(r) for r in members]
             groups[f"{algo.upper()} {variant}"] = frozen
-            groups[f"{algo.upper()} {variant} (online)"] = [f"{n} (online)" for n in frozen]
+            online = [controller_label(f"online:{r['path']}") for r in members]
+            groups[f"{algo.upper()} {variant} (online)"] = online
     return groups
 
 
@@ -179,7 +180,6 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
     faster convergence (wall time and updates to a loss level both reach), more
     oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
     (mean headline cost over the scenarios)."""
-    from mjpid.apps.matrix_plan import controller_label
     from mjpid.viz.report import load_run, loss_level, mean_std, time_to_level
 
     if not {"a3c", "a2c"} <= set(plan["algos"]):
@@ -196,7 +196,9 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
         entry = {"variant": variant, "loss_level": level}
         for algo, members in loaded.items():
             reach = [time_to_level(r, level) for r in members]
-            labels = {controller_label(str(r.path)) for r in members}
+            labels = {
+                frozen_label(r) for r in runs if r["variant"] == variant and r["algo"] == algo
+            }
             nominal = [
                 m for m in matrix_runs if m["label"] in labels and m["scenario"] == "nominal"
             ]
@@ -258,7 +260,7 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
     labels = [controller_label(c) for c in plan["baselines"]]
     for variant in plan["variants"]:
         first = next(r for r in runs if r["variant"] == variant)
-        labels += [controller_label(first["path"]), f"{controller_label(first['path'])} (online)"]
+        labels += [frozen_label(first), controller_label(f"online:{first['path']}")]
     labels = [x for x in labels if x in main["labels"]]
     panels = gain_trace_panels(main["runs"], labels, plan["task"])
     if not panels:

@@ -37,7 +37,8 @@ def parse_controller(controller: str) -> tuple[str, bool]:
 def controller_label(controller: str) -> str:
     """A short name for tables: names stay, files give their name (without a .json
     suffix), plug-ins "module:factory" (the module's last part, a file's stem),
-    `online:RUN` gives "RUN (online)"."""
+    `online:RUN` gives "RUN (online)"; a run's RUN/best.pt gives "RUN (best)" and its
+    validation weights RUN/validated/steps_N.pt "RUN @N" (every run's are named alike)."""
     spec, online = parse_controller(controller)
     if online:
         return f"{controller_label(spec)} (online)"
@@ -50,8 +51,12 @@ def controller_label(controller: str) -> str:
         module, factory = spec.rsplit(":", 1)
         stem = Path(module).stem if module.endswith(".py") else module.rsplit(".", 1)[-1]
         return f"{stem}:{factory}"
-    path = spec.split(":", 1)[1] if ":" in spec else spec  # sb3:PATH, gains:FILE
-    name = Path(path).name
+    path = Path(spec.split(":", 1)[1] if ":" in spec else spec)  # sb3:PATH, gains:FILE
+    name = path.name
+    if name == "best.pt":  # a run's best-on-validation weights: "RUN (best)"
+        return f"{path.parent.name} (best)"
+    if path.parent.name == "validated" and name.startswith("steps_") and name.endswith(".pt"):
+        return f"{path.parent.parent.name} @{int(name[len('steps_') : -len('.pt')])}"
     return name[: -len(".json")] if name.endswith(".json") else name
 
 
