@@ -344,14 +344,28 @@ def test_the_converged_study_runs_quick(tmp_path):
     import sys
 
     script = Path(__file__).resolve().parents[1] / "train" / "robustness.py"
-    out = tmp_path / "c"
+    common = [sys.executable, str(script), "--config",
+              str(script.parent / "configs" / "converged.json"), "--quick", "--variants",
+              "return_ff", "--baselines", "pid", "--workers", "1"]  # fmt: skip
+    # A3C's run trained alone (--algos, --train-only), then taken in by the whole study
+    side = tmp_path / "a3c_only"
     done = subprocess.run(
-        [sys.executable, str(script), "--config", str(script.parent / "configs" / "converged.json"),
-         "--quick", "--variants", "return_ff", "--baselines", "pid", "--out", str(out),
-         "--workers", "1"],
+        [*common, "--algos", "a3c", "--train-only", "--out", str(side)],
         capture_output=True, text=True, timeout=1200,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
+    assert sorted(p.name for p in (side / "runs").iterdir()) == ["a3c_return_ff_s0"]
+    assert not (side / "report.md").exists()
+    out = tmp_path / "c"
+    done = subprocess.run(
+        [*common, "--runs-from", str(side), "--out", str(out)],
+        capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "took 1 finished run(s) from" in done.stdout
+    assert "a3c_return_ff_s0: 2 episodes" in done.stdout and "trained earlier" in done.stdout
+    taken, source = out / "runs" / "a3c_return_ff_s0", side / "runs" / "a3c_return_ff_s0"
+    assert (taken / "metrics.jsonl").read_bytes() == (source / "metrics.jsonl").read_bytes()
     summary = json.loads((out / "summary.json").read_text())
     assert {r["variant"] for r in summary["runs"]} == {"return_ff"}
     assert (out / "report.md").exists()
@@ -363,3 +377,7 @@ def test_the_converged_study_runs_quick(tmp_path):
     for algo in ("A3C", "A2C"):
         cells = summary["matrix"]["mujoco"][f"{algo} return_ff"]
         assert all(cell is not None and cell["members"] == 1 for cell in cells.values())
+    # the test curves: every validation's weights flown on the held-out set
+    for curve in summary["curves"]:
+        assert curve["points"] and all(p["test"] is not None for p in curve["points"])
+    assert (out / "curves.png").exists() and "## Learning curves" in (out / "report.md").read_text()

@@ -59,6 +59,14 @@ from mjpid.errors import ConfigError, MjpidError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's modules beside it
 
+from robustness_curves import (
+    convergence_markdown,
+    curves_figure,
+    fly_test_curves,
+    goals_markdown,
+    run_curves,
+    validation_level_times,
+)
 from robustness_plan import (
     DEFAULT_CONFIG,
     REFERENCE,
@@ -82,6 +90,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="output folder: new, empty, or this study's own (then it resumes)",
     )
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the study's JSON plan")
+    p.add_argument(
+        "--runs-from",
+        type=Path,
+        action="append",
+        metavar="DIR",
+        help="copy in the finished runs of this plan that study folder DIR holds and OUT "
+        "lacks (runs trained side by side with --algos / --variants); repeatable",
+    )
     p.add_argument("--seeds", type=int, help="training seeds 0..N-1 (default: the plan's)")
     p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
     p.add_argument("--quick", action="store_true", help="a tiny run of every stage (tests)")
@@ -198,6 +214,39 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
     if todo:
         train_runs([jobs[k] for k in todo], engine=engine, on_done=lambda i, f: done(todo[i], f))
     return runs
+
+
+def import_runs(plan: dict, source: Path, out: Path) -> list[str]:
+    """Copy into OUT/runs the finished runs of this plan that another study folder holds
+    (trained side by side with --algos / --variants) and OUT lacks; their names. A run is
+    taken only when it finished there (DIR/stopped.json) with this plan's config, and
+    DIR's lock is held while copying, so no run still training elsewhere is forked (a
+    study running in DIR: `ConfigError`). Each copy lands under a temporary name first."""
+    import shutil
+
+    from mjpid.files import one_writer
+
+    if not (source / "runs").is_dir():
+        raise ConfigError(f"--runs-from {source}: no runs/ folder there")
+    taken = []
+    with one_writer(source, "train/robustness.py"):
+        for variant in plan["variants"]:
+            for algo in plan["algos"]:
+                for seed in range(plan["seeds"]):
+                    name = run_name(algo, variant, seed)
+                    there, here = source / "runs" / name, out / "runs" / name
+                    config = train_config(plan, variant, algo, seed)
+                    if here.exists() or not there.is_dir():
+                        continue
+                    if run_status(there, config) != "finished":
+                        continue
+                    partial = out / "runs" / f".{name}.partial"
+                    shutil.rmtree(partial, ignore_errors=True)  # a copy cut short earlier
+                    shutil.copytree(there, partial)
+                    partial.rename(here)
+                    taken.append(name)
+    print(f"  took {len(taken)} finished run(s) from {source}: {', '.join(taken) or 'none'}")
+    return taken
 
 
 def run_status(folder: Path, config) -> str:
@@ -323,6 +372,8 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     t0 = time.perf_counter()
 
     n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
+    for source in args.runs_from or []:
+        import_runs(plan, source, out)
     print(f"(i) training {n} runs", flush=True)
     runs = train_all(plan, out, args.engine)
     times["train_s"] = time.perf_counter() - t0
@@ -334,12 +385,24 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     t1 = time.perf_counter()
     data = matrix_all(plan, runs, out, args.workers, args.engine)
     times["matrix_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    curves_data = fly_test_curves(plan, runs, out, args.workers, args.engine)
+    times["curves_s"] = time.perf_counter() - t1
 
     print("(iii) the report", flush=True)
     t2 = time.perf_counter()
     table, matrix_md = robustness_tables(plan, runs, data)
     claims, claims_md = paper_claims(plan, runs, data, table)
     figure = gain_figure(plan, runs, data, out)
+    curves = run_curves(plan, runs, curves_data)
+    convergence = None
+    if any(c["points"] for c in curves):
+        convergence = {
+            "figure": curves_figure(plan, curves, out / "curves.png"),
+            "table": convergence_markdown(plan, curves),
+            "levels": validation_level_times(plan, curves),
+            "goals": goals_markdown(plan, runs, table, data),
+        }
     times["report_s"] = time.perf_counter() - t2
     times["total_s"] = time.perf_counter() - t0
     summary = {
@@ -349,10 +412,13 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
         "runs": runs,
         "matrix": table,
         "claims": claims,
+        "curves": curves,
         "times_s": times,
     }
     write_json(out / "summary.json", summary)
-    text = format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command)
+    text = format_report(
+        plan, runs, missing, matrix_md, claims_md, figure, times, command, convergence
+    )
     write_text(out / "report.md", text)
     print(text)
     print(f"wrote {out / 'report.md'}, {out / 'summary.json'}")

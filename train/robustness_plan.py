@@ -22,8 +22,11 @@ DEFAULT_CONFIG = HERE / "configs" / "robustness.json"
 
 PLAN_KEYS = {
     "about", "task", "algos", "seeds", "train", "variants", "baselines", "oracles",
-    "scenarios", "backends", "eval_seconds", "eval_seeds",
+    "scenarios", "backends", "eval_seconds", "eval_seeds", "test_curve_seconds",
 }  # fmt: skip
+#: Keys a plan may leave out: test_curve_seconds (fly every validation's weights on the
+#: held-out scenarios for that long: the test curves, train/robustness_curves.py).
+OPTIONAL_KEYS = {"about", "test_curve_seconds"}
 
 
 #: --quick: every knob small, for a test of the whole pipeline.
@@ -69,7 +72,7 @@ def load_plan(
     unknown = sorted(set(plan) - PLAN_KEYS)
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {', '.join(unknown)}")
-    missing = sorted(PLAN_KEYS - {"about"} - set(plan))
+    missing = sorted(PLAN_KEYS - OPTIONAL_KEYS - set(plan))
     if missing:
         raise ConfigError(f"{path}: missing key(s) {', '.join(missing)}")
     plan = copy.deepcopy(plan)
@@ -79,6 +82,8 @@ def load_plan(
         plan["oracles"] = {s: c for s, c in plan["oracles"].items() if s in plan["scenarios"]}
         if plan["train"].get("validate_every"):  # validate (and keep best.pt) at every episode
             plan["train"] = {**plan["train"], **QUICK_VALIDATION}
+            if plan.get("test_curve_seconds"):
+                plan["test_curve_seconds"] = QUICK_VALIDATION["validation_seconds"]
     if seeds is not None:
         plan["seeds"] = seeds
     if episodes is not None:

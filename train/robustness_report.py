@@ -270,12 +270,17 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
     return path
 
 
-def format_report(plan, runs, missing, matrix_md, claims_md, figure, times, command) -> str:
+def format_report(
+    plan, runs, missing, matrix_md, claims_md, figure, times, command, convergence=None
+) -> str:
+    """The study's report.md; `convergence` (figure, table, levels, goals: from
+    train/robustness_curves.py) when its runs validated."""
     lines = [
         "# Robustness: does the adaptation pay?",
         "",
         f"`{command.strip()}`: {times['total_s'] / 60:.1f} min (training "
-        f"{times['train_s'] / 60:.1f}, matrix {times['matrix_s'] / 60:.1f}, report "
+        f"{times['train_s'] / 60:.1f}, matrix {times['matrix_s'] / 60:.1f}, test curves "
+        f"{times.get('curves_s', 0.0) / 60:.1f}, report "
         f"{times['report_s']:.0f} s) on {os.cpu_count()} CPU(s), load average "
         f"{times['load_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
         "(other jobs on the machine stretch these times).",
@@ -293,9 +298,32 @@ def format_report(plan, runs, missing, matrix_md, claims_md, figure, times, comm
         lines += ["Left out (not buildable in this checkout):", ""]
         lines += [f"- `{k}`: {v}" for k, v in missing.items()]
         lines.append("")
+    if convergence is not None:
+        lines += [
+            "## Learning curves",
+            "",
+            "Validation (the `val_*` set, 20 s: what selects best.pt and stops the run) and "
+            "held-out test (the scenarios below other than nominal, "
+            f"{plan.get('test_curve_seconds') or 0:g} s, flown afterwards on every "
+            "validation's weights; nothing selects on it): mean over the set of cost / "
+            "static PID's, a flight that ended early counting as at least 10.",
+            "",
+        ]
+        if convergence["figure"] is not None:
+            lines += [f"![learning curves]({convergence['figure'].name})", ""]
+        lines += [convergence["table"], ""]
+        lines += ["## Goals (the best learned variant, main matrix)", "", convergence["goals"], ""]
     lines += ["## Robustness matrix", "", matrix_md, ""]
     if figure is not None:
         lines += ["## Gains around the events", "", f"![gain traces]({figure.name})", ""]
     lines += ["## Training cost", "", training_table(plan, runs), ""]
     lines += ["## The paper's claims", "", claims_md, ""]
+    if convergence is not None:
+        lines += [
+            "A3C's speed to a validation level (the level both algorithms reach: the worse "
+            "mean best + 2 %), wall time of training and validation:",
+            "",
+            convergence["levels"],
+            "",
+        ]
     return "\n".join(lines)

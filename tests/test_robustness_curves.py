@@ -1,0 +1,87 @@
+"""The study's learning curves (train/robustness_curves.py), recomputed by hand on small
+made-up inputs: the test ratio of a snapshot, the mean curve over seeds, the convergence
+table's best / last / ends-on-best, and the validation level both algorithms reach."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "train"))
+
+import robustness_curves as rc
+
+from mjpid.learning.validation import CRASH_RATIO
+
+PLAN = {"variants": {"return": {}}, "algos": ["a3c", "a2c"], "scenarios": ["nominal", "a", "b"]}
+
+
+def row(label, scenario, cost, terminated=False):
+    return {"label": label, "scenario": scenario, "headline_cost_m": cost, "terminated": terminated}
+
+
+def test_a_snapshots_test_ratio_is_the_mean_over_the_held_out_scenarios_but_nominal():
+    curves = {
+        "runs": [
+            row("pid", "nominal", 0.01), row("pid", "a", 0.02), row("pid", "b", 0.04),
+            row("r @200", "nominal", 5.0),  # nominal is left out of the mean
+            row("r @200", "a", 0.01), row("r @200", "b", 0.06),
+            row("r @400", "a", 0.03), row("r @400", "b", 0.05, terminated=True),
+        ]
+    }  # fmt: skip
+    got = rc._test_ratios(curves, PLAN["scenarios"])
+    assert got["r @200"] == pytest.approx((0.5 + 1.5) / 2)
+    # a flight that ended early counts as at least CRASH_RATIO
+    assert got["r @400"] == pytest.approx((1.5 + max(CRASH_RATIO, 0.05 / 0.04)) / 2)
+    assert "pid" not in got
+
+
+def points(*triples):
+    return [{"steps": s, "wall_s": w, "validation": v, "test": v + 0.1} for s, w, v in triples]
+
+
+def test_the_mean_curve_is_over_the_steps_every_seed_reached():
+    a = {"points": points((200, 10.0, 1.0), (400, 20.0, 0.8), (600, 30.0, 0.9))}
+    b = {"points": points((200, 14.0, 1.2), (400, 30.0, 0.6))}
+    xs, mean, std = rc.mean_curve([a, b], "validation")
+    assert xs.tolist() == [200, 400]
+    assert mean == pytest.approx([1.1, 0.7]) and std == pytest.approx([0.1, 0.1])
+    xs, _, _ = rc.mean_curve([a, b], "test", x="wall_s")
+    assert xs == pytest.approx([12.0, 25.0])
+
+
+def curve(algo, seed, pts, reason="plateau: ..."):
+    return {"name": f"{algo}_return_s{seed}", "variant": "return", "algo": algo, "seed": seed,
+            "stop_reason": reason, "points": pts}  # fmt: skip
+
+
+def test_the_convergence_table_gives_best_last_and_whether_it_ends_on_its_best():
+    curves = [
+        curve("a3c", 0, points((200, 1, 1.00), (400, 2, 0.90), (600, 3, 0.915))),  # +1.7 %
+        curve("a3c", 1, points((200, 1, 0.80), (400, 2, 0.95)), reason="budget: 2 episodes"),
+    ]
+    text = rc.convergence_markdown(PLAN, curves)
+    (line,) = [x for x in text.splitlines() if x.startswith("| return | A3C")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2] == "2"  # seeds
+    assert cells[3] == f"{np.mean([600, 400]):,.0f}"
+    assert cells[4] == "budget, plateau"
+    assert cells[5] == f"{np.mean([0.90, 0.80]):.3f} (400, 200)"
+    assert cells[6] == f"{np.mean([0.915, 0.95]):.3f}"
+    assert cells[7] == f"{np.mean([1.00, 0.90]):.3f}"  # test at best
+    assert cells[9] == "1 of 2"  # seed 1 climbs back 19 %
+    assert "A2C" not in text  # no A2C runs
+
+
+def test_the_validation_level_is_the_worse_best_and_each_algorithm_s_first_time_to_it():
+    curves = [
+        curve("a3c", 0, points((200, 10, 1.0), (400, 20, 0.85), (600, 30, 0.80))),
+        curve("a2c", 0, points((200, 40, 0.95), (400, 80, 0.90))),
+    ]
+    text = rc.validation_level_times(PLAN, curves)
+    (line,) = [x for x in text.splitlines() if x.startswith("| return")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    level = 0.90 * 1.02  # A2C's best is the worse one
+    assert cells[1] == f"{level:.3f}"
+    assert cells[2] == "20 / 400" and cells[3] == "80 / 400" and cells[4] == "A3C"
