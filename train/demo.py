@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjpid.apps.controllers import CONTROLLER_NAMES
+from mjpid.apps.controllers import CONTROLLER_NAMES, is_named
 from mjpid.apps.evaluate import evaluate, save_evaluation
 from mjpid.errors import MjpidError
 from mjpid.files import LOCK_NAME, format_table, one_writer, write_json
@@ -27,6 +27,9 @@ from mjpid.learning.train import config_from_args, train
 from mjpid.viz.report import build_report
 
 HERE = Path(__file__).resolve().parent
+#: The shipped learned checkpoint (package data, mjpid/checkpoints) flown beside the static
+#: PID: no training needed to see what a longer-trained learner does.
+SHIPPED = "a2c16_return"
 #: The adaptation result: a +60 % payload picked up at 30 s of the square, 45 s flown.
 ADAPTATION_SCENARIO, ADAPTATION_SECONDS = "payload_60_step", 45.0
 
@@ -43,6 +46,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--episodes", type=int, default=40, help="training episodes per algorithm")
+    parser.add_argument(
+        "--envs",
+        type=int,
+        default=8,
+        help="environments per worker on the batched plant (A3C: 2 workers x E; A2C: E lockstep)",
+    )
+    parser.add_argument(
+        "--shipped",
+        default=SHIPPED,
+        help="the shipped checkpoint flown beside the static PID (default: %(default)s)",
+    )
     parser.add_argument(
         "--video-seconds", type=float, default=50.0, help="flight in the video, s (one lap)"
     )
@@ -75,9 +89,14 @@ def demo(args: argparse.Namespace, out: Path) -> None:
 
     runs = {}
     for algo in ("a3c", "a2c"):
-        step(f"3/7 training {algo.upper()}-PID: {args.episodes} episodes of the 100 s square")
+        step(
+            f"3/7 training {algo.upper()}-PID: {args.episodes} episodes of the 100 s square, "
+            f"{args.envs} environments per worker"
+        )
         config = config_from_args(
-            TrainConfig.load(HERE / "configs" / f"{algo}.json"), episodes=args.episodes
+            TrainConfig.load(HERE / "configs" / f"{algo}.json"),
+            episodes=args.episodes,
+            envs=args.envs,
         )
         runs[algo] = out / algo
         train(config, runs[algo], command=f"train/demo.py ({algo})")
@@ -88,13 +107,19 @@ def demo(args: argparse.Namespace, out: Path) -> None:
             result, episode = evaluate("square", str(run), backend)
             save_evaluation(run, f"square_{backend}", result, episode)
             print(f"  {algo.upper()}-PID on {backend}: RMSE xyz {result['rmse_m']['xyz']:.4f} m")
+    result, _ = evaluate("square", args.shipped, "mujoco")
+    write_json(out / "shipped" / "square_mujoco.json", {"controller": args.shipped, **result})
+    print(
+        f"  shipped {args.shipped} on mujoco: RMSE xyz {result['rmse_m']['xyz']:.4f} m "
+        "(trained to its best on validation, docs/convergence.md)"
+    )
 
     step("5/7 report: the paper's figures and the metrics table")
     report = build_report([out / "static_pid", *runs.values()], out / "report")
     print(f"  {report}")
 
     step(f"6/7 adaptation: {ADAPTATION_SCENARIO} (+60 % payload picked up at 30 s), MuJoCo")
-    adaptation(out / "adaptation", runs["a3c"])
+    adaptation(out / "adaptation", runs["a3c"], args.shipped)
 
     step(f"7/7 video of the A3C-PID flying the square ({args.video_speed:g}x time-lapse)")
     video = out / "a3c_square.mp4"
@@ -111,17 +136,20 @@ def demo(args: argparse.Namespace, out: Path) -> None:
     print(
         "  a3c/, a2c/, static_pid/       run folders (config, metrics.jsonl, checkpoint.pt, eval/)"
     )
+    print("  shipped/                      the shipped checkpoint on the square")
     print(f"  {video.name}               the video")
 
 
-def adaptation(folder: Path, a3c_run: Path) -> None:
-    """Fly the payload pick-up with the static PID, the disturbance observer and the
-    trained A3C-PID (frozen and online); print and save peak deviation and recovery."""
+def adaptation(folder: Path, a3c_run: Path, shipped: str) -> None:
+    """Fly the payload pick-up with the static PID, the disturbance observer, the shipped
+    checkpoint and the trained A3C-PID (frozen and online); print and save peak deviation
+    and recovery."""
     flown = [("static pid", "pid", False), ("pid_dob", "pid_dob", False)]
+    flown += [(f"shipped {shipped}", shipped, False)]
     flown += [("A3C-PID, frozen", str(a3c_run), False), ("A3C-PID, online", str(a3c_run), True)]
     rows, results = [], {}
     for label, controller, online in flown:
-        if controller not in CONTROLLER_NAMES and not Path(controller).exists():
+        if not is_named(controller) and not Path(controller).exists():
             print(f"  {label}: not in this checkout (controllers: {', '.join(CONTROLLER_NAMES)})")
             continue
         result, episode = evaluate(

@@ -144,6 +144,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "default: a local Ray instance (with --engine ray)",
     )
     parser.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write the metrics as TensorBoard scalars in DIR/tensorboard "
+        "(needs: pip install 'mjpid[tensorboard]'; then tensorboard --logdir DIR)",
+    )
+    parser.add_argument(
         "--max-restarts",
         type=int,
         default=3,
@@ -206,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
             engine=args.engine,
             address=args.address,
             max_restarts=args.max_restarts,
+            tensorboard=args.tensorboard,
         )
     except Interrupted as exc:
         print(f"mjpid train: {exc}", file=sys.stderr)

@@ -239,9 +239,11 @@ def train(
     engine: str = "mp",
     address: str | None = None,
     max_restarts: int = DEFAULT_MAX_RESTARTS,
+    tensorboard: bool = False,
 ) -> RunState:
     """Train; returns the final state. Raises `Interrupted` on Ctrl-C, SIGTERM or SIGHUP
-    (after saving).
+    (after saving). tensorboard: also write every metrics line as TensorBoard scalars in
+    DIR/tensorboard (`mjpid.learning.tensorboard`; needs the optional extra).
 
     engine: "mp" (A3C workers as processes of this machine) or "ray" (A3C workers as Ray
     actors: `mjpid.learning.ray_engine`, connected to `address`, None for a local Ray
@@ -256,7 +258,14 @@ def train(
         )
     if max_restarts < 0:
         raise ConfigError(f"--max-restarts must be >= 0, got {max_restarts}")
+    board = None
+    if tensorboard:  # refuse a missing package before anything is written
+        from mjpid.learning.tensorboard import ScalarLog
+
+        ScalarLog.check()
     run, state, notes = prepare(config, out, resume=resume, command=command)
+    if tensorboard:
+        board = ScalarLog(run.path)
     cpus = max(usable_cpus(), config.workers)
     try:
         # Ray first: ray.init installs a SIGTERM handler; the stop signals' go over it.
@@ -271,6 +280,7 @@ def train(
                     progress=progress,
                     should_stop=stop,
                     trainer=_trainer(config, engine, max_restarts),
+                    board=board,
                 )
             except (KeyboardInterrupt, Stopped):
                 signum = stop.received or signal.SIGINT
@@ -278,6 +288,8 @@ def train(
                     signum, state.episodes, run.checkpoint_path, state.episodes > 0
                 ) from None
     finally:
+        if board is not None:
+            board.close()
         run.unlock()
     return state
 
@@ -291,7 +303,14 @@ def _trainer(config: TrainConfig, engine: str, max_restarts: int):
 
 
 def _run(
-    run: RunFolder, state: RunState, config: TrainConfig, *, progress, should_stop, trainer
+    run: RunFolder,
+    state: RunState,
+    config: TrainConfig,
+    *,
+    progress,
+    should_stop,
+    trainer,
+    board=None,
 ) -> None:
     """The trainer, with logging, and a checkpoint however it ends (once an episode is
     done: a run that never finished one leaves a folder that starts again from zero)."""
@@ -322,6 +341,8 @@ def _run(
             line["charts/lr_factor"] = set_learning_rates(state.optimizer, config.agent, steps)
         line["charts/elapsed_s"] = t_run + (time.perf_counter() - session_start)
         run.append_metrics(line)
+        if board is not None:
+            board.write(line)
         bar.update(state.episodes, metrics)
 
     def checkpoint() -> None:
