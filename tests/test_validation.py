@@ -246,6 +246,12 @@ def test_plateau_stops_the_run_and_says_why(tmp_path):
     assert stopped["reason"].startswith("plateau") and stopped["episodes"] == 2
     assert lines(run)[-1]["charts/stop_reason"] == stopped["reason"]
     assert load_checkpoint(run)["progress"]["episodes"] == 2
+    # a plateau is a normal end: a study run again takes the run as finished
+    from mjpid.learning.run_folder import RunFolder
+
+    assert RunFolder(run).status(config) == "finished"
+    (run / "stopped.json").write_text(json.dumps({**stopped, "episodes": 1}))
+    assert RunFolder(run).status(config) == "unfinished"  # not this checkpoint's stop
 
 
 def test_plateau_needs_validation_and_flights_need_a_settled_part():
@@ -366,6 +372,14 @@ def test_the_converged_study_runs_quick(tmp_path):
     assert "a3c_return_ff_s0: 2 episodes" in done.stdout and "trained earlier" in done.stdout
     taken, source = out / "runs" / "a3c_return_ff_s0", side / "runs" / "a3c_return_ff_s0"
     assert (taken / "metrics.jsonl").read_bytes() == (source / "metrics.jsonl").read_bytes()
+    # --no-train on a finished study: nothing trained or flown again, the same numbers
+    first = json.loads((out / "summary.json").read_text())
+    again = subprocess.run(
+        [*common, "--no-train", "--out", str(out)], capture_output=True, text=True, timeout=1200
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.count("trained earlier") == 2
+    assert json.loads((out / "summary.json").read_text())["matrix"] == first["matrix"]
     summary = json.loads((out / "summary.json").read_text())
     assert {r["variant"] for r in summary["runs"]} == {"return_ff"}
     assert (out / "report.md").exists()

@@ -102,6 +102,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, help="training episodes per run (default: the plan's)")
     p.add_argument("--quick", action="store_true", help="a tiny run of every stage (tests)")
     p.add_argument(
+        "--no-train",
+        action="store_true",
+        help="train nothing: fly and report every run as it stands, an unfinished one with "
+        "its best-on-validation weights so far (the report says it is unfinished)",
+    )
+    p.add_argument(
         "--train-only",
         action="store_true",
         help="stage (i) only: train the runs, then stop (run again without it for the rest)",
@@ -157,9 +163,10 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
+def train_all(plan: dict, out: Path, engine: str = "mp", train: bool = True) -> list[dict]:
     """Stage (i): every variant x algorithm x seed (in turn, or as Ray tasks); their run
-    folders and training cost."""
+    folders and training cost. train False (--no-train): take each run as it stands, an
+    unfinished one with what it has learned so far (its best.pt), and train nothing."""
     from mjpid.learning.train import RunJob, train_runs
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
     from mjpid.viz.report import load_run
@@ -200,6 +207,7 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
             "env_steps": round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP),
             "train_wall_s": float(last["charts/elapsed_s"]),
             "session_wall_s": figures["session_wall_s"],
+            "finished": k in finished or train,
         }  # fmt: skip
         how = "trained earlier" if k in finished else f"{figures['session_wall_s']:.0f} s"
         print(
@@ -211,17 +219,28 @@ def train_all(plan: dict, out: Path, engine: str = "mp") -> list[dict]:
     for k in finished:
         done(k, {"session_wall_s": 0.0})
     todo = [k for k in range(len(jobs)) if k not in finished]
+    if todo and not train:
+        for k in todo:
+            if not (jobs[k].folder / "metrics.jsonl").exists():
+                raise ConfigError(
+                    f"--no-train: {jobs[k].folder} has no training yet; run without --no-train"
+                )
+            variant, algo, seed = planned[k]
+            print(f"  {run_name(algo, variant, seed)}: unfinished, taken as it stands (--no-train)")
+            done(k, {"session_wall_s": 0.0})
+        return runs
     if todo:
         train_runs([jobs[k] for k in todo], engine=engine, on_done=lambda i, f: done(todo[i], f))
     return runs
 
 
-def import_runs(plan: dict, source: Path, out: Path) -> list[str]:
+def import_runs(plan: dict, source: Path, out: Path, unfinished: bool = False) -> list[str]:
     """Copy into OUT/runs the finished runs of this plan that another study folder holds
     (trained side by side with --algos / --variants) and OUT lacks; their names. A run is
     taken only when it finished there (DIR/stopped.json) with this plan's config, and
     DIR's lock is held while copying, so no run still training elsewhere is forked (a
-    study running in DIR: `ConfigError`). Each copy lands under a temporary name first."""
+    study running in DIR: `ConfigError`). unfinished (with --no-train): unfinished runs
+    too, to be flown as they stand. Each copy lands under a temporary name first."""
     import shutil
 
     from mjpid.files import one_writer
@@ -238,14 +257,16 @@ def import_runs(plan: dict, source: Path, out: Path) -> list[str]:
                     config = train_config(plan, variant, algo, seed)
                     if here.exists() or not there.is_dir():
                         continue
-                    if run_status(there, config) != "finished":
+                    status = run_status(there, config)
+                    if status == "new" or (status == "unfinished" and not unfinished):
                         continue
                     partial = out / "runs" / f".{name}.partial"
                     shutil.rmtree(partial, ignore_errors=True)  # a copy cut short earlier
                     shutil.copytree(there, partial)
                     partial.rename(here)
                     taken.append(name)
-    print(f"  took {len(taken)} finished run(s) from {source}: {', '.join(taken) or 'none'}")
+    kind = "finished or unfinished" if unfinished else "finished"
+    print(f"  took {len(taken)} {kind} run(s) from {source}: {', '.join(taken) or 'none'}")
     return taken
 
 
@@ -373,9 +394,9 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
 
     n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
     for source in args.runs_from or []:
-        import_runs(plan, source, out)
+        import_runs(plan, source, out, unfinished=args.no_train)
     print(f"(i) training {n} runs", flush=True)
-    runs = train_all(plan, out, args.engine)
+    runs = train_all(plan, out, args.engine, train=not args.no_train)
     times["train_s"] = time.perf_counter() - t0
     if args.train_only:
         print(f"trained {n} runs into {out / 'runs'} in {times['train_s']:.0f} s (--train-only)")

@@ -181,7 +181,8 @@ class RunFolder:
 
     def status(self, config: TrainConfig) -> str:
         """Where a run of `config` stands in this folder: "finished" (its checkpoint holds
-        `config.episodes` episodes), "unfinished" (an mjpid run to resume: `mjpid train
+        `config.episodes` episodes, or the run stopped at its validation plateau),
+        "unfinished" (an mjpid run to resume: `mjpid train
         --resume` checks its config against the checkpoint's) or "new" (no run yet).
         `CheckpointError` for a corrupt checkpoint or one of another config."""
         if self.checkpoint_path.exists():
@@ -192,8 +193,23 @@ class RunFolder:
                         f"{self.checkpoint_path} holds a run of another config; choose another --out"
                     )
                 return "unfinished"  # train --resume names the differing fields
-            return "finished" if saved["progress"]["episodes"] >= config.episodes else "unfinished"
+            episodes = saved["progress"]["episodes"]
+            done = episodes >= config.episodes or self.stopped_at_plateau(episodes)
+            return "finished" if done else "unfinished"
         return "unfinished" if self.is_mjpid() else "new"
+
+    def stopped_at_plateau(self, episodes: int) -> bool:
+        """Whether DIR/stopped.json says the run ended at its validation plateau after
+        `episodes` episodes (the checkpoint's): a normal end before the budget."""
+        try:
+            stopped = json.loads((self.path / "stopped.json").read_bytes())
+        except (OSError, ValueError):
+            return False
+        return (
+            isinstance(stopped, dict)
+            and str(stopped.get("reason", "")).startswith("plateau")
+            and stopped.get("episodes") == episodes
+        )
 
     def saved_train_config(self) -> dict | None:
         """The train config a run that never reached a checkpoint recorded, or None."""
