@@ -70,6 +70,25 @@ def test_ratio_counts_an_early_end_as_at_least_crash_ratio():
     assert validation.ratio(0.02, 0.01, False) == pytest.approx(2.0)
     assert validation.ratio(0.02, 0.01, True) == validation.CRASH_RATIO
     assert validation.ratio(0.5, 0.01, True) == pytest.approx(50.0)
+    # a flight that ended in its first 3 s has no settled part: its cost is NaN (the paper
+    # run of the converged study crashed a validation flight so, at 1.4M steps)
+    assert validation.ratio(math.nan, 0.01, True) == validation.CRASH_RATIO
+    assert validation.ratio(math.inf, 0.01, False) == validation.CRASH_RATIO
+
+
+def test_a_metrics_line_with_nan_is_written_with_nulls_and_says_which_keys(tmp_path):
+    from mjpid.learning.run_folder import RunFolder
+
+    run = RunFolder(tmp_path / "run")
+    run.path.mkdir()
+    run.append_metrics({"episode": 1, "charts/x": 1.5, "validation/a/cost_m": math.nan,
+                        "trace/t": [1.0, math.inf]})  # fmt: skip
+    run.append_metrics({"episode": 2, "charts/x": 2.5})
+    first, second = (json.loads(x) for x in run.metrics_path.read_text().splitlines())
+    assert first == {"episode": 1, "charts/x": 1.5, "validation/a/cost_m": None,
+                     "trace/t": [1.0, None],
+                     "charts/nonfinite_keys": ["trace/t", "validation/a/cost_m"]}  # fmt: skip
+    assert second == {"episode": 2, "charts/x": 2.5}
 
 
 def test_plateau_rule_by_hand():

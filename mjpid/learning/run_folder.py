@@ -231,6 +231,14 @@ class RunFolder:
         )
 
     def append_metrics(self, line: dict) -> None:
+        """Append one line. JSON has no NaN or infinity: such a value (a diverged loss, the
+        cost of a flight with no settled part) is written as null, and the line's
+        `charts/nonfinite_keys` names the keys that held one, so the run goes on and the
+        log says what happened."""
+        bad = sorted(k for k, v in line.items() if _has_nonfinite(v))
+        if bad:
+            line = {k: _finite_or_none(v) for k, v in line.items()}
+            line["charts/nonfinite_keys"] = bad
         with writing(self.metrics_path), self.metrics_path.open("a") as f:
             f.write(json.dumps(line, allow_nan=False) + "\n")
             f.flush()
@@ -312,3 +320,24 @@ def _clock(seconds: float) -> str:
     m, s = divmod(int(seconds), 60)
     h, m = divmod(m, 60)
     return f"{h:d}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+def _has_nonfinite(value) -> bool:
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, list | tuple):
+        return any(_has_nonfinite(v) for v in value)
+    if isinstance(value, dict):
+        return any(_has_nonfinite(v) for v in value.values())
+    return False
+
+
+def _finite_or_none(value):
+    """`value` with every NaN or infinite float replaced by None (lists and dicts too)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    return value

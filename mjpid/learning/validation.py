@@ -105,9 +105,12 @@ def frozen_costs(config: TrainConfig, design: CascadeDesign, nets: AgentNets) ->
 
 
 def ratio(cost: float, pid_cost: float, terminated: bool) -> float:
-    """A flight's cost relative to the static PID's (CRASH_RATIO at least if it ended early)."""
+    """A flight's cost relative to the static PID's (CRASH_RATIO at least if it ended early;
+    CRASH_RATIO when the ratio is not a finite number)."""
     r = cost / pid_cost if pid_cost > 0 else math.inf
-    return max(r, CRASH_RATIO) if terminated or not math.isfinite(r) else r
+    if not math.isfinite(r):  # NaN: no settled part (it ended in the first 3 s); or inf
+        return CRASH_RATIO
+    return max(r, CRASH_RATIO) if terminated else r
 
 
 def plateau(history: list[tuple[int, float]], fraction: float, tolerance: float) -> bool:
@@ -216,11 +219,13 @@ class Validator:
         ratios = []
         for s, r in flights.items():
             ratios.append(ratio(r["cost_m"], pid[s], r["terminated"]))
-            out[f"validation/{s}/cost_m"] = r["cost_m"]
+            out[f"validation/{s}/cost_m"] = r["cost_m"] if math.isfinite(r["cost_m"]) else None
             out[f"validation/{s}/ratio"] = ratios[-1]
         mean = float(np.mean(ratios))
         out["validation/mean_ratio"] = mean
-        out["validation/mean_cost_m"] = float(np.mean([r["cost_m"] for r in flights.values()]))
+        finite = [r["cost_m"] for r in flights.values() if math.isfinite(r["cost_m"])]
+        # over the flights with a cost (a flight that ended in its first 3 s has none)
+        out["validation/mean_cost_m"] = float(np.mean(finite)) if finite else None
         out["validation/crashes"] = sum(r["terminated"] for r in flights.values())
         out["validation/steps"] = steps
         frozen = {
