@@ -243,7 +243,10 @@ def test_validation_logs_costs_keeps_the_best_and_caches_the_pid(tmp_path, monke
     kept_nets = load_checkpoint(validation.snapshot_path(run, best_at))["nets"]
     assert all(torch.equal(best_nets[k], kept_nets[k]) for k in best_nets)
 
-    # resume: the cached pid costs are used, best.pt and its value are kept
+    # resume: the cached pid costs are used, best.pt and its value are kept; validation
+    # weights of no kept line (a validation after the checkpoint) are removed
+    stray = validation.snapshot_path(run, 999_999)
+    stray.write_bytes(b"weights of a line the log dropped")
     before = (run / validation.BEST_NAME).read_bytes()
     train(tiny(episodes=4), run, resume=True, progress=False)
     assert len(calls) == 1
@@ -253,6 +256,8 @@ def test_validation_logs_costs_keeps_the_best_and_caches_the_pid(tmp_path, monke
     if new_best == best:
         assert (run / validation.BEST_NAME).read_bytes() == before
     assert logged[-1]["validation/best_mean_ratio"] == pytest.approx(new_best)
+    assert not stray.exists()
+    assert [s for s, _ in validation.snapshot_paths(run)] == [x["validation/steps"] for x in logged]
 
 
 @pytest.mark.slow

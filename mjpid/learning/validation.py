@@ -163,11 +163,16 @@ class Validator:
         self._pid: dict[str, float] | None = None
 
     def resume(self, lines: list[dict]) -> None:
-        """Pick up from a resumed run's kept metrics lines and its best.pt."""
+        """Pick up from a resumed run's kept metrics lines and its best.pt; the validation
+        weights of lines the log no longer holds (after its checkpoint) are removed."""
         for line in lines:
             if "validation/mean_ratio" in line:
                 self.history.append((int(line["validation/steps"]), line["validation/mean_ratio"]))
                 self.total_wall_s = float(line.get("validation/total_wall_s", self.total_wall_s))
+        kept = {steps for steps, _ in self.history}
+        for steps, path in snapshot_paths(self.folder):  # of validations the log dropped
+            if steps not in kept:
+                path.unlink()
         if self.history:
             last = self.history[-1][0]
             self.next_at = (last // self.config.validate_every + 1) * self.config.validate_every
