@@ -1,6 +1,7 @@
 """The matrix flown in batches (`mjpid.apps.matrix.plan_units`, `_run_batch`: one batched
 plant per controller x task, its scenarios x seeds the environments) gives the rows it
-gives flown one episode per process (`_run_job`, the dm_control environment): every
+gives flown one episode per process (`_run_job`, the dm_control environment), frozen
+checkpoints flown as one agent over the batch (`mjpid.learning.frozen.FrozenAgents`): every
 metric of every row, event metrics, steady-state errors and gain traces included, to
 <= 1e-12 (they are bit-identical here) on MuJoCo and on Eq. 1, under a gusty wind drawn
 per seed and a payload picked up mid-episode under sensor noise."""
@@ -60,8 +61,10 @@ def _runs(folder):
     "backend, controllers",
     [
         ("mujoco", ["pid", "gains:WEAK_Z"]),
-        # ~25 s each on a quiet machine (Eq. 1's numpy steps; two more controllers, one
-        # of them a frozen learned checkpoint acting through its own scalar forward)
+        # a frozen checkpoint: one agent over the batch (`FrozenAgents`)
+        ("mujoco", ["a2c16_return"]),
+        # ~25 s each on a quiet machine (Eq. 1's numpy steps; the untrained identifier
+        # feed-forward, a frozen agent too, beside the checkpoint)
         pytest.param("eq1", ["pid"], marks=pytest.mark.slow),
         pytest.param("mujoco", ["pid_dob4", "a2c16_return"], marks=pytest.mark.slow),
     ],

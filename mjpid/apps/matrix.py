@@ -10,10 +10,11 @@ Controllers are `make_controller` specs (names, checkpoints, `sb3:PATH`, ...), a
 Batched (the default; `batch=False`, `mjpid matrix --no-batch`: every episode alone): the
 episodes of a `batchable` controller (built-in names, gains files, frozen checkpoints)
 fly in work units of up to `MAX_BATCH` (`plan_units`: per controller x task, its
-scenarios x seeds), each unit one `BatchedTrackingEnv` stepped in lockstep with one
-scalar controller per environment (`ControllerRows`; the plain static PID as the
-batched cascade, `_batched_controller`), in the same pool; the rest one episode per job
-as before. A vehicle of a batch flies the episode it flies alone (its seed's start and
+scenarios x seeds), each unit one `BatchedTrackingEnv` stepped in lockstep with the
+controllers the single path builds made one (`mjpid.learning.frozen.batch_of`: a frozen
+checkpoint as one agent over E, the plain static PID as the batched cascade, any other
+one scalar controller per environment, `ControllerRows`), in the same pool; the rest
+one episode per job as before. A vehicle of a batch flies the episode it flies alone (its seed's start and
 scenario draws, its own controller), so the rows are the same, bit for bit in
 `tests/test_matrix_batched.py`, except `wall_s`, a batch's wall time shared equally by
 its episodes.
@@ -171,10 +172,11 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
     and seeds) flown together on one batched plant (in a worker process): the rows
     `_run_job` gives for each, in order. Each vehicle is the single episode's (its seed's
     initial state and scenario draws, `BatchedTrackingEnv`), each controller the one
-    `_run_job` builds (`ControllerRows`)."""
+    `_run_job` builds, the E of them one batched controller (`batch_of`)."""
     from mjpid.apps.controllers import make_controller
     from mjpid.eval.metrics import episode_metrics
     from mjpid.eval.rollout import run_batch
+    from mjpid.learning.frozen import batch_of
     from mjpid.tasks.batched import BatchedTrackingEnv
 
     first = jobs[0]
@@ -194,7 +196,7 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
     try:
         params, dt = env.params, env.control_timestep
         ctrls = [make_controller(spec, params, dt, online=online, seed=j["seed"]) for j in jobs]
-        episodes = run_batch(env, _batched_controller(ctrls, params, dt))
+        episodes = run_batch(env, batch_of(ctrls, params, dt))
         rows = []
         for i, (job, episode) in enumerate(zip(jobs, episodes, strict=True)):
             events = env.episode_scenarios[i].events
@@ -203,27 +205,6 @@ def _run_batch(jobs: list[dict]) -> list[dict]:
         return rows
     finally:
         env.close()
-
-
-def _batched_controller(ctrls: list, params, dt: float):
-    """The E controllers of a batch as one: the static PIDs of the 2-DOF design as the
-    batched cascade (`BatchedCascadePID`, numpy over E: the scalar one's numbers, the
-    same arithmetic row by row), any other as themselves row by row (`ControllerRows`)."""
-    import numpy as np
-
-    from mjpid.control import CascadePID
-    from mjpid.control.batched import BatchedCascadePID, ControllerRows
-
-    first = ctrls[0]
-    design = getattr(first, "design", None)
-    if (
-        len(ctrls) > 1
-        and all(type(c) is CascadePID for c in ctrls)
-        and design.integral_mode == "back_calculation"
-        and np.array_equal(first.static_gains, design.axis_gains())
-    ):
-        return BatchedCascadePID(params, len(ctrls), design, dt)
-    return ControllerRows(ctrls)
 
 
 def _episode_row(job: dict, result: dict, episode, static_gains) -> dict:

@@ -152,6 +152,10 @@ class AdaptivePID:
         # The return objective's rollouts sample f ~ N(net(x), exp(log_std)^2); frozen
         # evaluation (record=False) flies the mean.
         self._sample = self.record and config.objective == "return"
+        # Frozen over E (the matrix's and validation's batches): each environment's
+        # forwards as its own one-row product, so it flies what it flies alone bit for
+        # bit (training keeps the block product, its runs' numbers unchanged).
+        self._by_row = not self.record and n_envs > 1
         if config.objective == "return" and nets.log_std is None:
             raise TrainingError("the return objective needs nets with a policy log-std")
         self._log_std = None if nets.log_std is None else nets.log_std.detach().numpy()
@@ -243,7 +247,7 @@ class AdaptivePID:
     def _step(self, obs, rows) -> BatchControlOutput:
         """One control step of environments `rows` (None: all); obs: their (R, k) arrays."""
         x, meas = self._observe(obs, rows)
-        f = mlp_apply_numpy(self._tuner_layers, x)  # (A, R, 3 or 4) pre-squash
+        f = mlp_apply_numpy(self._tuner_layers, x, by_row=self._by_row)  # (A, R, 3|4) pre-squash
         if self._sample:
             f = f + np.exp(self._log_std) * self._rng.standard_normal(f.shape)
         gains = self._static_np * gain_multiplier(np.tanh(f[..., :3]), self.config.gain_bounds)
@@ -274,6 +278,7 @@ class AdaptivePID:
                     self._sysid_scales,
                     self.dt,
                     self._nominal,
+                    by_row=self._by_row,
                 ),
                 rows,
             )

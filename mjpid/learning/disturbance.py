@@ -32,7 +32,15 @@ from mjpid.learning.nets import mlp_apply_numpy
 
 
 def identifier_mean(
-    layers, u, s, s_prev, scales: dict[str, np.ndarray], dt: float, nominal: bool = False
+    layers,
+    u,
+    s,
+    s_prev,
+    scales: dict[str, np.ndarray],
+    dt: float,
+    nominal: bool = False,
+    *,
+    by_row: bool = False,
 ):
     """mu(t) of the identification net (numpy, no autograd), shape=(A,) or (A, E).
 
@@ -40,11 +48,12 @@ def identifier_mean(
     shape=(A,), or (A, E) for E environments in one forward; scales: "command", "state",
     "rate" arrays of the config, (A,), or (A, 1) for E environments. The same
     features as `objectives.sysid_features` and the same mean as `objectives.sysid_gaussian`
-    (nominal: identifier_prior "nominal", the mean adds dt^2 u).
+    (nominal: identifier_prior "nominal", the mean adds dt^2 u; by_row: the forward of
+    each environment alone, `mlp_apply_numpy`'s).
     """
     command = scales["command"]
     x = np.stack([u / command, s / scales["state"], (s - s_prev) / (dt * scales["rate"])], -1)
-    head = mlp_apply_numpy(layers, x if x.ndim == 3 else x[:, None, :])[..., 0]
+    head = mlp_apply_numpy(layers, x if x.ndim == 3 else x[:, None, :], by_row=by_row)[..., 0]
     if x.ndim == 2:
         head = head[:, 0]
     return 2.0 * s - s_prev + dt * dt * (command * head + (u if nominal else 0.0))

@@ -123,9 +123,20 @@ def numpy_layers(
     return [(w.detach().numpy(), b.detach().numpy()) for w, b in layers]
 
 
-def mlp_apply_numpy(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray) -> np.ndarray:
+def mlp_apply_numpy(
+    layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray, *, by_row: bool = False
+) -> np.ndarray:
     """`mlp_apply` in numpy, for the no-grad rollout: one call per control step, where
-    numpy's per-call overhead is about half of torch's (measured 6 vs 12 us per forward)."""
+    numpy's per-call overhead is about half of torch's (measured 6 vs 12 us per forward).
+    x shape=(A, R, n) -> (A, R, m).
+
+    by_row: each of the R rows through its own one-row product (a stack of R x (1, n)
+    matmuls in one call), so that row i gets the numbers it gets alone, bit for bit:
+    BLAS sums a block of R rows in another order than one row (an ulp apart), which
+    would make a frozen controller's flight depend on the batch it flies in."""
+    if by_row:
+        rows = [(w[:, None], b[:, None]) for w, b in layers]  # (A, 1, n, h), (A, 1, 1, h)
+        return mlp_apply_numpy(rows, x[..., None, :])[..., 0, :]
     for w, b in layers[:-1]:
         x = 0.5 + 0.5 * np.tanh(0.5 * (np.matmul(x, w) + b))  # sigmoid
     w, b = layers[-1]

@@ -4,7 +4,9 @@ Every `TrainConfig.validate_every` control steps (checked when an episode ends) 
 `Validator` copies the nets (A3C's workers keep updating the shared ones), flies each of
 `TrainConfig.validation_scenarios` for `validation_seconds` s with those weights frozen
 (the policy's mean, no learning), and returns metric keys for that episode's line of the
-metrics log:
+metrics log. The scenarios fly together, one environment each of one batched plant,
+one frozen agent acting for all (`fly_batch`, `mjpid.learning.frozen`): each flight is
+the one it is alone (`fly`), bit for bit (tests/test_frozen_batch.py).
 
 - `validation/<scenario>/cost_m`: the headline cost (settled 3-D RMSE, m) of the flight;
 - `validation/<scenario>/ratio`: that cost over the static PID's on the same flight (the
@@ -40,13 +42,15 @@ import torch
 from mjpid.control import CascadeDesign, CascadePID
 from mjpid.errors import CheckpointError
 from mjpid.eval.metrics import disturbance_metrics
-from mjpid.eval.rollout import run_episode
+from mjpid.eval.rollout import run_batch, run_episode
 from mjpid.files import to_jsonable, write_json
 from mjpid.learning.checkpoint import load_checkpoint, save_checkpoint
 from mjpid.learning.config import AgentConfig, TrainConfig
+from mjpid.learning.frozen import batch_of
 from mjpid.learning.nets import AgentNets
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.tasks import load
+from mjpid.tasks.batched import BatchedTrackingEnv
 
 #: The ratio a validation flight that ended early counts as (at least).
 CRASH_RATIO = 10.0
@@ -66,37 +70,76 @@ def _env(config: TrainConfig, scenario: str):
     )
 
 
-def fly(config: TrainConfig, scenario: str, make_controller) -> dict:
-    """One validation flight: {"cost_m", "terminated"}; make_controller(params, dt)."""
-    env = _env(config, scenario)
-    controller = make_controller(env.physics.params, env.control_timestep())
-    episode = run_episode(env, controller)
-    m = disturbance_metrics(
-        episode.trajectory,
-        env.task.reference,
-        episode.start_position,
-        env.task.episode_scenario.events,
-    )
+def _flight(episode, reference, events) -> dict:
+    """A validation flight's result: {"cost_m", "terminated"}."""
+    m = disturbance_metrics(episode.trajectory, reference, episode.start_position, events)
     return {"cost_m": float(m["headline_cost_m"]), "terminated": bool(episode.terminated)}
 
 
-def pid_costs(config: TrainConfig, design: CascadeDesign) -> dict[str, float]:
-    """The static PID's validation cost per scenario, m."""
-    out = {}
-    for s in config.validation_scenarios:
-        r = fly(config, s, lambda params, dt: CascadePID(params, design, dt))
-        out[s] = r["cost_m"]
-    return out
+def fly(config: TrainConfig, scenario: str, make_controller) -> dict:
+    """One validation flight alone (the single dm_control environment): {"cost_m",
+    "terminated"}; make_controller(params, dt)."""
+    env = _env(config, scenario)
+    controller = make_controller(env.physics.params, env.control_timestep())
+    episode = run_episode(env, controller)
+    return _flight(episode, env.task.reference, env.task.episode_scenario.events)
 
 
-def frozen_costs(config: TrainConfig, design: CascadeDesign, nets: AgentNets) -> dict[str, dict]:
-    """The frozen learned controller's validation flights, per scenario."""
+def fly_batch(config: TrainConfig, make_controller) -> dict[str, dict]:
+    """Every validation scenario's flight, flown together on one batched plant
+    (`BatchedTrackingEnv`, one environment per scenario, each the flight `fly` flies):
+    {scenario: {"cost_m", "terminated"}}; make_controller(params, dt) builds one
+    environment's controller, `batch_of` makes the E of them one."""
+    scenarios = list(config.validation_scenarios)
+    env = BatchedTrackingEnv(
+        config.task,
+        len(scenarios),
+        backend=config.backend,
+        seeds=[config.validation_seed] * len(scenarios),
+        scenarios=scenarios,
+        model_path=config.model or DEFAULT_SCENE,
+        nthread=0,  # a handful of vehicles: the rollout's threads would cost more than they give
+        random_init=True,
+        time_limit=config.validation_seconds,
+    )
+    try:
+        params, dt = env.params, env.control_timestep
+        controller = batch_of([make_controller(params, dt) for _ in scenarios], params, dt)
+        episodes = run_batch(env, controller)
+        return {
+            s: _flight(episode, env.task.reference, env.episode_scenarios[i].events)
+            for i, (s, episode) in enumerate(zip(scenarios, episodes, strict=True))
+        }
+    finally:
+        env.close()
+
+
+def _fly_all(config: TrainConfig, make_controller, batch: bool) -> dict[str, dict]:
+    if batch and len(config.validation_scenarios) > 1:
+        return fly_batch(config, make_controller)
+    return {s: fly(config, s, make_controller) for s in config.validation_scenarios}
+
+
+def pid_costs(
+    config: TrainConfig, design: CascadeDesign, *, batch: bool = True
+) -> dict[str, float]:
+    """The static PID's validation cost per scenario, m. batch: the scenarios flown
+    together (`fly_batch`), else one after another (`fly`); the same numbers."""
+    flights = _fly_all(config, lambda params, dt: CascadePID(params, design, dt), batch)
+    return {s: r["cost_m"] for s, r in flights.items()}
+
+
+def frozen_costs(
+    config: TrainConfig, design: CascadeDesign, nets: AgentNets, *, batch: bool = True
+) -> dict[str, dict]:
+    """The frozen learned controller's validation flights, per scenario (batch: as
+    `pid_costs`; flown together, one agent acts for every scenario, `FrozenAgents`)."""
     from mjpid.learning.agent import AdaptivePID
 
     def build(params, dt):
         return AdaptivePID(params, nets, config.agent, dt, design=design, record=False)
 
-    return {s: fly(config, s, build) for s in config.validation_scenarios}
+    return _fly_all(config, build, batch)
 
 
 def ratio(cost: float, pid_cost: float, terminated: bool) -> float:
