@@ -13,6 +13,8 @@ per wall-clock second (100 Hz control, 1 ms physics).
   same flight) against the dm_env loop, repetitions interleaved, and their ratio;
 - training: A3C with 1 and 2 workers (per-worker rate, aggregate, scaling) and A2C;
 - matrix_batched: `mjpid matrix`'s episodes per second in batches against alone;
+- frozen_batched: a frozen checkpoint's batch as one agent against one agent per row,
+  and one training validation flown as one batch against one scenario at a time;
 - ray (full bench only, where Ray is installed; a local Ray instance): A3C with 2 worker
   actors beside the `mp` engine's 2 workers (per-worker ratio), and the parameter
   server's update rate with no environment work (`bench_parameter_server`), the bytes of
@@ -35,6 +37,7 @@ from mjpid.apps.bench_batched import (
     bench_batched_env,
     bench_batched_physics,
     bench_batched_training,
+    bench_frozen,
     bench_gym_vector,
     bench_matrix,
 )
@@ -68,9 +71,13 @@ def run_batched_bench(quick: bool = False) -> dict:
     )
     vector = bench_gym_vector(8, 2.0 if quick else 10.0, 2 if quick else 3)
     matrix = bench_matrix(MATRIX_CONTROLLERS, 2.0 if quick else 10.0, 2, 2 if quick else 3)
+    frozen = bench_frozen(
+        MATRIX_CONTROLLERS[1], 2.0 if quick else 10.0, 2, 2 if quick else 3, 4.0 if quick else 20.0
+    )
     return {
         "gym_vector": vector,
         "matrix_batched": matrix,
+        "frozen_batched": frozen,
         "quick": quick,
         "batched_physics": physics,
         "batched_env_static_pid": env,
@@ -200,6 +207,24 @@ def _batched_rows(r: dict) -> list[list[str]]:
                 f"{v['ratio']:.2f}x alone",
             ]
         )
+    v = r.get("frozen_batched")
+    if v is not None:
+        val = v["validation"]
+        rows += [
+            [
+                f"frozen {v['controller']}, {v['episodes']} episodes of "
+                f"{v['episode_seconds']:g} s, one batch",
+                f"row by row {v['rows_episodes_per_s']:.2f} episodes/s",
+                f"one agent {v['batched_episodes_per_s']:.2f} episodes/s",
+                f"{v['ratio']:.2f}x row by row",
+            ],
+            [
+                f"  one validation, {val['scenarios']} x {val['seconds']:g} s",
+                f"one by one {val['one_by_one_s']:.1f} s",
+                f"one batch {val['batched_s']:.1f} s",
+                f"{val['ratio']:.2f}x faster",
+            ],
+        ]
     v = r["gym_vector"]
     rows.append(
         [

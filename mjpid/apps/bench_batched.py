@@ -316,3 +316,66 @@ def bench_matrix(
             "ratio": statistics.median(b / a for a, b in pairs),
         }
     return out
+
+
+def bench_frozen(spec: str, seconds: float, seeds: int, reps: int, validation_seconds: float):
+    """A frozen learned checkpoint over a batch: one agent for all E (`FrozenAgents`)
+    against one scalar agent per row (`ControllerRows`, how the matrix flew checkpoints
+    before), on the same `BatchedTrackingEnv` (square x `MATRIX_SCENARIOS` x `seeds`,
+    `seconds` s, MuJoCo, one thread), alternating A B A B, episodes per second; and one
+    training validation of its nets (`TrainConfig`'s scenarios, `validation_seconds`
+    each) flown one scenario after another (before) against as one batch (now), wall
+    seconds. Ratios: the medians over the pairs."""
+    from mjpid.apps.controllers import make_controller, shipped_checkpoints
+    from mjpid.control.batched import ControllerRows
+    from mjpid.eval.rollout import run_batch
+    from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint
+    from mjpid.learning.frozen import FrozenAgents
+    from mjpid.learning.validation import frozen_costs
+    from mjpid.tasks.batched import BatchedTrackingEnv
+
+    cases = [(s, k) for s in MATRIX_SCENARIOS for k in range(seeds)]
+
+    def fly(together: bool) -> float:
+        t0 = time.perf_counter()
+        env = BatchedTrackingEnv(
+            "square",
+            len(cases),
+            seeds=[k for _, k in cases],
+            scenarios=[s for s, _ in cases],
+            nthread=0,
+            random_init=True,
+            time_limit=seconds,
+        )
+        params, dt = env.params, env.control_timestep
+        ctrls = [make_controller(spec, params, dt, seed=k) for _, k in cases]
+        run_batch(env, FrozenAgents.of(ctrls, params, dt) if together else ControllerRows(ctrls))
+        env.close()
+        return len(cases) / (time.perf_counter() - t0)
+
+    pairs = [(fly(False), fly(True)) for _ in range(reps)]
+    payload = load_checkpoint(shipped_checkpoints().get(spec, spec))
+    nets = nets_from_checkpoint(payload)
+    config = TrainConfig(agent=payload["config"].agent, validation_seconds=validation_seconds)
+
+    def validate(batch: bool) -> float:
+        t0 = time.perf_counter()
+        frozen_costs(config, payload["design"], nets, batch=batch)
+        return time.perf_counter() - t0
+
+    walls = [(validate(False), validate(True)) for _ in range(reps)]
+    return {
+        "controller": spec,
+        "episodes": len(cases),
+        "episode_seconds": seconds,
+        "rows_episodes_per_s": statistics.median(a for a, _ in pairs),
+        "batched_episodes_per_s": statistics.median(b for _, b in pairs),
+        "ratio": statistics.median(b / a for a, b in pairs),
+        "validation": {
+            "scenarios": len(config.validation_scenarios),
+            "seconds": validation_seconds,
+            "one_by_one_s": statistics.median(a for a, _ in walls),
+            "batched_s": statistics.median(b for _, b in walls),
+            "ratio": statistics.median(a / b for a, b in walls),
+        },
+    }
