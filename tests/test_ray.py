@@ -117,6 +117,33 @@ def test_ctrl_c_saves_a_checkpoint_that_eval_flies_and_resume_continues(cluster,
     assert load_checkpoint(run)["progress"]["episodes"] == done + 2
 
 
+def test_workers_of_e_envs_on_ray_train_as_on_mp_and_resume(cluster, tmp_path):
+    """One worker of E = 2 lockstep environments: the Ray run gives the mp run's
+    networks, optimiser and metrics bit for bit (one worker: nothing asynchronous);
+    then two such workers on Ray count every episode of their rounds, and resume."""
+    one = a3c(workers=1, envs=2, episodes=4, episode_seconds=2.0)
+    train(one, tmp_path / "mp", progress=False)
+    train(one, tmp_path / "ray", progress=False, engine="ray")
+    a, b = load_checkpoint(tmp_path / "mp"), load_checkpoint(tmp_path / "ray")
+    assert a["progress"]["updates"] == b["progress"]["updates"] == 8  # 2 rounds x 200 / 50
+    for name, value in a["nets"].items():
+        assert torch.equal(value, b["nets"][name]), name
+    assert _stripped(tmp_path / "mp") == _stripped(tmp_path / "ray")
+
+    run = tmp_path / "two"
+    state = train(a3c(envs=2, episodes=6, episode_seconds=2.0), run, progress=False, engine="ray")
+    lines = metrics(run)
+    assert [m["episode"] for m in lines] == list(range(1, 7))
+    assert {m["worker"] for m in lines} <= {0, 1}
+    assert state.updates == lines[-1]["charts/updates_total"] == 12  # 3 rounds of 2
+    more = config_from_args(saved_config(run), episodes=8)
+    train(more, run, resume=True, progress=False, engine="ray")
+    assert [m["episode"] for m in metrics(run)] == list(range(1, 9))
+    progress = load_checkpoint(run)["progress"]
+    assert progress["episodes"] == 8 and progress["updates"] == 16
+    assert _wait_for(lambda: not _worker_actors(), 10), _worker_actors()
+
+
 def _train_and_kill_one_worker(run: Path, max_restarts: int):
     """Train in a thread; once an episode is logged, ray.kill one worker actor. Returns
     (state or the exception raised, names of the actors killed)."""

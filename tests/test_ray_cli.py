@@ -110,15 +110,67 @@ def test_worker_actor_protocol_gives_the_mp_engines_update_bit_for_bit():
             apply_gradients(nets, opt, ray_engine.unflatten(nets, payload))
             message = actor.reply(ray_engine.flat_weights(nets))
         elif kind == "claim":
-            summary = payload
-            message = actor.reply(payload is None)  # one episode
+            summaries = payload
+            message = actor.reply(1 if payload is None else 0)  # one episode
         else:
             break
     assert kinds == ["claim", "gradient", "gradient", "claim", "done"]  # 100 steps, L = 50
     for a, b in zip(mp_nets.parameters(), nets.parameters(), strict=True):
         assert torch.equal(a, b)
     assert mp_opt.steps() == opt.steps() == [2] * len(opt.steps())
-    assert summary["losses/total"] == mp_summary["losses/total"]
+    assert [s["losses/total"] for s in summaries] == [mp_summary["losses/total"]]
+
+
+def test_worker_actor_with_e_envs_flies_the_mp_engines_round_bit_for_bit():
+    """A worker of E = 3 environments through the actor's messages, granted 3 then 2
+    episodes (two lockstep rounds, updates over all its environments), against the
+    same worker's rounds with the `mp` engine's exchange: the same global weights,
+    optimiser steps and episode summaries, bit for bit."""
+    config = TrainConfig(algo="a3c", workers=2, envs=3, episodes=5, episode_seconds=1.0, seed=5)
+    design = CascadeDesign.load()
+
+    def fresh():
+        torch.manual_seed(1)
+        nets = AgentNets.for_config(config.agent)
+        return nets, make_shared_optimizer(nets, config)
+
+    mp_nets, mp_opt = fresh()
+    worker = A3CWorker(1, config, design, first_episode=0, nthread=0)
+    pull_weights(worker.local, mp_nets)
+
+    def exchange(local):
+        apply_gradients(mp_nets, mp_opt, [p.grad for p in local.parameters()])
+        pull_weights(local, mp_nets)
+
+    mp_rounds = [worker.episodes(exchange, 3), worker.episodes(exchange, 2)]
+
+    nets, opt = fresh()
+    actor = ray_engine.WorkerActor(1, config, design, 0, ray_engine.flat_weights(nets))
+    grants, rounds, gradients = [3, 2, 0], [], 0
+    message = actor.start()
+    while message[0] != "done":
+        kind, payload = message
+        assert kind != "error", payload
+        if kind == "gradient":
+            gradients += 1
+            apply_gradients(nets, opt, ray_engine.unflatten(nets, payload))
+            message = actor.reply(ray_engine.flat_weights(nets))
+        else:  # claim
+            if payload is not None:
+                rounds.append(payload)
+            message = actor.reply(grants.pop(0))
+    assert [len(r) for r in rounds] == [3, 2] and not grants
+    # each update is over the round's environments: 100 steps, L = 50 -> 2 per round
+    assert gradients == 4 and opt.steps() == mp_opt.steps() == [4] * len(opt.steps())
+    for a, b in zip(mp_nets.parameters(), nets.parameters(), strict=True):
+        assert torch.equal(a, b)
+    timing = ("charts/wall_s", "charts/realtime_factor", "charts/elapsed_s")
+
+    def untimed(r):
+        return [{k: v for k, v in s.items() if k not in timing} for s in r]
+
+    assert [untimed(r) for r in rounds] == [untimed(r) for r in mp_rounds]
+    assert len({s["charts/rmse_xyz"] for s in rounds[0]}) == 3  # three different episodes
 
 
 def test_a_worker_actor_that_raises_sends_its_traceback():
@@ -128,7 +180,7 @@ def test_a_worker_actor_that_raises_sends_its_traceback():
         0, config, CascadeDesign.load(), 0, ray_engine.flat_weights(nets)
     )
     assert actor.start() == ("claim", None)
-    kind, _ = actor.reply(True)
+    kind, _ = actor.reply(1)
     assert kind == "gradient"
     kind, payload = actor.reply(np.zeros(3))  # weights that do not fit: the worker raises
     assert kind == "error"

@@ -34,8 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--envs",
         type=int,
         help="environments per worker, stepped together on one batched plant (A2C: W x E "
-        "lockstep environments; A3C: each worker's updates over its E; not with --engine "
-        f"ray; default: {TrainConfig.envs})",
+        "lockstep environments; A3C: each worker's updates over its E, either engine; "
+        f"default: {TrainConfig.envs})",
     )
     parser.add_argument(
         "--episodes",

@@ -91,7 +91,7 @@ def pull_weights(local_nets: AgentNets, global_nets: AgentNets) -> None:
 
 class A3CWorker:
     """One A3C worker: its own environment (or E of them), seed, local nets and agent
-    (both engines; the Ray engine flies one environment per worker).
+    (both engines).
 
     `exchange(local)` is the engine's half of an update: called with the local nets
     holding this rollout's clipped gradients, it applies them to the global nets and
@@ -101,7 +101,9 @@ class A3CWorker:
     environment j of worker i is seeded seed + i E + j + 1000 first_episode.
     """
 
-    def __init__(self, index: int, config, design, first_episode: int):
+    def __init__(self, index: int, config, design, first_episode: int, nthread: int | None = None):
+        """nthread: the rollout threads of the E vehicles (0: this thread; None: the
+        cores shared out among the workers, the `mp` engine's)."""
         torch.set_num_threads(1)
         torch.manual_seed(config.seed + 1000 * (index + 1) + first_episode)
         self.config = config
@@ -110,9 +112,9 @@ class A3CWorker:
         self.batch = None
         if config.envs > 1:
             # The workers share the cores: each steps its own vehicles on its own thread.
-            nthread = (
-                max(usable_cpus() // config.workers, 1) if usable_cpus() > config.workers else 0
-            )
+            if nthread is None:
+                many = usable_cpus() > config.workers
+                nthread = max(usable_cpus() // config.workers, 1) if many else 0
             self.batch = make_batched_env(config, seed=seed, num_envs=config.envs, nthread=nthread)
             params, dt = self.batch.params, self.batch.control_timestep
         else:

@@ -3,14 +3,18 @@
 A3C (`train_ray`): the driver is the parameter server. It holds the global nets and the
 Adam (`RunState.nets`, `.optimizer`, as the `mp` engine's main process does); each of
 the W workers is a Ray actor (one CPU, placed by Ray's scheduler, so W may exceed one
-machine's cores on a cluster) holding an `A3CWorker`: its own environment, seed and
-local nets, flying in a thread of the actor. Per update the worker sends its clipped
-gradient (one flat float64 vector) and waits; the driver, waiting on every worker at
-once (`ray.wait`), applies each gradient as it arrives (`apply_gradients`, the same
-step as the `mp` engine) and sends the fresh weights (one flat vector) back to that
-worker only. Before each episode a worker asks the driver for one (the episode budget
-is counted in one place) and hands in the summary of the episode it finished, which the
-driver logs and checkpoints exactly as the `mp` engine does.
+machine's cores on a cluster) holding an `A3CWorker`: its own environment, or E of them
+(`--envs E`: flown in lockstep on its own batched plant, on the actor's thread, each
+update over the L steps of all E, as the `mp` engine's workers), seed and local nets,
+flying in a thread of the actor. Per update the worker sends its clipped gradient (one
+flat float64 vector) and waits; the driver, waiting on every worker at once
+(`ray.wait`), applies each gradient as it arrives (`apply_gradients`, the same step as
+the `mp` engine) and sends the fresh weights (one flat vector) back to that worker
+only. Before each round of up to E episodes a worker asks the driver for them (the
+episode budget is counted in one place; the driver grants min(E, what is left)) and
+hands in the summaries of the round it finished, which the driver logs and checkpoints
+one by one exactly as the `mp` engine does (a round in flight when the run stops is not
+counted).
 
 A worker actor that dies (killed, node lost) or sends nothing for `STALL_S` is
 replaced by a new actor built from the current global weights, up to `max_restarts`
@@ -177,17 +181,19 @@ def load_flat(nets, flat: np.ndarray) -> None:
 
 class WorkerActor:
     """One A3C worker in a Ray actor. Its episodes run in a thread that talks to the
-    driver through two queues: every message it posts ("claim", summary of the last
-    episode or None), ("gradient", flat vector), ("done", None), ("error", traceback) is
-    returned by the driver's next `start()` / `reply()` call, and the driver's answer
-    (claim granted or not, fresh weights) comes in with the call after it."""
+    driver through two queues: every message it posts ("claim", the summaries of the
+    last round's episodes, a list, or None before the first), ("gradient", flat vector),
+    ("done", None), ("error", traceback) is returned by the driver's next `start()` /
+    `reply()` call, and the driver's answer (the number of episodes granted, 0 to E,
+    0: stop; fresh weights) comes in with the call after it."""
 
     def __init__(self, index: int, config, design, first_episode: int, weights: np.ndarray):
         from mjpid.learning.a3c import A3CWorker
 
         self._inbox: queue.Queue = queue.Queue()
         self._outbox: queue.Queue = queue.Queue()
-        self._worker = A3CWorker(index, config, design, first_episode)
+        # one CPU per actor: its E vehicles step on the actor's own thread
+        self._worker = A3CWorker(index, config, design, first_episode, nthread=0)
         load_flat(self._worker.local, weights)
         self._thread = threading.Thread(target=self._main, name=f"mjpid-a3c-{index}", daemon=True)
         self._thread.start()
@@ -210,9 +216,9 @@ class WorkerActor:
 
     def _main(self) -> None:
         try:
-            summary = None
-            while self._ask(("claim", summary)):
-                summary = self._worker.episode(self._exchange)
+            summaries = None
+            while n := int(self._ask(("claim", summaries))):
+                summaries = self._worker.episodes(self._exchange, n)
             self._outbox.put(("done", None))
         except BaseException:  # the driver stops the run with it
             self._outbox.put(("error", traceback.format_exc()))
@@ -241,7 +247,7 @@ def train_ray(
     n = config.workers
     actors: list = [None] * n
     generation = [0] * n
-    holds = [False] * n  # worker i flies a claimed episode
+    holds = [0] * n  # the claimed episodes worker i flies
     heard = [0.0] * n  # when worker i last answered (time.monotonic)
     pending: dict = {}  # the call in flight of each running worker -> its index
     claimed = state.episodes
@@ -266,9 +272,8 @@ def train_ray(
                 f"A3C worker {i} was lost ({why}) and the run has used its {max_restarts} "
                 "restart(s) (--max-restarts); the run stopped"
             )
-        if holds[i]:  # its episode is flown again
-            claimed -= 1
-            holds[i] = False
+        claimed -= holds[i]  # its round is flown again
+        holds[i] = 0
         generation[i] += 1
         print(
             f"mjpid train: A3C worker {i} lost ({why}); restarted from the current global "
@@ -306,16 +311,15 @@ def train_ray(
                 state.updates += 1
                 pending[actors[i].reply.remote(flat_weights(state.nets))] = i
             elif kind == "claim":
-                if payload is not None:
-                    holds[i] = False
+                holds[i] = 0
+                for summary in payload or ():
                     state.episodes += 1
-                    log(i, payload)
+                    log(i, summary)
                     if state.episodes - state.last_checkpoint >= config.checkpoint_every:
                         checkpoint()
-                grant = claimed < config.episodes
-                if grant:
-                    claimed += 1
-                    holds[i] = True
+                grant = max(0, min(config.envs, config.episodes - claimed))
+                claimed += grant
+                holds[i] = grant
                 pending[actors[i].reply.remote(grant)] = i
             elif kind == "error":
                 raise TrainingError(f"A3C worker {i} failed:\n{payload.rstrip()}")

@@ -249,11 +249,6 @@ def train(
     `max_restarts` times). A2C runs in this process either way; "ray" refuses it.
     """
     check_engine(engine, address, config.algo)
-    if engine == "ray" and config.envs > 1:
-        raise ConfigError(
-            f"--envs {config.envs} runs on the mp engine; the Ray engine's A3C workers fly "
-            "one environment each (leave out --engine ray or --envs)"
-        )
     if max_restarts < 0:
         raise ConfigError(f"--max-restarts must be >= 0, got {max_restarts}")
     run, state, notes = prepare(config, out, resume=resume, command=command)
