@@ -1,9 +1,11 @@
 """Stable-Baselines3 baselines on the mjpid Gymnasium environments, trained, saved with
 SB3's own `save`, and flown through `mjpid eval --controller sb3:PATH`.
 
-    python train/sb3_baselines.py --out runs/sb3 [--only ppo_gains ...] [--steps-scale 1]
+    python train/sb3_baselines.py --out runs/sb3 [--only ppo_gains ...] [--steps-scale 1] [--envs E]
 
-Baselines (SB3 default hyperparameters, one environment, CPU, one torch thread):
+Baselines (SB3 default hyperparameters, one environment, CPU, one torch thread; with
+--envs E > 1, E environments of one process on the batched plant, SB3's VecEnv over
+the native vector environment, `mjpid.gym.sb3_vec`: PPO's rollouts are then n_steps x E):
 
 - ppo_gains: PPO on mjpid/GainTuning-v0, the square, random initial states;
 - sac_gains: SAC on the same;
@@ -50,12 +52,18 @@ BASELINES = {
 
 
 def train_baseline(
-    name: str, out: Path, *, steps: int, seed: int = 0, eval_task: str = "square"
+    name: str, out: Path, *, steps: int, seed: int = 0, eval_task: str = "square", envs: int = 1
 ) -> dict:
-    """Train one baseline for `steps` environment steps, save it, fly it; its summary."""
+    """Train one baseline for `steps` environment steps (over `envs` environments), save
+    it, fly it; its summary."""
     sb3 = stable_baselines3()
     algo, env_id, env_kwargs, _ = BASELINES[name]
-    env = gymnasium.make(env_id, **env_kwargs)
+    if envs > 1:
+        from mjpid.gym.sb3_vec import make_sb3_vec_env
+
+        env = make_sb3_vec_env(env_id, envs, **env_kwargs)
+    else:
+        env = gymnasium.make(env_id, **env_kwargs)
     cls = getattr(sb3, algo.upper())
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
     t0 = time.perf_counter()
@@ -63,6 +71,8 @@ def train_baseline(
     wall = time.perf_counter() - t0
     env.close()
     training = {"env_steps": int(model.num_timesteps), "wall_s": wall, "seed": seed}
+    if envs > 1:  # one environment: the keys as before
+        training["envs"] = envs
     meta = {"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo, "training": training}
     if env_id.endswith(
         "GainTuning-v0"
@@ -83,7 +93,13 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--steps-scale", type=float, default=1.0, help="multiply every budget (e.g. 0.05 to try)"
     )
+    parser.add_argument(
+        "--envs", type=int, default=1, help="environments per baseline (batched plant if > 1)"
+    )
     args = parser.parse_args(argv)
+    if args.envs < 1:
+        print(f"sb3_baselines: error: --envs must be >= 1, got {args.envs}", file=sys.stderr)
+        return 2
     torch.set_num_threads(1)
     summary = []
     try:
@@ -99,7 +115,7 @@ def _train_all(args, summary: list) -> int:
         for name in args.only or list(BASELINES):
             steps = max(1, round(BASELINES[name][3] * args.steps_scale))
             print(f"== {name}: {steps:,} environment steps", flush=True)
-            s = train_baseline(name, args.out, steps=steps, seed=args.seed)
+            s = train_baseline(name, args.out, steps=steps, seed=args.seed, envs=args.envs)
             print(
                 f"   {s['wall_s']:.0f} s, RMSE 3-D on the square {s['rmse_xyz_m']:.3f} m",
                 flush=True,

@@ -97,11 +97,16 @@ class _BatchedTrackingVectorEnv(gymnasium.vector.VectorEnv):
 
     # the VectorEnv API -----------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        """seed: an int s (environment i seeded s + i) or one seed per environment."""
         if options:
             raise ConfigError(f"reset() takes no options, got {', '.join(sorted(options))}")
+        seeds = None
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if np.isscalar(seed) else seed
+            if len(seeds) != self.num_envs:
+                raise ConfigError(f"need {self.num_envs} seeds, got {len(seeds)}")
+        super().reset(seed=None if seeds is None else int(seeds[0]))  # the VectorEnv's own
+        if seeds is not None:
             for rng, s in zip(self.batch._random, seeds, strict=True):
                 rng.seed(s)  # as the single env's reset(seed=s): the initial-state draws
         self._reset_core(None)
