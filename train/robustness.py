@@ -210,6 +210,8 @@ def train_all(plan: dict, out: Path, engine: str = "mp", train: bool = True) -> 
             "finished": k in finished or train,
         }  # fmt: skip
         how = "trained earlier" if k in finished else f"{figures['session_wall_s']:.0f} s"
+        if not runs[k]["finished"]:
+            how = "unfinished, taken as it stands (--no-train)"
         print(
             f"  {runs[k]['name']}: {runs[k]['episodes']} episodes, {runs[k]['env_steps']} "
             f"steps, {how}",
@@ -225,8 +227,6 @@ def train_all(plan: dict, out: Path, engine: str = "mp", train: bool = True) -> 
                 raise ConfigError(
                     f"--no-train: {jobs[k].folder} has no training yet; run without --no-train"
                 )
-            variant, algo, seed = planned[k]
-            print(f"  {run_name(algo, variant, seed)}: unfinished, taken as it stands (--no-train)")
             done(k, {"session_wall_s": 0.0})
         return runs
     if todo:
