@@ -180,16 +180,16 @@ def test_unknown_names_are_refused_with_the_valid_ones():
 def test_tracking_tolerance_is_dm_controls_gaussian_tolerance():
     from dm_control.utils import rewards
 
-    from mjpid.tasks.quadrotor import REWARD_BOUND, tracking_tolerance
+    from mjpid.tasks.tracking import REWARD_BOUND, tracking_tolerance
 
+    distances = np.array([0.0, 0.02, REWARD_BOUND, 0.1, 0.5, 1.0, 3.0])  # E = 7
     for margin in (0.5, 1.0, 2.0):
-        for d in (0.0, 0.02, REWARD_BOUND, 0.1, 0.5, 1.0, 3.0):
-            expected = rewards.tolerance(
-                d, bounds=(0.0, REWARD_BOUND), margin=margin, sigmoid="gaussian"
-            )
-            assert tracking_tolerance(d, margin) == pytest.approx(
-                float(expected), rel=1e-12, abs=1e-300
-            )
+        expected = rewards.tolerance(
+            distances, bounds=(0.0, REWARD_BOUND), margin=margin, sigmoid="gaussian"
+        )
+        got = tracking_tolerance(distances, margin)
+        assert got.shape == distances.shape
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-300)
 
 
 def test_registering_a_taken_task_name_is_refused():
@@ -199,3 +199,58 @@ def test_registering_a_taken_task_name_is_refused():
     with pytest.raises(ConfigError, match="a task named 'square' is already registered"):
         register("square")(lambda **kwargs: None)
     assert before == _TASKS  # the original factory is still the one registered
+
+
+def test_tracking_functions_over_a_batch_equal_each_vehicle_alone():
+    # The single task calls the functions without a batch axis, the batched env over E:
+    # every row of a batch must be bit for bit the same call made alone.
+    from mjpid.tasks import tracking
+
+    rng = np.random.default_rng(0)
+    e = 5
+    measured = [rng.normal(size=(e, 3)) for _ in tracking.MEASURED]
+    truth = [rng.normal(size=(e, 3)) for _ in range(3)]
+    reference = (rng.normal(size=(e, 3)), rng.normal(size=(e, 3)), rng.uniform(-4, 4, e))
+    tilt = rng.uniform(0.0, 2.0, e)
+    batch = tracking.observation(measured, reference, truth)
+    reward = tracking.tracking_reward(reference[0], truth[0], tilt, 0.7)
+    assert reward.shape == (e,)
+    for i in range(e):
+        alone = tracking.observation(
+            [m[i] for m in measured], [r[i] for r in reference], [t[i] for t in truth]
+        )
+        assert alone.keys() == batch.keys()
+        for key, value in alone.items():
+            assert value.shape == batch[key][i].shape
+            assert np.array_equal(value, batch[key][i]), key
+        assert tracking.tracking_reward(reference[0][i], truth[0][i], tilt[i], 0.7) == reward[i]
+
+
+def test_tracking_reward_and_yaw_error_by_hand():
+    from mjpid.tasks import tracking
+
+    # Inside the bound and level: 1. One margin beyond the bound, tilted 90 deg: 0.1 * 1/2.
+    ref = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    pos = np.array([[0.03, 0.0, 1.0], [0.0, 0.0, 1.0 - tracking.REWARD_BOUND - 0.8]])
+    got = tracking.tracking_reward(ref, pos, np.array([0.0, np.pi / 2]), 0.8)
+    np.testing.assert_allclose(got, [1.0, 0.05], rtol=1e-12)
+    # Yaw error wraps through +-pi: reference pi - 0.1, measured -pi + 0.1 -> -0.2.
+    zeros = np.zeros((1, 3))
+    euler = np.array([[0.0, 0.0, -np.pi + 0.1]])
+    obs = tracking.observation(
+        [zeros, zeros, euler, zeros, zeros], (zeros, zeros, np.array([np.pi - 0.1])), [zeros] * 3
+    )
+    np.testing.assert_allclose(obs["yaw_error"], [[-0.2]], atol=1e-12)
+    assert obs["reference_yaw"].shape == (1, 1)
+
+
+def test_termination_reasons_in_precedence_order():
+    from mjpid.tasks import tracking
+
+    # Non-finite before contact before tilt; nothing wrong: None.
+    finite = [False, True, True, True]
+    contact = [True, True, False, False]
+    tilt = np.array([2.0, 2.0, 2.0, 0.1])
+    got = tracking.termination_reasons(finite, contact, tilt, max_tilt=1.0)
+    assert got == ["non_finite", "crash", "attitude_limit", None]
+    assert tracking.finite_actions(np.array([[1.0, 2.0], [np.nan, 1.0]])).tolist() == [True, False]

@@ -8,8 +8,9 @@
 Vehicle i flies the episode `mjpid.tasks.load(name, seed=seeds[i], ...)` flies: its own
 initial-state and scenario generators seeded by its seed (a randomized scenario drawn
 per vehicle, its events at its own times), the same draws made by the same code
-(`TrackingTask.draw_episode`), the task's reward, termination and time limit in numpy
-over E. Observation keys and meanings are `TrackingTask.get_observation`'s.
+(`TrackingTask.draw_episode`), and the task's reference, observation, reward and
+termination by the same functions over E (`mjpid.tasks.tracking`, which the single
+task calls with E = 1); the time limit is dm_control's.
 
 Per-physics-step plant effects (motor lag, battery sag, wind) and sensor noise run per
 vehicle in Python through the scenario runtimes (`PlantRuntime`, `SensorRuntime`, the
@@ -28,7 +29,8 @@ from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.batched import make_batched_plant
 from mjpid.sim.physics import Kinematics
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_euler
-from mjpid.tasks.quadrotor import _GAUSSIAN_SCALE, REWARD_BOUND, load
+from mjpid.tasks import tracking
+from mjpid.tasks.quadrotor import load
 from mjpid.tasks.scenarios import get_scenario
 
 
@@ -201,7 +203,7 @@ class BatchedTrackingEnv:
         n = self.params.n_rotors
         if action.shape != (self.num_envs, n):
             raise ValueError(f"thrusts must have shape ({self.num_envs}, {n}), got {action.shape}")
-        bad = ~np.isfinite(action).all(axis=1)
+        bad = ~tracking.finite_actions(action)
         for i in np.nonzero(bad)[0]:
             self.termination[i] = "non_finite"
         action[bad] = 0.0
@@ -292,35 +294,17 @@ class BatchedTrackingEnv:
         return self._kin
 
     def _reference(self):
-        """Reference (position (E, 3), velocity (E, 3), yaw (E,)) at each vehicle's time
-        (cached for the current state)."""
-        if self._ref is not None:
-            return self._ref
-        t = self.plant.time
-        ref = self.task.reference
-        e = self.num_envs
-        first = float(t[0])
-        if (t == first).all():  # lockstep vehicles share one time
-            pos = np.broadcast_to(ref.position(first), (e, 3)).copy()
-            vel = np.broadcast_to(ref.velocity(first), (e, 3)).copy()
-            yaw = np.full(e, ref.yaw(first))
-        else:
-            pos, vel, yaw = np.empty((e, 3)), np.empty((e, 3)), np.empty(e)
-            for time in np.unique(t):
-                rows = t == time
-                pos[rows] = ref.position(float(time))
-                vel[rows] = ref.velocity(float(time))
-                yaw[rows] = ref.yaw(float(time))
-        self._ref = (pos, vel, yaw)
+        """`tracking.reference_at` each vehicle's time (cached for the current state)."""
+        if self._ref is None:
+            self._ref = tracking.reference_at(self.task.reference, self.plant.time)
         return self._ref
 
     def observation(self, measured=None) -> dict[str, np.ndarray]:
-        """`TrackingTask.get_observation` over E. Sensor noise draws for `measured`
-        vehicles only (all when None): a reset draws for the restarted ones."""
+        """`tracking.observation` over E. Sensor noise draws for `measured` vehicles only
+        (all when None): a reset draws for the restarted ones."""
         k = self.kinematics()
-        ref_pos, ref_vel, ref_yaw = self._reference()
-        pos, vel, euler = k["position"].copy(), k["velocity"].copy(), k["euler"].copy()
-        euler_rates, body_rates = k["euler_rates"].copy(), k["body_rates"].copy()
+        truth = (k["position"], k["velocity"], k["euler"])
+        sensed = [k[key].copy() for key in tracking.MEASURED]
         rows = range(self.num_envs) if measured is None else set(measured)
         previous = self._obs
         for i, sensor in enumerate(self._sensors):
@@ -331,58 +315,35 @@ class BatchedTrackingEnv:
                     k["position"][i], k["velocity"][i], k["euler"][i], k["body_rates"][i]
                 )
             elif previous is not None:  # not measured again: what it measured last
-                m = tuple(
-                    previous[key][i]
-                    for key in ("position", "velocity", "euler", "euler_rates", "body_rates")
-                )
+                m = tuple(previous[key][i] for key in tracking.MEASURED)
             else:
                 continue
-            pos[i], vel[i], euler[i], euler_rates[i], body_rates[i] = m
-        obs = {
-            "position": pos,
-            "velocity": vel,
-            "euler": euler,
-            "euler_rates": euler_rates,
-            "body_rates": body_rates,
-            "reference_position": ref_pos,
-            "reference_velocity": ref_vel,
-            "reference_yaw": ref_yaw[:, None],
-            "position_error": ref_pos - pos,
-            "yaw_error": ((ref_yaw - euler[:, 2] + np.pi) % (2.0 * np.pi) - np.pi)[:, None],
-            "true_position": k["position"],
-            "true_velocity": k["velocity"],
-            "true_euler": k["euler"],
-        }
-        self._obs = obs
-        return obs
+            for values, row in zip(sensed, m, strict=True):
+                values[i] = row
+        self._obs = tracking.observation(sensed, self._reference(), truth)
+        return self._obs
 
     def reward(self) -> np.ndarray:
-        """`TrackingTask.get_reward` over E, shape=(E,)."""
+        """`tracking.tracking_reward` over E, shape=(E,)."""
         k = self.kinematics()
         ref_pos = self._reference()[0]
-        d = ref_pos - k["position"]
-        distance = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-        x = (distance - REWARD_BOUND) / self.task.reward_margin * _GAUSSIAN_SCALE
-        close = np.where(distance <= REWARD_BOUND, 1.0, np.exp(-0.5 * x * x))
-        upright = (1.0 + np.cos(k["tilt"])) / 2.0
-        return close * upright
+        return tracking.tracking_reward(ref_pos, k["position"], k["tilt"], self.task.reward_margin)
 
     def _termination(self, check: np.ndarray) -> np.ndarray:
-        """`TrackingTask.get_termination` for the `check` vehicles; whether each has ended."""
+        """`tracking.termination_reasons` for the `check` vehicles still running (a
+        reason, once given, is kept); whether each `check` vehicle has ended."""
         k = self.kinematics()
         # A NaN or inf anywhere makes the plain sum non-finite (inf - inf is NaN).
         finite = k["finite"] & ~self.plant.diverged
         pending = check & np.array([t is None for t in self.termination])
         if pending.any():
+            rows = np.nonzero(pending)[0]
             contact = self.plant.ground_contact(pending)
-            tilted = k["tilt"] > self.task.max_tilt
-            for i in np.nonzero(pending)[0]:
-                if not finite[i]:
-                    self.termination[i] = "non_finite"
-                elif contact[i]:
-                    self.termination[i] = "crash"
-                elif tilted[i]:
-                    self.termination[i] = "attitude_limit"
+            reasons = tracking.termination_reasons(
+                finite[rows], contact[rows], k["tilt"][rows], self.task.max_tilt
+            )
+            for i, reason in zip(rows, reasons, strict=True):
+                self.termination[i] = reason
         return np.array([t is not None for t in self.termination]) & check
 
     def close(self) -> None:

@@ -1,8 +1,9 @@
 """Quadrotor tracking tasks in the dm_control suite style, on any mjpid backend.
 
 A `TrackingTask` only sets the initial state, builds the observation, gives the reward
-and decides termination; the reference trajectory is a plain object from
-`mjpid.tasks.references`. Factories registered by name build the environment:
+and decides termination, the last three by `mjpid.tasks.tracking`'s functions (E = 1;
+the batched environment calls them over E); the reference trajectory is a plain object
+from `mjpid.tasks.references`. Factories registered by name build the environment:
 
     env = load("square", backend="mujoco", seed=0)
 
@@ -27,9 +28,10 @@ from dm_env import specs
 from mjpid.errors import ConfigError
 from mjpid.paths import DEFAULT_SCENE
 from mjpid.sim.physics import BACKENDS, make_physics
-from mjpid.sim.state import QuadState, wrap_angle
+from mjpid.sim.state import QuadState
 from mjpid.tasks import references as refs
 from mjpid.tasks import scenarios as scen
+from mjpid.tasks import tracking
 
 DEFAULT_CONTROL_TIMESTEP = 0.01  # s: 100 Hz, as in the paper's predecessor
 
@@ -51,23 +53,6 @@ def register(name: str):
 
 def task_names() -> tuple[str, ...]:
     return tuple(_TASKS)
-
-
-#: Distance from the reference inside which the tracking reward is 1, m.
-REWARD_BOUND = 0.05
-_GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
-
-
-def tracking_tolerance(distance: float, margin: float) -> float:
-    """dm_control's `rewards.tolerance(distance, bounds=(0, REWARD_BOUND), margin,
-    sigmoid="gaussian")` for one distance: 1 inside the bound, 0.1 at `margin` beyond it.
-
-    Written out because it runs every control step (the library call costs 6 us).
-    """
-    if distance <= REWARD_BOUND:
-        return 1.0
-    x = (distance - REWARD_BOUND) / margin * _GAUSSIAN_SCALE
-    return math.exp(-0.5 * x * x)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -167,8 +152,7 @@ class TrackingTask(base.Task):
     def before_step(self, action, physics):
         action = np.asarray(action, dtype=float)
         n = physics.params.n_rotors
-        if action.shape != (n,) or not np.all(np.isfinite(action)):
-            # A controller that emits NaN ends the episode; the rotors get nothing.
+        if action.shape != (n,) or not tracking.finite_actions(action):
             self.termination = "non_finite"
             action = np.zeros(n)
         physics.set_control(action)
@@ -183,63 +167,42 @@ class TrackingTask(base.Task):
             name="rotor_thrusts",
         )
 
-    def _reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """(position, velocity, yaw) of the reference at t, cached for the current step."""
+    # The task's logic is `mjpid.tasks.tracking`'s, E = 1 (one environment's arrays, no
+    # batch axis); the batched environment calls the same functions over E.
+    def _reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`tracking.reference_at` t, cached for the current step."""
         if self._ref_cache[0] != t:
-            r = self.reference
-            self._ref_cache = (t, (r.position(t), r.velocity(t), r.yaw(t)))
+            self._ref_cache = (t, tracking.reference_at(self.reference, t))
         return self._ref_cache[1]
 
     def get_observation(self, physics):
-        """Named arrays: the measured state (world frame, ZYX Euler; what the controller
-        sees, corrupted by the scenario's sensors), reference, tracking error, and the
-        true position, velocity and attitude (`true_*`, for metrics)."""
+        """`tracking.observation`: named arrays, shape=(k,): the measured state (world
+        frame, ZYX Euler; what the controller sees, corrupted by the scenario's sensors),
+        reference, tracking error, and the true position, velocity and attitude
+        (`true_*`, for metrics)."""
         k = physics.kinematics()
-        ref_pos, ref_vel, ref_yaw = self._reference_at(physics.time())
+        truth = (k.position, k.velocity, k.euler)
         if self._sensor is None:
-            pos, vel, euler, euler_rates, body_rates = (
-                k.position,
-                k.velocity,
-                k.euler,
-                k.euler_rates,
-                k.body_rates,
-            )
+            measured = (*truth, k.euler_rates, k.body_rates)
         else:
-            pos, vel, euler, euler_rates, body_rates = self._sensor.measure(
-                k.position, k.velocity, k.euler, k.body_rates
-            )
-        obs = collections.OrderedDict()
-        obs["position"] = pos
-        obs["velocity"] = vel
-        obs["euler"] = euler
-        obs["euler_rates"] = euler_rates
-        obs["body_rates"] = body_rates
-        obs["reference_position"] = ref_pos
-        obs["reference_velocity"] = ref_vel
-        obs["reference_yaw"] = np.array([ref_yaw])
-        obs["position_error"] = ref_pos - pos
-        obs["yaw_error"] = np.array([wrap_angle(ref_yaw - euler[2])])
-        obs["true_position"] = k.position
-        obs["true_velocity"] = k.velocity
-        obs["true_euler"] = k.euler
-        return obs
+            measured = self._sensor.measure(k.position, k.velocity, k.euler, k.body_rates)
+        obs = tracking.observation(measured, self._reference_at(physics.time()), truth)
+        return collections.OrderedDict(obs)
 
     def get_reward(self, physics):
+        """`tracking.tracking_reward`."""
         k = physics.kinematics()
-        dx, dy, dz = self._reference_at(physics.time())[0] - k.position
-        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
-        close = tracking_tolerance(distance, self.reward_margin)
-        upright = (1.0 + math.cos(k.tilt)) / 2.0
-        return float(close * upright)
+        ref_pos = self._reference_at(physics.time())[0]
+        return float(tracking.tracking_reward(ref_pos, k.position, k.tilt, self.reward_margin))
 
     def get_termination(self, physics):
+        """`tracking.termination_reasons`; the reason is kept in `termination`."""
         if self.termination is None:
-            if not physics.state_is_finite():
-                self.termination = "non_finite"
-            elif physics.ground_contact():
-                self.termination = "crash"
-            elif physics.tilt() > self.max_tilt:
-                self.termination = "attitude_limit"
+            finite = physics.state_is_finite()
+            contact = finite and physics.ground_contact()
+            self.termination = tracking.termination_reasons(
+                (finite,), (contact,), (physics.tilt(),), self.max_tilt
+            )[0]
         return None if self.termination is None else 0.0
 
 
