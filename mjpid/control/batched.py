@@ -1,9 +1,9 @@
 """The static cascaded PID over E vehicles at once: `CascadePID`'s 2-DOF form on (E, ...) arrays.
 
 The same loops, limits and anti-windup as `mjpid.control.pid.CascadePID` (its docstring
-gives the equations), written once more in numpy over a leading batch dimension so that
-one call serves E environments: what costs 30 us per vehicle in scalar Python costs a
-few microseconds per vehicle here at E >= 16. Vehicle i of a batch gets the numbers it
+gives the equations), by the same functions (`mjpid.control.cascade`), on arrays with a
+leading batch dimension so that one call serves E environments: what costs 30 us per
+vehicle in scalar Python costs a few microseconds per vehicle here at E >= 16. Vehicle i of a batch gets the numbers it
 gets in a batch of one (every operation is elementwise along the batch), and the scalar
 controller's to round-off (`tests/test_batched.py` flies both).
 
@@ -26,15 +26,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from mjpid.control import cascade
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
-from mjpid.control.limits import (
-    ARRAY,
-    BatchedThrustCap,
-    clip_vertical,
-    tilt_cosine,
-    tilt_setpoints,
-)
+from mjpid.control.limits import ARRAY, BatchedThrustCap, tilt_setpoints
 from mjpid.control.pid import CascadePID
 from mjpid.errors import ConfigError
 from mjpid.sim.mixer import Mixer
@@ -121,11 +116,8 @@ class BatchedCascadePID:
         self._lp_gains = np.array([1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted])
         self._xy_tt = xy.tracking_time()
         self._axis_tt = np.array([d.tracking_time() for d in loops])
-        tensor = np.asarray(params.inertia_tensor, dtype=float)
-        self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
-        self._inertia = np.diag(tensor).copy() if self._diagonal else tensor
-        self._inertia_inv = None if self._diagonal else np.linalg.inv(tensor)
         self._thrust_cap = BatchedThrustCap(self.mixer)
+        self._allocation = cascade.Allocation(params, self.design, self._thrust_cap, ops=ARRAY)
         e = num_envs
         self._xy_integral = np.zeros((e, 2))
         self._axis_integral = np.zeros((e, 4))
@@ -189,12 +181,8 @@ class BatchedCascadePID:
     # --------------------------------------------------------------------------------
     def _weighted(self, i: int, r, y, rate=None):
         """2-DOF weighted error of filter i: b r + (1 - b) LP(r) - y, shape=(E,)."""
-        lp = self._lp[:, i]
-        if rate is not None:
-            lp += rate * self.dt
-        lp += self._lp_gains[i] * (r - lp)
-        b = self._weights[i]
-        return b * r + (1.0 - b) * lp - y
+        self._lp[:, i] = cascade.prefilter(self._lp[:, i], self._lp_gains[i], r, rate, self.dt)
+        return cascade.weighted_error(self._weights[i], r, self._lp[:, i], y)
 
     def axis_errors(
         self,
@@ -220,17 +208,16 @@ class BatchedCascadePID:
         gains = self._outer_gains(xy_gains)
         new = ~self._started
         if new.any():  # LP starts at the measured state (one rate step back)
-            self._lp[new, 0] = pos[new, 0] - ref_vel[new, 0] * dt
-            self._lp[new, 1] = pos[new, 1] - ref_vel[new, 1] * dt
-            self._lp[new, 2] = euler[new, 0]
-            self._lp[new, 3] = euler[new, 1]
-            self._lp[new, 4] = pos[new, 2] - ref_vel[new, 2] * dt
+            start = cascade.prefilter_start(pos[new], euler[new], ref_vel[new], dt)
+            self._lp[new] = np.stack(start, axis=1)
             self._started[new] = True
         e_w = np.empty((self.num_envs, 2))
         e_w[:, 0] = self._weighted(0, ref_pos[:, 0], pos[:, 0], ref_vel[:, 0])
         e_w[:, 1] = self._weighted(1, ref_pos[:, 1], pos[:, 1], ref_vel[:, 1])
         e_d = ref_vel[:, :2] - vel[:, :2]
-        acc = gains[..., 0] * e_w + gains[..., 1] * self._xy_integral + gains[..., 2] * e_d
+        acc = cascade.loop_output(
+            gains[..., 0], gains[..., 1], gains[..., 2], e_w, self._xy_integral, e_d
+        )
         if xy_feedforward is not None:
             acc = acc + xy_feedforward
         self.last_outer = (np.stack([e_w, self._xy_integral, e_d], axis=2), acc)
@@ -238,19 +225,16 @@ class BatchedCascadePID:
         m/s) and the world-frame accelerations asked for (E, 2), m/s^2, feed-forward
         included, before the tilt limit (`CascadePID.last_outer` over E)."""
         psi = euler[:, 2]
-        c, s = np.cos(psi), np.sin(psi)
-        a_fwd = c * acc[:, 0] + s * acc[:, 1]
-        a_left = -s * acc[:, 0] + c * acc[:, 1]
+        c, s, a_fwd, a_left = cascade.yaw_frame(acc[:, 0], acc[:, 1], psi, ARRAY)
         theta_d, phi_d, fwd, left = tilt_setpoints(
             a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit, ops=ARRAY
         )
         applied = np.stack([c * fwd - s * left, s * fwd + c * left], axis=1)
         ki = gains[..., 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            back = np.where(ki > 0, (applied - acc) / (ki * self._xy_tt), 0.0)
-        stepped = self._xy_integral + dt * (e_w + back)
-        stepped = np.clip(stepped, -self._xy_limit, self._xy_limit)
-        self._xy_integral = np.where(ki > 0, stepped, self._xy_integral)
+        stepped = cascade.back_calculation(
+            self._xy_integral, e_w, applied, acc, ki, self._xy_tt, dt, self._xy_limit, ARRAY
+        )
+        self._xy_integral = np.where(ki > 0, stepped, self._xy_integral)  # Ki = 0: frozen
         psi_d = obs["reference_yaw"][:, 0]
 
         references = np.stack([phi_d, theta_d, psi_d, ref_pos[:, 2]], axis=1)
@@ -258,7 +242,7 @@ class BatchedCascadePID:
         errors = np.empty((self.num_envs, 4, 3))
         errors[:, 0, 0] = self._weighted(2, phi_d, euler[:, 0])
         errors[:, 1, 0] = self._weighted(3, theta_d, euler[:, 1])
-        errors[:, 2, 0] = (psi_d - psi + math.pi) % (2.0 * math.pi) - math.pi
+        errors[:, 2, 0] = cascade.yaw_error(psi_d, psi)
         errors[:, 3, 0] = self._weighted(4, ref_pos[:, 2], pos[:, 2], ref_vel[:, 2])
         errors[:, :, 1] = self._axis_integral
         errors[:, :3, 2] = -rates
@@ -274,12 +258,11 @@ class BatchedCascadePID:
             if gains.shape != (self.num_envs, 2, 3):
                 raise ConfigError(f"xy_gains must have shape (E, 2, 3), got {gains.shape}")
         ki = gains[..., 1]
-        changed = self._has_last_xy[:, None] & (ki != self._last_xy_ki) & (ki > 0)
-        if changed.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                scaled = np.where(changed, self._xy_integral * self._last_xy_ki / ki, 0.0)
-            scaled = np.clip(scaled, -self._xy_limit, self._xy_limit)
-            self._xy_integral = np.where(changed, scaled, self._xy_integral)
+        last = np.where(self._has_last_xy[:, None], self._last_xy_ki, ki)  # none: no change
+        if (last != ki).any():
+            self._xy_integral = cascade.rescaled_xy_integral(
+                self._xy_integral, last, ki, self._xy_limit, ARRAY
+            )
         self._last_xy_ki = ki.copy()
         self._has_last_xy[:] = True
         return gains
@@ -289,33 +272,13 @@ class BatchedCascadePID:
         return self._thrust_cap.max_total_thrust(tau_x, tau_y)
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]):
-        """Per-axis accelerations (E, 4) -> wrenches (E, 4) (`CascadePID.commands_to_inputs`)."""
-        p, d = self.params, self.design
-        euler = obs["euler"]
-        a_z = clip_vertical(commands[:, 3], d.max_vertical_accel, ops=ARRAY)
-        tilt_cos = tilt_cosine(euler[:, 0], euler[:, 1], d.min_tilt_cos, ops=ARRAY)
-        u = np.empty((self.num_envs, 4))
-        u[:, 0] = p.mass * (p.gravity + a_z) / tilt_cos
-        if self._diagonal:
-            u[:, 1:] = self._inertia * commands[:, :3]
-        else:
-            u[:, 1:] = commands[:, :3] @ self._inertia.T
-        u[:, 0] = self._thrust_cap(u[:, 0], u[:, 1], u[:, 2])
-        return u
+        """Per-axis accelerations (E, 4) -> wrenches (E, 4) (`cascade.Allocation.wrench`)."""
+        return self._allocation.wrench(commands, obs["euler"])
 
     def applied_accelerations(self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]):
-        """Thrusts (E, n) -> per-axis accelerations delivered on the nominal model (E, 4)."""
-        p = self.params
-        achieved = self.mixer.inputs(thrusts)
-        euler = obs["euler"]
-        tilt_cos = tilt_cosine(euler[:, 0], euler[:, 1], self.design.min_tilt_cos, ops=ARRAY)
-        applied = np.empty((self.num_envs, 4))
-        if self._diagonal:
-            applied[:, :3] = achieved[:, 1:] / self._inertia
-        else:
-            applied[:, :3] = achieved[:, 1:] @ self._inertia_inv.T
-        applied[:, 3] = achieved[:, 0] * tilt_cos / p.mass - p.gravity
-        return applied
+        """Thrusts (E, n) -> per-axis accelerations delivered on the nominal model (E, 4)
+        (`cascade.Allocation.applied`)."""
+        return self._allocation.applied(self.mixer.inputs(thrusts), obs["euler"])
 
     def act(
         self, obs: Mapping[str, np.ndarray], gains: np.ndarray | None = None, active=None
@@ -352,27 +315,31 @@ class BatchedCascadePID:
 
     def _apply_gains(self, obs, gains, references, measurements, errors, feedforward):
         ki = gains[..., 1]
-        changed = self._has_last[:, None] & (ki != self._last_ki) & (ki > 0)
-        if changed.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                factor = np.where(changed, self._last_ki / ki, 1.0)
-            rescaled = np.clip(errors[:, :, 1] * factor, -self._axis_limits, self._axis_limits)
-            rows = changed.any(axis=1)
-            errors[rows, :, 1] = rescaled[rows]
-            self._axis_integral[rows] = rescaled[rows]
+        last = np.where(self._has_last[:, None], self._last_ki, ki)  # none: no change
+        if (last != ki).any():
+            rescaled = cascade.rescaled_inner_integral(errors[:, :, 1], last, ki, self._axis_limits)
+            errors[:, :, 1] = rescaled
+            self._axis_integral = rescaled.copy()
         self._last_ki = ki.copy()
         self._has_last[:] = True
-        commands = (gains * errors).sum(axis=2)
+        commands = cascade.inner_commands(gains, errors)
         if feedforward is not None:
             commands = commands + feedforward
         inputs = self.commands_to_inputs(commands, obs)
         mixed = self.mixer.mix(inputs)
         thrusts = mixed.thrusts
         applied = self.applied_accelerations(thrusts, obs)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
-        stepped = self._axis_integral + self.dt * (errors[:, :, 0] + back)
-        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+        self._axis_integral = cascade.back_calculation(
+            self._axis_integral,
+            errors[:, :, 0],
+            applied,
+            commands,
+            ki,
+            self._axis_tt,
+            self.dt,
+            self._axis_limits,
+            ARRAY,
+        )
         return BatchControlOutput(
             thrusts=thrusts,
             inputs=inputs,
@@ -432,7 +399,7 @@ class CascadeList:
             self.cascades[int(i)].reset()
 
     def _each(self, obs: Mapping[str, np.ndarray], rows):
-        """(j, cascade, row j's observation) of each row. obs may carry `rows`, the
+        """(j, controller, row j's observation) of each row. obs may carry `rows`, the
         single observations it was made of (`RowObservations`)."""
         idx = range(self.num_envs) if rows is None else rows
         singles = getattr(obs, "rows", None)
@@ -448,15 +415,15 @@ class CascadeList:
     def axis_errors(self, obs, xy_gains=None, xy_feedforward=None, *, rows=None):
         """`BatchedCascadePID.axis_errors`, one scalar controller per row."""
         parts, outer = [], []
-        for j, cascade, row in self._each(obs, rows):
+        for j, controller, row in self._each(obs, rows):
             parts.append(
-                cascade.axis_errors(
+                controller.axis_errors(
                     row,
                     None if xy_gains is None else xy_gains[j],
                     None if xy_feedforward is None else xy_feedforward[j],
                 )
             )
-            outer.append(cascade.last_outer)
+            outer.append(controller.last_outer)
         if len(parts) == 1:
             (refs, meas, errors), ((outer_errors, acc),) = parts[0], outer
             self.last_outer = (outer_errors[None], acc[None])
@@ -471,7 +438,7 @@ class CascadeList:
         """`BatchedCascadePID.apply_gains`, one scalar controller per row (errors[j] is
         rescaled in place, as the scalar controller does)."""
         outs = tuple(
-            cascade.apply_gains(
+            controller.apply_gains(
                 row,
                 gains[j],
                 references[j],
@@ -479,7 +446,7 @@ class CascadeList:
                 errors[j],
                 None if feedforward is None else feedforward[j],
             )
-            for j, cascade, row in self._each(obs, rows)
+            for j, controller, row in self._each(obs, rows)
         )
         if len(outs) == 1:
             (o,) = outs

@@ -1,8 +1,8 @@
 """The limits every cascade flies with, in one place: the tilt limit, the vertical
 clamp, the tilt-compensated thrust and the attitude-first thrust cap.
 
-Used by the cascade PID (`mjpid.control.pid`, scalar), its batched form
-(`mjpid.control.batched`, arrays of shape (E,)) and the geometric controllers
+Used by the cascade PID's loop arithmetic (`mjpid.control.cascade`, which the scalar
+`mjpid.control.pid` and the batched `mjpid.control.batched` both call) and the geometric controllers
 (`mjpid.control.se3`, and through it `indi` and `se3_l1`). The functions that both
 PID forms call take `ops`: `SCALAR` (Python floats, `math`) or `ARRAY` (numpy arrays,
 elementwise), so each form computes exactly what it computed before the limits had a
@@ -52,23 +52,29 @@ def _shrink_array(h: np.ndarray, room: float) -> np.ndarray:
 SCALAR = SimpleNamespace(
     atan2=math.atan2,
     cos=math.cos,
+    sin=math.sin,
     tan=math.tan,
     hypot=math.hypot,
     clip=lambda x, lo, hi: min(max(x, lo), hi),
     maximum=max,
     minimum=min,
     shrink=_shrink_scalar,
+    where=lambda condition, a, b: a if condition else b,
+    all_positive=lambda x: x > 0,
 )
 #: The same on numpy arrays of shape (E,) (the batched cascade).
 ARRAY = SimpleNamespace(
     atan2=np.arctan2,
     cos=np.cos,
+    sin=np.sin,
     tan=np.tan,
     hypot=np.hypot,
     clip=np.clip,
     maximum=np.maximum,
     minimum=np.minimum,
     shrink=_shrink_array,
+    where=np.where,
+    all_positive=lambda x: x.min() > 0,  # cheaper than np.all on a few numbers
 )
 
 

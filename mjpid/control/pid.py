@@ -6,7 +6,8 @@
     attitude PIDs     -> angular accelerations -> body torques tau = J (a_phi, a_theta, a_psi)
     mixer (B from the model) -> actuator thrusts, saturated (total thrust first)
 
-The limits are `mjpid.control.limits`' (shared with the batched PID and `se3`): the tilt
+The loop arithmetic is `mjpid.control.cascade`'s (the batched PID calls the same
+functions over E); the limits are `mjpid.control.limits`' (shared with `se3` too): the tilt
 limit applies the design's max_tilt to roll and pitch each (`tilt_limit` "per_axis", the
 paper's cascade) or to the thrust vector's total tilt ("total", the controller
 `pid_tilt`), then the vertical clamp, the tilt compensation and the attitude-first cap.
@@ -58,21 +59,14 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from mjpid.control import cascade
 from mjpid.control.base import ControlOutput
 from mjpid.control.gains import CascadeDesign
-from mjpid.control.limits import (
-    attitude_first,
-    band_tilt_setpoints,
-    clip_vertical,
-    tilt_cosine,
-    tilt_setpoints,
-)
+from mjpid.control.limits import ARRAY, SCALAR, attitude_first, band_tilt_setpoints, tilt_setpoints
 from mjpid.errors import ConfigError
 from mjpid.sim.mixer import Mixer
 from mjpid.sim.state import wrap_angle
 from mjpid.sim.vehicle import QuadrotorParams
-
-_TWO_PI = 2.0 * math.pi
 
 
 class CascadePID:
@@ -127,11 +121,12 @@ class CascadePID:
         self._lp_gains = tuple(1.0 - math.exp(-dt / d.prefilter_time()) for d in weighted)
         self._xy_tt = xy.tracking_time()
         self._axis_tt = np.array([d.tracking_time() for d in loops])
-        # tau = J a; on a diagonal J elementwise (the same numbers, fewer operations).
-        tensor = np.asarray(params.inertia_tensor, dtype=float)
-        self._diagonal = bool(np.all(tensor == np.diag(np.diag(tensor))))
-        self._inertia = np.diag(tensor).copy() if self._diagonal else tensor
-        self._inertia_inv = None if self._diagonal else np.linalg.inv(tensor)
+        mixer = self.mixer
+        # Attitude first (2-DOF form): leave the rotors the headroom the roll and pitch
+        # torques need (near full thrust, the mixer would otherwise squeeze them out and
+        # the tilt run away); back-calculation sees the lower thrust as the command.
+        cap = (lambda t, tx, ty: attitude_first(t, tx, ty, mixer)) if self.two_dof else None
+        self._allocation = cascade.Allocation(params, self.design, cap, ops=SCALAR)
         self.reset()
 
     def reset(self) -> None:
@@ -195,9 +190,7 @@ class CascadePID:
         self.last_outer = (outer, np.array(acc))
         # Desired tilt: thrust direction along (a_x, a_y, g), expressed in the yaw frame.
         psi = float(euler[2])
-        c, s = math.cos(psi), math.sin(psi)
-        a_fwd = c * acc[0] + s * acc[1]
-        a_left = -s * acc[0] + c * acc[1]
+        _, _, a_fwd, a_left = cascade.yaw_frame(acc[0], acc[1], psi, SCALAR)
         theta_d, phi_d = band_tilt_setpoints(
             a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit
         )
@@ -232,10 +225,10 @@ class CascadePID:
         last = self._last_xy_ki
         if last is not None:
             for i in (0, 1):
-                ki = gains[i][1]
-                if ki != last[i] and ki > 0:
-                    scaled = self._xy_integral[i] * last[i] / ki
-                    self._xy_integral[i] = min(max(scaled, -self._xy_limit), self._xy_limit)
+                if gains[i][1] != last[i]:
+                    self._xy_integral[i] = cascade.rescaled_xy_integral(
+                        self._xy_integral[i], last[i], gains[i][1], self._xy_limit, SCALAR
+                    )
         self._last_xy_ki = (gains[0][1], gains[1][1])
         return gains
 
@@ -250,23 +243,13 @@ class CascadePID:
         euler, rates = obs["euler"], obs["euler_rates"]
         ref_pos, ref_vel = obs["reference_position"], obs["reference_velocity"]
         if self._ref_lp is None:
-            # Start at the measured state (one rate step back: the first update adds it).
-            self._ref_lp = [
-                float(pos[0] - ref_vel[0] * dt),
-                float(pos[1] - ref_vel[1] * dt),
-                float(euler[0]),
-                float(euler[1]),
-                float(pos[2] - ref_vel[2] * dt),
-            ]
+            start = cascade.prefilter_start(pos, euler, ref_vel, dt)
+            self._ref_lp = [float(v) for v in start]
         lp, weights, lp_gains = self._ref_lp, self._weights, self._lp_gains
 
-        def weighted(i: int, r: float, y: float, rate: float = 0.0) -> float:
-            # The reference's own motion (its analytic rate) passes unfiltered: only what
-            # the rate does not explain (a waypoint jump) is low-passed, so a smooth
-            # reference is followed without the prefilter's lag.
-            lp[i] += rate * dt
-            lp[i] += lp_gains[i] * (r - lp[i])
-            return weights[i] * r + (1.0 - weights[i]) * lp[i] - y
+        def weighted(i: int, r: float, y: float, rate: float | None = None) -> float:
+            lp[i] = cascade.prefilter(lp[i], lp_gains[i], r, rate, dt)
+            return cascade.weighted_error(weights[i], r, lp[i], y)
 
         e_w = [
             weighted(0, float(ref_pos[0]), float(pos[0]), float(ref_vel[0])),
@@ -278,13 +261,11 @@ class CascadePID:
         for i in (0, 1):
             kp, ki, kd = gains[i]
             e_d = float(ref_vel[i] - vel[i])
-            acc[i] = kp * e_w[i] + ki * self._xy_integral[i] + kd * e_d + ff[i]
+            acc[i] = cascade.loop_output(kp, ki, kd, e_w[i], self._xy_integral[i], e_d) + ff[i]
             outer[i] = (e_w[i], self._xy_integral[i], e_d)
         self.last_outer = (outer, np.array(acc))
         psi = float(euler[2])
-        c, s = math.cos(psi), math.sin(psi)
-        a_fwd = c * acc[0] + s * acc[1]
-        a_left = -s * acc[0] + c * acc[1]
+        c, s, a_fwd, a_left = cascade.yaw_frame(acc[0], acc[1], psi, SCALAR)
         theta_d, phi_d, fwd, left = tilt_setpoints(
             a_fwd, a_left, g, self.design.max_tilt, self.design.tilt_limit
         )
@@ -292,10 +273,18 @@ class CascadePID:
         applied = (c * fwd - s * left, s * fwd + c * left)
         for i in (0, 1):
             ki = gains[i][1]
-            if ki > 0:
-                back = (applied[i] - acc[i]) / (ki * self._xy_tt)
-                stepped = self._xy_integral[i] + dt * (e_w[i] + back)
-                self._xy_integral[i] = min(max(stepped, -self._xy_limit), self._xy_limit)
+            if ki > 0:  # Ki = 0: the integral is frozen
+                self._xy_integral[i] = cascade.back_calculation(
+                    self._xy_integral[i],
+                    e_w[i],
+                    applied[i],
+                    acc[i],
+                    ki,
+                    self._xy_tt,
+                    dt,
+                    self._xy_limit,
+                    SCALAR,
+                )
         psi_d = float(obs["reference_yaw"][0])
 
         references = np.array([phi_d, theta_d, psi_d, ref_pos[2]])
@@ -303,8 +292,7 @@ class CascadePID:
         errors = np.empty((4, 3))
         errors[0, 0] = weighted(2, phi_d, float(euler[0]))
         errors[1, 0] = weighted(3, theta_d, float(euler[1]))
-        # wrap_angle in scalar math (the same floored modulo as numpy's, bit for bit)
-        errors[2, 0] = (psi_d - psi + math.pi) % _TWO_PI - math.pi
+        errors[2, 0] = cascade.yaw_error(psi_d, psi)
         errors[3, 0] = weighted(4, float(ref_pos[2]), float(pos[2]), float(ref_vel[2]))
         errors[:, 1] = self._axis_integral
         errors[:3, 2] = -rates
@@ -323,14 +311,17 @@ class CascadePID:
         (commands: the total, PID plus feed-forward)."""
         applied = self.applied_accelerations(thrusts, obs)
         self.last_applied = applied
-        ki = gains[:, 1]
-        if ki.min() > 0:  # the usual case; np.errstate costs more than the arithmetic
-            back = (applied - commands) / (ki * self._axis_tt)
-        else:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                back = np.where(ki > 0, (applied - commands) / (ki * self._axis_tt), 0.0)
-        stepped = self._axis_integral + self.dt * (errors[:, 0] + back)
-        self._axis_integral = np.minimum(np.maximum(stepped, -self._axis_limits), self._axis_limits)
+        self._axis_integral = cascade.back_calculation(
+            self._axis_integral,
+            errors[:, 0],
+            applied,
+            commands,
+            gains[:, 1],
+            self._axis_tt,
+            self.dt,
+            self._axis_limits,
+            ARRAY,
+        )
 
     def applied_accelerations(
         self, thrusts: np.ndarray, obs: Mapping[str, np.ndarray]
@@ -338,38 +329,14 @@ class CascadePID:
         """Actuator thrusts (N,) N -> the per-axis accelerations they deliver on the nominal
         model (roll, pitch, yaw rad/s^2 in the Euler-rate approximation, J^-1 tau; vertical
         m/s^2 in the world frame), shape=(4,): the inverse of `commands_to_inputs` after
-        the mixer."""
-        p = self.params
-        achieved = self.mixer.inputs(thrusts)
-        euler = obs["euler"]
-        tilt_cos = tilt_cosine(euler[0], euler[1], self.design.min_tilt_cos)
-        applied = np.empty(4)
-        if self._diagonal:
-            applied[:3] = achieved[1:] / self._inertia
-        else:
-            applied[:3] = self._inertia_inv @ achieved[1:]
-        applied[3] = achieved[0] * tilt_cos / p.mass - p.gravity
-        return applied
+        the mixer (`cascade.Allocation.applied`)."""
+        return self._allocation.applied(self.mixer.inputs(thrusts), obs["euler"])
 
     def commands_to_inputs(self, commands: np.ndarray, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Per-axis accelerations (4,) -> the wrench (T N, tau_x, tau_y, tau_z N m) with
-        gravity and tilt compensation: T = m (g + a_z) / cos(phi) cos(theta), tau = J a."""
-        p = self.params
-        euler = obs["euler"]
-        a_z = clip_vertical(commands[3], self.design.max_vertical_accel)
-        tilt_cos = tilt_cosine(euler[0], euler[1], self.design.min_tilt_cos)
-        u = np.empty(4)
-        u[0] = p.mass * (p.gravity + a_z) / tilt_cos
-        if self._diagonal:
-            u[1:] = self._inertia * commands[:3]
-        else:
-            u[1:] = self._inertia @ commands[:3]
-        if self.two_dof:
-            # Attitude first: leave the rotors the headroom the roll and pitch torques need
-            # (near full thrust, the mixer would otherwise squeeze them out and the tilt
-            # run away); back-calculation sees the lower thrust as the applied command.
-            u[0] = attitude_first(u[0], u[1], u[2], self.mixer)
-        return u
+        gravity and tilt compensation: T = m (g + a_z) / cos(phi) cos(theta), tau = J a;
+        the 2-DOF form caps T attitude first (`cascade.Allocation.wrench`)."""
+        return self._allocation.wrench(commands, obs["euler"])
 
     def act(
         self, observation: Mapping[str, np.ndarray], gains: np.ndarray | None = None
@@ -407,7 +374,7 @@ class CascadePID:
         if last is not None and (ki != last).any():
             self._rescale_integral(last, ki, errors)
         self._last_ki = ki.copy()
-        commands = (gains * errors).sum(axis=1)
+        commands = cascade.inner_commands(gains, errors)
         if feedforward is not None:
             commands = commands + feedforward
         inputs = self.commands_to_inputs(commands, observation)
@@ -429,9 +396,6 @@ class CascadePID:
 
     def _rescale_integral(self, last: np.ndarray, ki: np.ndarray, errors: np.ndarray) -> None:
         """Bumpless Ki change: e_i <- e_i Ki_old / Ki_new on the loops whose Ki changed."""
-        changed = (ki != last) & (ki > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            factor = np.where(changed, last / ki, 1.0)
-        rescaled = np.clip(errors[:, 1] * factor, -self._axis_limits, self._axis_limits)
+        rescaled = cascade.rescaled_inner_integral(errors[:, 1], last, ki, self._axis_limits)
         errors[:, 1] = rescaled
         self._axis_integral = rescaled.copy()
