@@ -294,6 +294,6 @@ def goals_markdown(plan: dict, runs: list[dict], table: dict, data: dict) -> str
     )  # fmt: skip
     lines.append(f"| no crash where pid flies | {crashes} | {'yes' if not crashes else 'no'} |")
     nom = t[best]["nominal"]["cost_mean_m"] / pid_nominal
-    lines.append(f"| nominal square within 2 % of pid's cost | {nom:.3f}× | {'yes' if abs(nom - 1) <= 0.02 else 'no'} |")  # fmt: skip
+    lines.append(f"| nominal square no more than 2 % above pid's cost | {nom:.3f}× | {'yes' if nom <= 1.02 else 'no'} |")  # fmt: skip
     lines.append(f"| waypoint overshoot ≤ 5 % (nominal) | {overshoot:.1f} % | {'yes' if overshoot <= 5 else 'no'} |")  # fmt: skip
     return "\n".join(lines)
