@@ -1,7 +1,7 @@
 """The main job (`make demo`): validate the physics, train A3C-PID and A2C-PID briefly on
 the square, evaluate them beside the static PID, draw the paper's figures, show one
-adaptation result (a +60 % payload picked up mid-flight: static pid, pid_dob, the trained
-A3C-PID frozen and learning online) and a video.
+adaptation result (a +60 % payload picked up mid-flight: static pid, pid_dob, the shipped
+converged checkpoint, the trained A3C-PID frozen and learning online) and a video.
 
     python train/demo.py [--out out/demo] [--episodes 40]
 
@@ -28,8 +28,9 @@ from mjpid.viz.report import build_report
 
 HERE = Path(__file__).resolve().parent
 #: The shipped learned checkpoint (package data, mjpid/checkpoints) flown beside the static
-#: PID: no training needed to see what a longer-trained learner does.
-SHIPPED = "a2c16_return"
+#: PID: the converged study's best variant on validation (docs/robustness/converged.md),
+#: A2C over 16 environments, about 1M steps, its tuner also setting the feed-forward gain.
+SHIPPED = "converged_return_ff_scheduled"
 #: The adaptation result: a +60 % payload picked up at 30 s of the square, 45 s flown.
 ADAPTATION_SCENARIO, ADAPTATION_SECONDS = "payload_60_step", 45.0
 
