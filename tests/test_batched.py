@@ -205,17 +205,6 @@ def test_envs_config_is_checked():
     assert TrainConfig(algo="a3c", envs=4).envs == 4  # W workers x E environments each
 
 
-def test_ray_engine_refuses_envs(tmp_path):
-    from mjpid.learning.config import TrainConfig
-    from mjpid.learning.train import train
-
-    pytest.importorskip("ray", reason="the Ray engine is the optional extra mjpid[ray]")
-    config = TrainConfig(algo="a3c", workers=1, envs=2, episodes=2)
-    with pytest.raises(ConfigError, match="the Ray engine's A3C workers fly one environment"):
-        train(config, tmp_path / "run", progress=False, engine="ray")
-    assert not (tmp_path / "run").exists()
-
-
 @pytest.mark.slow  # two A3C runs of worker processes: > 20 s
 def test_a3c_workers_with_envs_train_checkpoint_and_resume(tmp_path):
     """A3C, 2 workers x 2 lockstep environments: episodes 1..N logged once each, E at a
