@@ -239,3 +239,67 @@ def test_a3c_workers_with_envs_train_checkpoint_and_resume(tmp_path):
     assert all(m["charts/sim_seconds"] == pytest.approx(0.6) for m in lines)
     progress = load_checkpoint(run / "checkpoint.pt")["progress"]
     assert progress["episodes"] == 6 and progress["updates"] == again.updates > first.updates
+
+
+def test_training_keeps_only_the_mass_models_in_use(tmp_path, monkeypatch):
+    """A2C on the randomized scenario (new mass properties every episode) over many short
+    episodes: the recompiled MuJoCo models alive at any time are at most the E vehicles'
+    own (each holds MBs of MuJoCo buffers; before the fix every episode's model stayed in
+    the plant's cache, ~3 MB of RSS per episode). Counted by weak references to every
+    model `model_with_mass` returns, each time a new one is made."""
+    import weakref
+
+    import mjpid.sim.batched as batched_module
+    from mjpid.learning.config import AgentConfig, TrainConfig
+    from mjpid.learning.train import train
+
+    made, alive = [], []
+    compile_model = batched_module.model_with_mass
+
+    def counted(*args, **kwargs):
+        alive.append(sum(ref() is not None for ref in made))
+        model = compile_model(*args, **kwargs)
+        made.append(weakref.ref(model))
+        return model
+
+    monkeypatch.setattr(batched_module, "model_with_mass", counted)
+    envs = 2
+    config = TrainConfig(
+        algo="a2c",
+        workers=1,
+        envs=envs,
+        episodes=30,
+        episode_seconds=0.1,
+        scenario="randomized",
+        checkpoint_every=100,
+        agent=AgentConfig(rollout_length=5, objective="return"),
+    )
+    train(config, tmp_path / "run", progress=False)
+    assert len(made) >= 10  # the scenario drew new mass properties in about half the episodes
+    assert max(alive) <= envs  # before the fix: len(made) - 1, one per episode so far
+
+
+@pytest.mark.parametrize("backend", ["eq1", "rigid_body"])
+def test_analytic_plant_keeps_only_the_mass_models_in_use(backend):
+    """The analytic plants' per-mass-configuration models: a vehicle's old one goes when
+    no vehicle flies it any more (counted as live objects of the model class)."""
+    import gc
+
+    from mjpid.sim.eq1 import Eq1Model
+    from mjpid.sim.rigid_body import RigidBodyModel
+
+    cls = Eq1Model if backend == "eq1" else RigidBodyModel
+    plant = make_batched_plant(backend, num_envs=2)
+    params = plant.params
+    before = sum(type(o) is cls for o in gc.get_objects())
+    for k in range(40):
+        props = scen.MassProperties(
+            mass=params.mass * (1.0 + 0.01 * k),
+            inertia=np.diag(params.inertia_tensor).copy(),
+            com=np.zeros(3),
+            axes=np.array([1.0, 0.0, 0.0, 0.0]),
+        )
+        plant.set_mass_properties(k % 2, props)
+    gc.collect()
+    after = sum(type(o) is cls for o in gc.get_objects())
+    assert after - before <= 2  # one per vehicle; before the fix, 40

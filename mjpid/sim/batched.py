@@ -14,8 +14,9 @@ would implement too; docs/batched.md):
 
 - `BatchedMujocoPlant`: MuJoCo's own threaded rollout (`mujoco.rollout.Rollout`, one
   persistent thread pool) advances all E states together; one `MjModel` per mass
-  configuration (a scenario's payload recompiles through `MjSpec`, shared by every
-  vehicle that carries the same), applied forces through `xfrc_applied`. Measured
+  configuration in use (a scenario's payload recompiles through `MjSpec`, shared by
+  every vehicle that carries the same, released when none does), applied forces through
+  `xfrc_applied`. Measured
   fastest here (docs/batched.md): a Python loop over E `MjData` and a Python thread
   pool over them both lose to it.
 - `BatchedAnalyticPlant`: the numpy Eq. 1 or rigid-body model on the (E, k) native
@@ -261,8 +262,13 @@ class BatchedMujocoPlant(BatchedPlant):
             except ValueError as exc:
                 raise ModelError(f"cannot recompile the vehicle with new mass: {exc}") from None
             self._model_cache[key] = model
+        old = self._mass_keys[i]
         self.models[i] = model
         self._mass_keys[i] = key
+        # Keep only the models some vehicle flies: a randomized scenario draws new mass
+        # properties every episode, and each model holds MBs of MuJoCo buffers.
+        if old != () and old not in self._mass_keys:
+            del self._model_cache[old]
 
     def close(self) -> None:
         if self._rollout is not None:
@@ -389,7 +395,10 @@ class BatchedAnalyticPlant(BatchedPlant):
         if key not in self._models:
             self._models[key] = self._cls(params_with_mass(self.params, props))
         # The native state is kept as it is, as the single-vehicle physics keeps it.
+        old = self._keys[i]
         self._keys[i] = key
+        if old != () and old not in self._keys:  # only the models in use (as MuJoCo's)
+            del self._models[old]
         self._state = None
 
 
