@@ -5,9 +5,10 @@ converged checkpoint, the trained A3C-PID frozen and learning online) and a vide
 
     python train/demo.py [--out out/demo] [--episodes 40]
 
-About 5.5 minutes on the 2-core reference machine (measured 5.5 min, load average
-about 1; the training of both algorithms and the video, a 2x time-lapse of one lap, are
-most of it). Ends by printing where everything is.
+About 6.7 minutes on the 2-core reference machine (measured in a fresh clone, quiet
+machine, 2026-12-23: 6.7 min, 8.0 with `make setup`; training both algorithms on the
+batched plant took 1.5 and 1.0 min, the rest is the physics check, the evaluations, the
+payload pick-up and the video). Ends by printing where everything is.
 """
 
 from __future__ import annotations
