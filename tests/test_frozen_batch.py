@@ -146,7 +146,14 @@ def test_batch_of_routes_each_kind_of_controller():
         FrozenAgents(online[0])
 
 
-@pytest.mark.parametrize("variant", ["a2c16_return", "feedforward_learned_gain_plant_inputs"])
+@pytest.mark.parametrize(
+    "variant",
+    [
+        "a2c16_return",
+        # ~10 s; the same batch path as above with the feed-forward and plant inputs
+        pytest.param("feedforward_learned_gain_plant_inputs", marks=pytest.mark.slow),
+    ],
+)
 def test_validation_flown_as_one_batch_gives_the_single_path_costs(tmp_path, variant):
     nets, agent, design = VARIANTS[variant]()
     design = design or CascadeDesign.load()

@@ -61,8 +61,9 @@ def _runs(folder):
     "backend, controllers",
     [
         ("mujoco", ["pid", "gains:WEAK_Z"]),
-        # a frozen checkpoint: one agent over the batch (`FrozenAgents`)
-        ("mujoco", ["a2c16_return"]),
+        # a frozen checkpoint: one agent over the batch (`FrozenAgents`; ~12 s, and
+        # tests/test_frozen_batch.py checks the same agent step by step in the fast suite)
+        pytest.param("mujoco", ["a2c16_return"], marks=pytest.mark.slow),
         # ~25 s each on a quiet machine (Eq. 1's numpy steps; the untrained identifier
         # feed-forward, a frozen agent too, beside the checkpoint)
         pytest.param("eq1", ["pid"], marks=pytest.mark.slow),
