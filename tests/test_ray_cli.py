@@ -75,6 +75,23 @@ def test_flat_gradients_and_weights_round_trip_in_parameter_order():
         ray_engine.unflatten(nets, np.zeros(3))
 
 
+def _fresh(config):
+    """The global nets and optimiser both engines start from (seeded)."""
+    torch.manual_seed(1)
+    nets = AgentNets.for_config(config.agent)
+    return nets, make_shared_optimizer(nets, config)
+
+
+def _mp_exchange(mp_nets, mp_opt):
+    """The mp engine's in-process exchange of a worker's local nets with the global ones."""
+
+    def exchange(local):
+        apply_gradients(mp_nets, mp_opt, [p.grad for p in local.parameters()])
+        pull_weights(local, mp_nets)
+
+    return exchange
+
+
 def test_worker_actor_protocol_gives_the_mp_engines_update_bit_for_bit():
     """One worker's episode through the actor's messages (claim, gradient ... claim),
     applied by a driver as `train_ray` does, against the same worker flown with the `mp`
@@ -82,24 +99,16 @@ def test_worker_actor_protocol_gives_the_mp_engines_update_bit_for_bit():
     config = TrainConfig(algo="a3c", workers=1, episodes=1, episode_seconds=1.0, seed=5)
     design = CascadeDesign.load()
 
-    def fresh():
-        torch.manual_seed(1)
-        nets = AgentNets.for_config(config.agent)
-        return nets, make_shared_optimizer(nets, config)
-
     # mp: the worker's local nets exchange with the global ones in-process.
-    mp_nets, mp_opt = fresh()
+    mp_nets, mp_opt = _fresh(config)
     worker = A3CWorker(0, config, design, first_episode=0)
     pull_weights(worker.local, mp_nets)
 
-    def exchange(local):
-        apply_gradients(mp_nets, mp_opt, [p.grad for p in local.parameters()])
-        pull_weights(local, mp_nets)
-
+    exchange = _mp_exchange(mp_nets, mp_opt)
     mp_summary = worker.episode(exchange)
 
     # ray: the actor class driven by hand, as the driver does.
-    nets, opt = fresh()
+    nets, opt = _fresh(config)
     actor = ray_engine.WorkerActor(0, config, design, 0, ray_engine.flat_weights(nets))
     kinds = []
     message = actor.start()
@@ -129,22 +138,14 @@ def test_worker_actor_with_e_envs_flies_the_mp_engines_round_bit_for_bit():
     config = TrainConfig(algo="a3c", workers=2, envs=3, episodes=5, episode_seconds=1.0, seed=5)
     design = CascadeDesign.load()
 
-    def fresh():
-        torch.manual_seed(1)
-        nets = AgentNets.for_config(config.agent)
-        return nets, make_shared_optimizer(nets, config)
-
-    mp_nets, mp_opt = fresh()
+    mp_nets, mp_opt = _fresh(config)
     worker = A3CWorker(1, config, design, first_episode=0, nthread=0)
     pull_weights(worker.local, mp_nets)
 
-    def exchange(local):
-        apply_gradients(mp_nets, mp_opt, [p.grad for p in local.parameters()])
-        pull_weights(local, mp_nets)
-
+    exchange = _mp_exchange(mp_nets, mp_opt)
     mp_rounds = [worker.episodes(exchange, 3), worker.episodes(exchange, 2)]
 
-    nets, opt = fresh()
+    nets, opt = _fresh(config)
     actor = ray_engine.WorkerActor(1, config, design, 0, ray_engine.flat_weights(nets))
     grants, rounds, gradients = [3, 2, 0], [], 0
     message = actor.start()
