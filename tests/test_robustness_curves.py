@@ -70,8 +70,23 @@ def test_the_convergence_table_gives_best_last_and_whether_it_ends_on_its_best()
     assert cells[5] == f"{np.mean([0.90, 0.80]):.3f} (400, 200)"
     assert cells[6] == f"{np.mean([0.915, 0.95]):.3f}"
     assert cells[7] == f"{np.mean([1.00, 0.90]):.3f}"  # test at best
-    assert cells[9] == "1 of 2"  # seed 1 climbs back 19 %
+    assert cells[9] == "0" and cells[10] == f"{np.mean([0.915, 0.95]):.3f} / {np.mean([0.915 + 0.1, 0.95 + 0.1]):.3f}"  # fmt: skip
+    assert cells[11] == "1 of 2"  # seed 1 climbs back 19 %
     assert "A2C" not in text  # no A2C runs
+
+
+def test_a_guarded_run_ends_on_the_weights_it_went_back_to():
+    """Seed 0's last validation (1.2) sent it back to 400's weights (0.8), which it ends
+    with: within 2 % of its best though its last validation is 50 % above."""
+    pts = points((200, 1, 1.0), (400, 2, 0.8), (600, 3, 0.81), (800, 4, 1.2))
+    pts[-1]["restored"] = True
+    guarded = curve("a2c", 0, rc.add_held(pts))
+    assert [p["held_steps"] for p in guarded["points"]] == [200, 400, 600, 400]
+    text = rc.convergence_markdown(PLAN, [guarded])
+    (line,) = [x for x in text.splitlines() if x.startswith("| return | A2C")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[6] == "1.200" and cells[9] == "1"  # last validation, returns
+    assert cells[10] == "0.800 / 0.900" and cells[11] == "1 of 1"
 
 
 def test_the_validation_level_is_the_worse_best_and_each_algorithm_s_first_time_to_it():

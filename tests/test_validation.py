@@ -113,11 +113,6 @@ def test_lr_schedule_by_hand():
     assert [g["lr"] for g in opt.param_groups] == pytest.approx([1e-3, 5e-4])
 
 
-def test_lr_schedule_is_refused_for_a3c():
-    with pytest.raises(ConfigError, match="A2C only"):
-        TrainConfig(algo="a3c", agent=AgentConfig(lr_decay_steps=10))
-
-
 def test_normalized_advantages_by_hand():
     adv = torch.tensor([[1.0, 2.0, 3.0, 6.0], [0.1, -0.1, 0.1, -0.1]], dtype=torch.float64)
     got = normalized_advantages(adv).numpy()
@@ -366,6 +361,18 @@ def test_the_converged_study_plan_loads_and_every_run_validates():
             assert config.envs == 16  # batched: 2 workers x 16 (A3C), 16 lockstep (A2C)
             assert config.episodes * config.episode_seconds * 100 == 10_000_000
     assert robustness.learned_specs([{"path": "/nowhere/run"}], False) == ["/nowhere/run"]
+
+
+def test_a_study_without_training_refuses_or_leaves_out_runs_never_trained(tmp_path):
+    robustness = _robustness()
+    plan = robustness.load_plan(
+        robustness.DEFAULT_CONFIG.parent / "converged.json", quick=True,
+        seeds=2, episodes=None, variants=["return"], algos=["a2c"],
+    )  # fmt: skip
+    with pytest.raises(ConfigError, match=r"has no training yet.*--only-trained"):
+        robustness.train_all(plan, tmp_path, train=False)
+    runs, left_out = robustness.train_all(plan, tmp_path, train=False, only_trained=True)
+    assert runs == [] and left_out == ["a2c_return_s0", "a2c_return_s1"]
 
 
 @pytest.mark.slow

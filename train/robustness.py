@@ -108,6 +108,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         "its best-on-validation weights so far (the report says it is unfinished)",
     )
     p.add_argument(
+        "--only-trained",
+        action="store_true",
+        help="with --no-train: leave out the plan's runs that were never trained (the report "
+        "lists them and counts each group's seeds) instead of refusing",
+    )
+    p.add_argument(
         "--train-only",
         action="store_true",
         help="stage (i) only: train the runs, then stop (run again without it for the rest)",
@@ -163,10 +169,14 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def train_all(plan: dict, out: Path, engine: str = "mp", train: bool = True) -> list[dict]:
+def train_all(
+    plan: dict, out: Path, engine: str = "mp", train: bool = True, only_trained: bool = False
+) -> tuple[list[dict], list[str]]:
     """Stage (i): every variant x algorithm x seed (in turn, or as Ray tasks); their run
-    folders and training cost. train False (--no-train): take each run as it stands, an
-    unfinished one with what it has learned so far (its best.pt), and train nothing."""
+    folders and training cost, and the names of runs left out. train False (--no-train):
+    take each run as it stands, an unfinished one with what it has learned so far (its
+    best.pt), and train nothing; only_trained: leave out (rather than refuse) the runs
+    never trained."""
     from mjpid.learning.train import RunJob, train_runs
     from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
     from mjpid.viz.report import load_run
@@ -221,17 +231,25 @@ def train_all(plan: dict, out: Path, engine: str = "mp", train: bool = True) -> 
     for k in finished:
         done(k, {"session_wall_s": 0.0})
     todo = [k for k in range(len(jobs)) if k not in finished]
+    left_out = []
     if todo and not train:
         for k in todo:
             if not (jobs[k].folder / "metrics.jsonl").exists():
+                if only_trained:
+                    variant, algo, seed = planned[k]
+                    left_out.append(run_name(algo, variant, seed))
+                    continue
                 raise ConfigError(
-                    f"--no-train: {jobs[k].folder} has no training yet; run without --no-train"
+                    f"--no-train: {jobs[k].folder} has no training yet; run without "
+                    "--no-train (or leave such runs out with --only-trained)"
                 )
             done(k, {"session_wall_s": 0.0})
-        return runs
+        if left_out:
+            print(f"  left out, never trained (--only-trained): {', '.join(left_out)}")
+        return [r for r in runs if r is not None], left_out
     if todo:
         train_runs([jobs[k] for k in todo], engine=engine, on_done=lambda i, f: done(todo[i], f))
-    return runs
+    return runs, left_out
 
 
 def import_runs(plan: dict, source: Path, out: Path, unfinished: bool = False) -> list[str]:
@@ -396,7 +414,11 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     for source in args.runs_from or []:
         import_runs(plan, source, out, unfinished=args.no_train)
     print(f"(i) training {n} runs", flush=True)
-    runs = train_all(plan, out, args.engine, train=not args.no_train)
+    if args.only_trained and not args.no_train:
+        raise ConfigError("--only-trained goes with --no-train (it trains nothing)")
+    runs, left_out = train_all(
+        plan, out, args.engine, train=not args.no_train, only_trained=args.only_trained
+    )
     times["train_s"] = time.perf_counter() - t0
     if args.train_only:
         print(f"trained {n} runs into {out / 'runs'} in {times['train_s']:.0f} s (--train-only)")
@@ -431,6 +453,7 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
         "plan": plan,
         "missing": missing,
         "runs": runs,
+        "left_out": left_out,
         "matrix": table,
         "claims": claims,
         "curves": curves,
@@ -438,7 +461,7 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     }
     write_json(out / "summary.json", summary)
     text = format_report(
-        plan, runs, missing, matrix_md, claims_md, figure, times, command, convergence
+        plan, runs, missing, matrix_md, claims_md, figure, times, command, convergence, left_out
     )
     write_text(out / "report.md", text)
     print(text)

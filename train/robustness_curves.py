@@ -10,6 +10,11 @@ cost against control steps and wall time, and what the converged runs reach.
   over the held-out scenarios other than `nominal` of the same ratio. Nothing selects on
   it: it is how the selected weights would have done had another point been chosen.
 - Wall time: the run's `charts/elapsed_s` (training and validation) at that validation.
+- Held: with the validation guard (`guard_factor`), the weights the run went on from after
+  each validation (`validation.held_steps`): its own, or the best before it where the
+  guard sent the run back. Its validation and test are those of that snapshot; without
+  the guard it is the validation itself. "Ends within 2 % of its best" asks it of the
+  weights the run ends with: the held point of its last validation.
 
 Across seeds a curve is the mean +- std at the validation steps every seed reached.
 """
@@ -68,6 +73,7 @@ def _validation_points(path: str | Path) -> list[dict]:
             "wall_s": float(m["charts/elapsed_s"]),
             "validation": float(m["validation/mean_ratio"]),
             "crashes": int(m.get("validation/crashes", 0)),
+            "restored": bool(m.get("validation/restored")),
         }
         for m in load_run(path).metrics
         if "validation/mean_ratio" in m
@@ -102,11 +108,26 @@ def run_curves(plan: dict, runs: list[dict], curves: dict) -> list[dict]:
         points = _validation_points(r["path"])
         for p in points:
             p["test"] = test.get(f"{r['name']} @{p['steps']}")
+        add_held(points)
         stopped = Path(r["path"]) / "stopped.json"
         reason = json.loads(stopped.read_text())["reason"] if stopped.exists() else "unfinished"
         result.append({**{k: r[k] for k in ("name", "variant", "algo", "seed")},
                        "stop_reason": reason, "points": points})  # fmt: skip
     return result
+
+
+def add_held(points: list[dict]) -> list[dict]:
+    """Give each point (in step order) the steps, validation and test of the weights its
+    run went on from ("held_steps", "held_validation", "held_test")."""
+    from mjpid.learning.validation import held_steps
+
+    by_steps = {p["steps"]: p for p in points}
+    history = [(p["steps"], p["validation"], p.get("restored", False)) for p in points]
+    for p, held in zip(points, held_steps(history), strict=True):
+        p["held_steps"] = held
+        p["held_validation"] = by_steps[held]["validation"]
+        p["held_test"] = by_steps[held]["test"]
+    return points
 
 
 def _group(curves: list[dict], variant: str, algo: str) -> list[dict]:
@@ -153,6 +174,11 @@ def curves_figure(plan: dict, curves: list[dict], path: Path) -> Path | None:
                     if len(members) > 1:
                         ax.fill_between(xs, mean - std, mean + std, color=colours.get(algo),
                                         alpha=0.15)  # fmt: skip
+                    if any(p.get("restored") for m in members for p in m["points"]):
+                        xs, mean, _ = mean_curve(members, f"held_{key}", x)
+                        xs = xs / (1e6 if x == "steps" else 60.0)
+                        ax.plot(xs, mean, style, color=colours.get(algo), lw=3, alpha=0.35,
+                                label=f"{algo.upper()} {key}, weights held (guard)")  # fmt: skip
         for ax in row:
             ax.axhline(1.0, color="grey", lw=0.8)
             ax.set_yscale("log")
@@ -173,8 +199,9 @@ def convergence_markdown(plan: dict, curves: list[dict]) -> str:
     mean at the best and at the last validation, and whether it ends on its best."""
     lines = [
         "| variant | algorithm | seeds | steps (mean) | stopped | best validation (at steps) "
-        "| last validation | test at best | test at last | ends within 2 % of its best |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| last validation | test at best | test at last | guard's returns "
+        "| held at the end (validation / test) | ends within 2 % of its best |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in plan["variants"]:
         for algo in plan["algos"]:
@@ -188,17 +215,24 @@ def convergence_markdown(plan: dict, curves: list[dict]) -> str:
                 vals = [p[key] for p in points]
                 return "–" if any(v is None for v in vals) else f"{np.mean(vals):.3f}"
 
+            held = [
+                {"validation": p.get("held_validation", p["validation"]),
+                 "test": p.get("held_test", p["test"])}
+                for p in last
+            ]  # fmt: skip
             ends = sum(
-                lp["validation"] <= bp["validation"] * (1 + END_TOLERANCE)
-                for lp, bp in zip(last, best, strict=True)
+                hp["validation"] <= bp["validation"] * (1 + END_TOLERANCE)
+                for hp, bp in zip(held, best, strict=True)
             )
+            returns = sum(p.get("restored", False) for m in members for p in m["points"])
             reasons = sorted({m["stop_reason"].split(":")[0] for m in members})
             at = ", ".join(f"{p['steps']:,}" for p in best)
             lines.append(
                 f"| {variant} | {algo.upper()} | {len(members)} | "
                 f"{np.mean([p['steps'] for p in last]):,.0f} | {', '.join(reasons)} | "
                 f"{avg(best, 'validation')} ({at}) | {avg(last, 'validation')} | "
-                f"{avg(best, 'test')} | {avg(last, 'test')} | {ends} of {len(members)} |"
+                f"{avg(best, 'test')} | {avg(last, 'test')} | {returns} | "
+                f"{avg(held, 'validation')} / {avg(held, 'test')} | {ends} of {len(members)} |"
             )
     return "\n".join(lines)
 

@@ -6,6 +6,7 @@ output folder's plan.json, which makes the study resumable."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 from pathlib import Path
 
@@ -117,7 +118,7 @@ def load_plan(
         if not isinstance(plan[key], int) or plan[key] < 1:
             raise ConfigError(f"{key} must be a whole number >= 1, got {plan[key]!r}")
     if not isinstance(plan["variants"], dict) or not plan["variants"]:
-        raise ConfigError("variants must be a non-empty object: name -> agent fields")
+        raise ConfigError("variants must be a non-empty object: name -> agent (or run) fields")
     if not isinstance(plan["backends"], dict) or not plan["backends"]:
         raise ConfigError("backends must be a non-empty object: backend -> {online: bool}")
     if REFERENCE not in plan["baselines"]:
@@ -151,14 +152,20 @@ def _rooted(spec: str) -> str:
 
 
 def train_config(plan: dict, variant: str, algo: str, seed: int):
-    """The TrainConfig of one run: train/configs/<algo>.json, the variant's agent fields,
-    the plan's training scenario, episodes and length, the seed."""
+    """The TrainConfig of one run: train/configs/<algo>.json, the plan's training section
+    (scenario, episodes, length, validation), the variant's fields (agent fields, or the
+    run's own such as the validation guard's), the seed."""
     from mjpid.files import read_json_file
-    from mjpid.learning.config import TrainConfig
+    from mjpid.learning.config import AgentConfig, TrainConfig
 
     base = read_json_file(HERE / "configs" / f"{algo}.json", "config file")
-    agent = {**base.get("agent", {}), **plan["variants"][variant]}
-    data = {**base, **plan["train"], "task": plan["task"], "seed": seed, "agent": agent}
+    fields = plan["variants"][variant]
+    own = {f.name for f in dataclasses.fields(TrainConfig)} - {
+        f.name for f in dataclasses.fields(AgentConfig)
+    }
+    top = {k: v for k, v in fields.items() if k in own}
+    agent = {**base.get("agent", {}), **{k: v for k, v in fields.items() if k not in own}}
+    data = {**base, **plan["train"], **top, "task": plan["task"], "seed": seed, "agent": agent}
     return TrainConfig.from_dict(data)
 
 

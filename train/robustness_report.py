@@ -271,10 +271,20 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
 
 
 def format_report(
-    plan, runs, missing, matrix_md, claims_md, figure, times, command, convergence=None
+    plan,
+    runs,
+    missing,
+    matrix_md,
+    claims_md,
+    figure,
+    times,
+    command,
+    convergence=None,
+    left_out=(),
 ) -> str:
     """The study's report.md; `convergence` (figure, table, levels, goals: from
-    train/robustness_curves.py) when its runs validated."""
+    train/robustness_curves.py) when its runs validated; `left_out`: the plan's runs never
+    trained (--only-trained)."""
     lines = [
         "# Robustness: does the adaptation pay?",
         "",
@@ -294,6 +304,12 @@ def format_report(
         + ". Oracle schedules fly only the scenario they know.",
         "",
     ]  # fmt: skip
+    if left_out:
+        lines += [
+            f"Left out, never trained (`--only-trained`; the learning-curve table gives "
+            f"each group's seeds): {', '.join(f'`{n}`' for n in left_out)}.",
+            "",
+        ]
     if missing:
         lines += ["Left out (not buildable in this checkout):", ""]
         lines += [f"- `{k}`: {v}" for k, v in missing.items()]

@@ -43,6 +43,7 @@ from mjpid.learning.agent import AdaptivePID
 from mjpid.learning.config import usable_cpus
 from mjpid.learning.episodes import Stopped, episode_summary, learning_episode
 from mjpid.learning.lockstep import fly_round
+from mjpid.learning.lr_schedule import apply_factor
 from mjpid.learning.nets import AgentNets
 from mjpid.learning.optim import make_optimizer
 from mjpid.learning.run_folder import RunState, make_batched_env, make_env
@@ -73,10 +74,14 @@ def set_gradients(global_nets: AgentNets, grads) -> None:
         g.grad = torch.zeros_like(g) if grad is None else grad.detach().clone()
 
 
-def apply_gradients(global_nets: AgentNets, optimizer, grads) -> None:
+def apply_gradients(global_nets: AgentNets, optimizer, grads, lr: tuple | None = None) -> None:
     """One global update from a worker: its (clipped) gradients in parameter order
     (`set_gradients`), an optimiser step, the .grad cleared. Both engines' parameter
-    servers call this."""
+    servers call this. lr: (AgentConfig, factor), the learning rates to step at (the
+    run's `RunState.lr_factor`, which the `mp` workers read from shared memory); None:
+    the optimiser's as they are."""
+    if lr is not None:
+        apply_factor(optimizer, *lr)
     set_gradients(global_nets, grads)
     optimizer.step()
     for g in global_nets.parameters():
@@ -207,8 +212,10 @@ def worker_main(
     messages,
     first_episode,
     parent,
+    lr_factor,
 ):
-    """One A3C worker (runs in its own process; `parent` is the main process's pid)."""
+    """One A3C worker (runs in its own process; `parent` is the main process's pid;
+    `lr_factor` the shared `RunState.lr_factor`)."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the main process stops the run (and us)
     exit_with_parent(parent)
@@ -228,7 +235,7 @@ def worker_main(
         def exchange(local: AgentNets) -> None:
             grads = [p.grad for p in local.parameters()]
             with holding(lock, stopping):
-                apply_gradients(global_nets, optimizer, grads)
+                apply_gradients(global_nets, optimizer, grads, (config.agent, lr_factor.value))
             pull_weights(local, global_nets)
 
         while not stopped():
@@ -262,6 +269,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
     claimed = ctx.RawValue("i", state.episodes)
     lock = ctx.Lock()
     stop = ctx.RawValue("b", 0)
+    lr_factor = ctx.RawValue("d", state.lr_factor)  # written here, read by the workers
     messages = ctx.Queue()
     procs = [
         ctx.Process(
@@ -278,6 +286,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 messages,
                 state.episodes,
                 os.getpid(),
+                lr_factor,
             ),
             name=f"mjpid-a3c-worker-{i}",
             daemon=True,
@@ -295,6 +304,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 stop.value = 1
                 _raise_for_dead_worker(i, code, messages)
 
+    state.exclusive = lambda: holding(lock, check_workers)
     try:
         while running:
             try:
@@ -305,6 +315,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
                 state.episodes += 1
                 state.updates = int(optimizer.steps()[0])
                 log(index, payload)
+                lr_factor.value = state.lr_factor
                 if state.episodes - state.last_checkpoint >= config.checkpoint_every:
                     with holding(lock, check_workers):
                         checkpoint()
@@ -317,6 +328,7 @@ def train_a3c(state: RunState, *, log, checkpoint, should_stop) -> None:
             check_workers()  # every pass, not only when the queue is empty: others may
             # keep reporting
     finally:
+        state.exclusive = contextlib.nullcontext
         stop.value = 1
         deadline = time.monotonic() + JOIN_TIMEOUT_S
         while any(p.is_alive() for p in procs) and time.monotonic() < deadline:

@@ -154,9 +154,10 @@ class AgentConfig:
     grad_clip: float = 10.0
     """Global gradient-norm clip per update."""
     lr_decay_steps: int = 0
-    """Learning-rate schedule (A2C): both learning rates fall linearly with the run's
-    control steps, lr (1 - steps / lr_decay_steps), to lr_final_fraction lr and stay
-    there; set when each episode ends. 0: constant (the paper's)."""
+    """Learning-rate schedule: every learning rate falls linearly with the run's control
+    steps, lr (1 - steps / lr_decay_steps), to lr_final_fraction lr and stays there; set
+    when each episode ends (A3C's workers read it from shared memory before each
+    update). 0: constant (the paper's)."""
     lr_final_fraction: float = 0.1
     """The schedule's last learning rate, a fraction of the first."""
     normalize_advantages: bool = False
@@ -385,6 +386,16 @@ class TrainConfig:
     """The plateau rule's window, as a fraction of the steps so far."""
     plateau_tolerance: float = 0.02
     """The plateau rule's least relative improvement of the best validation mean."""
+    guard_factor: float = 0.0
+    """The validation guard (0: off; else in (0, 1)): at a validation whose mean ratio
+    is more than `guard_tolerance` above the best so far, the run goes back to the best
+    weights (DIR/best.pt: every net, the value statistics included; the optimiser's
+    moments are kept) and multiplies its learning rates by this factor, so it only
+    keeps stretches of learning that did not make validation worse and takes smaller
+    steps after each that did (speech recognition's "newbob" schedule;
+    `mjpid.learning.validation`). Needs validate_every > 0."""
+    guard_tolerance: float = 0.02
+    """The guard's relative margin over the best validation mean ratio."""
     agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
     """The agents' networks and objective."""
 
@@ -419,10 +430,13 @@ class TrainConfig:
             raise ConfigError(
                 "agent.value_normalization (running value statistics) is implemented for A2C only"
             )
-        if self.agent.lr_decay_steps and self.algo != "a2c":
+        if not 0.0 <= self.guard_factor < 1.0 or self.guard_tolerance < 0:
             raise ConfigError(
-                "agent.lr_decay_steps (the learning-rate schedule) is implemented for A2C only"
+                "guard_factor must be in [0, 1) and guard_tolerance >= 0, got "
+                f"{self.guard_factor}, {self.guard_tolerance}"
             )
+        if self.guard_factor and not self.validate_every:
+            raise ConfigError("guard_factor needs validations: set validate_every > 0")
         if self.plateau_min_steps and not self.validate_every:
             raise ConfigError("plateau_min_steps needs validations: set validate_every > 0")
         if self.episode_seconds is not None and not self.episode_seconds > 0:

@@ -10,6 +10,8 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 import torch
@@ -111,6 +113,14 @@ class RunState:
     last_checkpoint: int = 0
     stop_reason: str | None = None
     """Why the run ended ("budget: ...", "plateau: ..."), once it has (DIR/stopped.json)."""
+    lr_factor: float = 1.0
+    """The learning rates' factor now, the schedule's times `guard_scale`
+    (`lr_schedule`); A3C's workers read it from shared memory before each update."""
+    guard_scale: float = 1.0
+    """The validation guard's factor so far: guard_factor ** (times it went back)."""
+    exclusive: Callable[[], AbstractContextManager] = contextlib.nullcontext
+    """A context in which nothing else writes the nets (A3C: the workers' update lock),
+    for the validation guard's return to the best weights."""
 
     def progress(self, session_start: float) -> dict:
         return {

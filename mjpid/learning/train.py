@@ -316,6 +316,8 @@ def _run(
     if config.validate_every:
         validator = Validator(run.path, config, state.design)
         validator.resume(run.read_metrics())
+        state.guard_scale = validator.guard_scale
+    scheduled = bool(config.agent.lr_decay_steps or config.guard_factor)
 
     def log(worker: int, metrics: dict) -> None:
         state.sim_seconds += metrics["charts/sim_seconds"]
@@ -330,10 +332,13 @@ def _run(
             "charts/sim_seconds_total": state.sim_seconds,
             **metrics,
         }
-        if validator is not None:  # the one hook: validation, best.pt, the plateau rule
+        if validator is not None:  # the one hook: validation, best.pt, guard, plateau rule
             line.update(validator.step(state, steps))
-        if config.agent.lr_decay_steps:  # for the next episode's updates
-            line["charts/lr_factor"] = set_learning_rates(state.optimizer, config.agent, steps)
+        if scheduled:  # for the next episode's updates
+            state.lr_factor = set_learning_rates(
+                state.optimizer, config.agent, steps, state.guard_scale
+            )
+            line["charts/lr_factor"] = state.lr_factor
         line["charts/elapsed_s"] = t_run + (time.perf_counter() - session_start)
         run.append_metrics(line)
         if board is not None:
@@ -343,9 +348,10 @@ def _run(
     def checkpoint() -> None:
         run.save(state, session_start)
 
-    if config.agent.lr_decay_steps:
-        set_learning_rates(
-            state.optimizer, config.agent, round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
+    if scheduled:
+        steps = round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
+        state.lr_factor = set_learning_rates(
+            state.optimizer, config.agent, steps, state.guard_scale
         )
 
     def stop() -> bool:

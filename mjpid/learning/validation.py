@@ -26,6 +26,14 @@ keeps it and keeps comparing against it. Every validation's weights are also kep
 DIR/validated/steps_<N>.pt (same format, about 60 kB each), so that the held-out test
 set can be flown along the run afterwards (test curves; `snapshot_paths`).
 
+The validation guard (`guard_factor` > 0): a validation whose mean ratio is more than
+`guard_tolerance` above the best so far sends the run back to best.pt's weights (in
+place, under `RunState.exclusive`) and multiplies `RunState.guard_scale`, and so every
+learning rate, by guard_factor; `validation/restored` records it (1, else 0) and a
+resumed run counts those lines back into its scale. The validation's own weights are
+still kept as its snapshot: the curves show what each stretch of learning measured, and
+`held_steps` which weights the run went on from.
+
 The plateau rule (`plateau_min_steps` > 0): at a validation at S >= plateau_min_steps
 steps, with b(S) the best mean ratio of the validations up to S, the run stops when
 (b((1 - plateau_fraction) S) - b(S)) / b((1 - plateau_fraction) S) < plateau_tolerance.
@@ -46,7 +54,7 @@ from mjpid.errors import CheckpointError
 from mjpid.eval.metrics import disturbance_metrics
 from mjpid.eval.rollout import run_batch, run_episode
 from mjpid.files import to_jsonable, write_json
-from mjpid.learning.checkpoint import load_checkpoint, save_checkpoint
+from mjpid.learning.checkpoint import load_checkpoint, nets_from_checkpoint, save_checkpoint
 from mjpid.learning.config import AgentConfig, TrainConfig
 from mjpid.learning.frozen import batch_of
 from mjpid.learning.nets import AgentNets
@@ -203,7 +211,13 @@ class Validator:
         self.history: list[tuple[int, float]] = []
         self.stop_reason: str | None = None
         self.next_at = config.validate_every
+        self.restores = 0
         self._pid: dict[str, float] | None = None
+
+    @property
+    def guard_scale(self) -> float:
+        """The guard's learning-rate factor: guard_factor ** restores (1 without a guard)."""
+        return self.config.guard_factor**self.restores if self.config.guard_factor else 1.0
 
     def resume(self, lines: list[dict]) -> None:
         """Pick up from a resumed run's kept metrics lines and its best.pt; the validation
@@ -212,6 +226,7 @@ class Validator:
             if "validation/mean_ratio" in line:
                 self.history.append((int(line["validation/steps"]), line["validation/mean_ratio"]))
                 self.total_wall_s = float(line.get("validation/total_wall_s", self.total_wall_s))
+                self.restores += int(line.get("validation/restored") or 0)
         kept = {steps for steps, _ in self.history}
         for steps, path in snapshot_paths(self.folder):  # of validations the log dropped
             if steps not in kept:
@@ -293,6 +308,12 @@ class Validator:
         kept = snapshot_path(self.folder, steps)
         kept.parent.mkdir(exist_ok=True)
         save_checkpoint(kept, **frozen)
+        c = self.config
+        if c.guard_factor:
+            worse = self.best_path.exists() and mean > self.best * (1.0 + c.guard_tolerance)
+            if worse:
+                self._go_back(state)
+            out["validation/restored"] = int(worse)
         if mean < self.best:
             self.best, self.best_steps = mean, steps
             save_checkpoint(self.best_path, **frozen)
@@ -303,7 +324,6 @@ class Validator:
         out["validation/total_wall_s"] = self.total_wall_s
         out["validation/best_mean_ratio"] = self.best
         out["validation/best_steps"] = self.best_steps
-        c = self.config
         if (
             c.plateau_min_steps
             and steps >= c.plateau_min_steps
@@ -316,3 +336,29 @@ class Validator:
             )
             out["charts/stop_reason"] = self.stop_reason
         return out
+
+    def _go_back(self, state) -> None:
+        """The guard: the run's nets take best.pt's weights (and value statistics) in
+        place; its learning rates' scale drops by guard_factor."""
+        payload = load_checkpoint(self.best_path)
+        with torch.random.fork_rng():  # building the nets draws initial weights
+            best = nets_from_checkpoint(payload, self.best_path)
+        with state.exclusive(), torch.no_grad():
+            state.nets.load_state_dict(best.state_dict())
+        self.restores += 1
+        state.guard_scale = self.guard_scale
+
+
+def held_steps(history: list[tuple[int, float, bool]]) -> list[int]:
+    """For each validation of a run ((steps, mean ratio, restored) in order), the steps
+    of the validation whose weights the run went on from: its own, or, where the guard
+    sent it back, the best one before it (what best.pt then held)."""
+    held, best = [], None
+    for steps, mean, restored in history:
+        if restored and best is not None:
+            held.append(best[0])
+            continue
+        held.append(steps)
+        if best is None or mean < best[1]:
+            best = (steps, mean)
+    return held
