@@ -210,6 +210,34 @@ def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     assert load_checkpoint(run)["progress"]["episodes"] == done + 2
 
 
+def test_an_episode_whose_log_line_fails_is_not_counted_so_the_run_resumes(tmp_path, monkeypatch):
+    """An error while logging episode 3 (here: writing its line) ends the run with that
+    error; the checkpoint written on the way out counts the two logged episodes, so the
+    log and the checkpoint agree and the run resumes (before, it counted three)."""
+    from mjpid.learning.run_folder import RunFolder
+
+    real = RunFolder.append_metrics
+    calls = []
+
+    def failing(self, line):
+        calls.append(line["episode"])
+        if len(calls) == 3:
+            raise OSError("disk full")
+        real(self, line)
+
+    monkeypatch.setattr(RunFolder, "append_metrics", failing)
+    run = tmp_path / "run"
+    config = small(workers=1, episodes=4, episode_seconds=1.0, checkpoint_every=10)
+    with pytest.raises(OSError, match="disk full"):
+        train(config, run, progress=False)
+    assert load_checkpoint(run)["progress"]["episodes"] == 2 == len(metrics(run))
+    monkeypatch.setattr(RunFolder, "append_metrics", real)
+    train(config, run, resume=True, progress=False)
+    assert [m["episode"] for m in metrics(run)] == [1, 2, 3, 4]
+    sims = [m["charts/sim_seconds_total"] for m in metrics(run)]
+    assert sims == pytest.approx([1.0, 2.0, 3.0, 4.0])  # the failed episode's time not counted
+
+
 def test_resume_refuses_a_changed_config_and_an_existing_run(tmp_path):
     run = tmp_path / "run"
     train(small(), run, progress=False)

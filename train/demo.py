@@ -36,8 +36,18 @@ SHIPPED = "converged_return_ff_scheduled"
 ADAPTATION_SCENARIO, ADAPTATION_SECONDS = "payload_60_step", 45.0
 
 
-def step(title: str) -> None:
-    print(f"\n== {title}", flush=True)
+class Steps:
+    """Prints each step's title, and how long the one before it took."""
+
+    def __init__(self):
+        self.started: float | None = None
+
+    def __call__(self, title: str) -> None:
+        now = time.perf_counter()
+        if self.started is not None:
+            print(f"   ({now - self.started:.0f} s)", flush=True)
+        self.started = now
+        print(f"\n== {title}", flush=True)
 
 
 def mjpid(*args: str) -> None:
@@ -78,6 +88,7 @@ def main() -> None:
 
 def demo(args: argparse.Namespace, out: Path) -> None:
     t0 = time.perf_counter()
+    step = Steps()
 
     step("1/7 physics: MuJoCo against Eq. 2, Eq. 1 and the rigid body")
     mjpid("validate", "--json", str(out / "validate.json"), "--plot", str(out / "validate.png"))
@@ -131,7 +142,8 @@ def demo(args: argparse.Namespace, out: Path) -> None:
         "--out", str(video),
     )  # fmt: skip
 
-    print(f"\nDone in {(time.perf_counter() - t0) / 60:.1f} min. Outputs in {out}/:")
+    step("done")
+    print(f"Done in {(time.perf_counter() - t0) / 60:.1f} min. Outputs in {out}/:")
     print("  validate.json, validate.png   physics cross-validation")
     print("  report/report.md              metrics table and the paper's figures")
     print("  adaptation/adaptation.md      the payload pick-up: peak deviation and recovery")

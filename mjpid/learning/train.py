@@ -320,6 +320,22 @@ def _run(
     scheduled = bool(config.agent.lr_decay_steps or config.guard_factor)
 
     def log(worker: int, metrics: dict) -> None:
+        before = state.sim_seconds
+        try:
+            line = _line(worker, metrics)
+            run.append_metrics(line)
+        except BaseException:
+            # The line was not written, so the checkpoint saved on the way out must not
+            # count this episode (its weights keep the episode's updates): the log and
+            # the checkpoint agree, and the run can resume.
+            state.sim_seconds = before
+            state.episodes -= 1
+            raise
+        if board is not None:
+            board.write(line)
+        bar.update(state.episodes, metrics)
+
+    def _line(worker: int, metrics: dict) -> dict:
         state.sim_seconds += metrics["charts/sim_seconds"]
         steps = round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
         line = {
@@ -340,10 +356,7 @@ def _run(
             )
             line["charts/lr_factor"] = state.lr_factor
         line["charts/elapsed_s"] = t_run + (time.perf_counter() - session_start)
-        run.append_metrics(line)
-        if board is not None:
-            board.write(line)
-        bar.update(state.episodes, metrics)
+        return line
 
     def checkpoint() -> None:
         run.save(state, session_start)
