@@ -3,7 +3,7 @@ the square, evaluate them beside the static PID, draw the paper's figures, show 
 adaptation result (a +60 % payload picked up mid-flight: static pid, pid_dob, the shipped
 converged checkpoint, the trained A3C-PID frozen and learning online) and a video.
 
-    python train/demo.py [--out out/demo] [--episodes 40]
+    python train/demo.py [--out out/demo] [--episodes 32]
 
 About 6.7 minutes on the 2-core reference machine (measured in a fresh clone, quiet
 machine, 2026-12-23: 6.7 min, 8.0 with `make setup`; training both algorithms on the
@@ -57,7 +57,13 @@ def mjpid(*args: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
-    parser.add_argument("--episodes", type=int, default=40, help="training episodes per algorithm")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=32,
+        help="training episodes per algorithm (32: two claims of E by each A3C worker, four "
+        "lockstep rounds of A2C; no core waits on a last part-round)",
+    )
     parser.add_argument(
         "--envs",
         type=int,
@@ -138,7 +144,7 @@ def demo(args: argparse.Namespace, out: Path) -> None:
     video = out / "a3c_square.mp4"
     mjpid(
         "render", "--task", "square", "--controller", str(runs["a3c"]), "--seconds", str(args.video_seconds),
-        "--speed", str(args.video_speed), "--fps", "24", "--width", "640", "--height", "480",
+        "--speed", str(args.video_speed), "--fps", "20", "--width", "480", "--height", "360",
         "--out", str(video),
     )  # fmt: skip
 
