@@ -145,14 +145,14 @@ def _fly_square(backend, controller="pid", **kwargs):
     return episode_metrics(episode, env.task.reference, env.physics.params.hover_thrust)
 
 
-@pytest.fixture(scope="module")
-def square_flights():
-    return {backend: _fly_square(backend) for backend in BACKENDS}
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_static_pid_flies_the_square_on_every_backend(square_flights, backend):
-    m = square_flights[backend]
+@pytest.mark.parametrize(
+    "backend",
+    # The analytic backends integrate in Python: about 25 s of CPU for the 100 s square
+    # each (MuJoCo: 4.5 s), so they fly in the slow suite (CI runs it).
+    [b if b == "mujoco" else pytest.param(b, marks=pytest.mark.slow) for b in BACKENDS],
+)
+def test_static_pid_flies_the_square_on_every_backend(backend):
+    m = _fly_square(backend)
     assert not m["crashed"] and m["termination"] == "time_limit"
     assert m["seconds"] == pytest.approx(100.0)
     for axis, value in SQUARE_RMSE.items():

@@ -283,16 +283,22 @@ def test_corrupt_or_foreign_checkpoints_are_refused(tmp_path):
         train(small(episodes=3), run, resume=True, progress=False)
 
 
-def test_bad_train_arguments_are_one_line_errors(tmp_path):
+def test_bad_train_arguments_are_one_line_errors(tmp_path, capsys):
+    from mjpid import cli
+
+    # in this process (each subprocess would spend seconds importing torch) ...
     for args, needle in (
-        (("--workers", "0"), "workers must be >= 1"),
         (("--episodes", "0"), "episodes must be >= 1"),
         (("--task", "nope"), "unknown task 'nope'"),
         (("--config", str(tmp_path / "missing.json")), "config file not found"),
     ):
-        r = _mjpid("train", "--out", str(tmp_path / "x"), *args)
-        assert r.returncode == 2, args
-        assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert cli.main(["train", "--out", str(tmp_path / "x"), *args]) == 2, args
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, err
+    # ... and once as the command itself
+    r = _mjpid("train", "--out", str(tmp_path / "x"), "--workers", "0")
+    assert r.returncode == 2
+    assert "workers must be >= 1" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 @pytest.mark.slow  # > 10 s: make test-slow (CI runs it)
