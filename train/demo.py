@@ -29,9 +29,10 @@ from mjpid.viz.report import build_report
 
 HERE = Path(__file__).resolve().parent
 #: The shipped learned checkpoint (package data, mjpid/checkpoints) flown beside the static
-#: PID: the converged study's best variant on validation (docs/robustness/converged.md),
-#: A2C over 16 environments, about 1M steps, its tuner also setting the feed-forward gain.
-SHIPPED = "converged_return_ff_scheduled"
+#: PID: the converged study's best run on validation (docs/robustness/converged.md), A2C
+#: over 16 environments with the validation guard, its tuner also setting the
+#: feed-forward gain; its best validation at 800,000 steps.
+SHIPPED = "converged_return_ff_scheduled_guarded"
 #: The adaptation result: a +60 % payload picked up at 30 s of the square, 45 s flown.
 ADAPTATION_SCENARIO, ADAPTATION_SECONDS = "payload_60_step", 45.0
 
