@@ -5,10 +5,11 @@ converged checkpoint, the trained A3C-PID frozen and learning online) and a vide
 
     python train/demo.py [--out out/demo] [--episodes 32]
 
-About 6.7 minutes on the 2-core reference machine (measured in a fresh clone, quiet
-machine, 2026-12-23: 6.7 min, 8.0 with `make setup`; training both algorithms on the
-batched plant took 1.5 and 1.0 min, the rest is the physics check, the evaluations, the
-payload pick-up and the video). Ends by printing where everything is.
+About 6.6 minutes on the 2-core reference machine (measured in a fresh clone, quiet
+machine, 2026-12-23, each step printing its time: physics check 59 s, static PID 23 s,
+training A3C 53 s and A2C 89 s on the batched plant, frozen evaluations 68 s, report
+8 s, payload pick-up 14 s, video 81 s; 8.8 min before it for `make setup` and `make
+test`). Ends by printing where everything is.
 """
 
 from __future__ import annotations
