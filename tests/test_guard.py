@@ -95,7 +95,7 @@ def test_the_guard_goes_back_to_the_best_weights_by_hand(tmp_path, monkeypatch):
         logged.append(validator.step(state, 100 * k))
     assert [line["validation/restored"] for line in logged] == [0, 0, 1, 0, 1]
     assert [line["validation/best_steps"] for line in logged] == [100, 200, 200, 200, 200]
-    assert state.guard_scale == 0.25 and validator.restores == 2
+    assert validator.guard_scale == 0.25 and validator.restores == 2
     # the run went on from validation 2's weights, and each validation kept its own
     now = nets.state_dict()
     assert all(torch.equal(now[n], weights[2][n]) for n in now)

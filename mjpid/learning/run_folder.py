@@ -114,10 +114,9 @@ class RunState:
     stop_reason: str | None = None
     """Why the run ended ("budget: ...", "plateau: ..."), once it has (DIR/stopped.json)."""
     lr_factor: float = 1.0
-    """The learning rates' factor now, the schedule's times `guard_scale`
-    (`lr_schedule`); A3C's workers read it from shared memory before each update."""
-    guard_scale: float = 1.0
-    """The validation guard's factor so far: guard_factor ** (times it went back)."""
+    """The learning rates' factor now, the schedule's times the validation guard's
+    (`lr_schedule`, `Validator.guard_scale`); A3C's workers read it from shared memory
+    before each update."""
     exclusive: Callable[[], AbstractContextManager] = contextlib.nullcontext
     """A context in which nothing else writes the nets (A3C: the workers' update lock),
     for the validation guard's return to the best weights."""

@@ -316,8 +316,10 @@ def _run(
     if config.validate_every:
         validator = Validator(run.path, config, state.design)
         validator.resume(run.read_metrics())
-        state.guard_scale = validator.guard_scale
     scheduled = bool(config.agent.lr_decay_steps or config.guard_factor)
+
+    def guard_scale() -> float:
+        return 1.0 if validator is None else validator.guard_scale
 
     def log(worker: int, metrics: dict) -> None:
         before = state.sim_seconds
@@ -352,7 +354,7 @@ def _run(
             line.update(validator.step(state, steps))
         if scheduled:  # for the next episode's updates
             state.lr_factor = set_learning_rates(
-                state.optimizer, config.agent, steps, state.guard_scale
+                state.optimizer, config.agent, steps, guard_scale()
             )
             line["charts/lr_factor"] = state.lr_factor
         line["charts/elapsed_s"] = t_run + (time.perf_counter() - session_start)
@@ -363,9 +365,7 @@ def _run(
 
     if scheduled:
         steps = round(state.sim_seconds / DEFAULT_CONTROL_TIMESTEP)
-        state.lr_factor = set_learning_rates(
-            state.optimizer, config.agent, steps, state.guard_scale
-        )
+        state.lr_factor = set_learning_rates(state.optimizer, config.agent, steps, guard_scale())
 
     def stop() -> bool:
         return should_stop() or (validator is not None and validator.stop_reason is not None)

@@ -28,7 +28,7 @@ set can be flown along the run afterwards (test curves; `snapshot_paths`).
 
 The validation guard (`guard_factor` > 0): a validation whose mean ratio is more than
 `guard_tolerance` above the best so far sends the run back to best.pt's weights (in
-place, under `RunState.exclusive`) and multiplies `RunState.guard_scale`, and so every
+place, under `RunState.exclusive`) and multiplies `Validator.guard_scale`, and so every
 learning rate, by guard_factor; `validation/restored` records it (1, else 0) and a
 resumed run counts those lines back into its scale. The validation's own weights are
 still kept as its snapshot: the curves show what each stretch of learning measured, and
@@ -346,7 +346,6 @@ class Validator:
         with state.exclusive(), torch.no_grad():
             state.nets.load_state_dict(best.state_dict())
         self.restores += 1
-        state.guard_scale = self.guard_scale
 
 
 def held_steps(history: list[tuple[int, float, bool]]) -> list[int]:
