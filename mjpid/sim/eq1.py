@@ -30,6 +30,7 @@ import numpy as np
 
 from mjpid.sim.integrate import AnalyticModel
 from mjpid.sim.state import QuadState, euler_rates_from_body_rates, quat_to_matrix
+from mjpid.sim.vehicle import QuadrotorParams
 
 POS, VEL, EULER, EULER_RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 STATE_SIZE = 12
@@ -69,32 +70,40 @@ class Eq1Model(AnalyticModel):
             body_rates=state.body_rates,
         )
 
+    def __init__(self, params: QuadrotorParams):
+        super().__init__(params)
+        jx, jy, jz = (float(j) for j in params.inertia)
+        # Eq. 1's coefficients, once: the parameters are frozen, and a single vehicle's
+        # step is numpy per-call overhead, not arithmetic.
+        self._gyro = ((jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz)
+        self._inv_inertia = (1.0 / jx, 1.0 / jy, 1.0 / jz)
+
     def derivative(
         self, x: np.ndarray, inputs: np.ndarray, accel: np.ndarray | None = None
     ) -> np.ndarray:
         """dx/dt, shape=(N, 12), for the wrench (T, tau_x, tau_y, tau_z), shape=(N, 4), plus an external
         world-frame acceleration `accel` (force / m), m/s^2, shape=(N, 3)."""
         p = self.params
-        jx, jy, jz = p.inertia
-        m, g = p.mass, p.gravity
-        phi, theta, psi = x[:, 6], x[:, 7], x[:, 8]
+        gx, gy, gz = self._gyro
+        ix, iy, iz = self._inv_inertia
+        angles = x[:, EULER]
+        cos, sin = np.cos(angles), np.sin(angles)
+        cphi, ctheta, cpsi = cos[:, 0], cos[:, 1], cos[:, 2]
+        sphi, stheta, spsi = sin[:, 0], sin[:, 1], sin[:, 2]
         dphi, dtheta, dpsi = x[:, 9], x[:, 10], x[:, 11]
-        u1, u2, u3, u4 = inputs[:, 0], inputs[:, 1], inputs[:, 2], inputs[:, 3]
-        cphi, sphi = np.cos(phi), np.sin(phi)
-        ctheta, stheta = np.cos(theta), np.sin(theta)
-        cpsi, spsi = np.cos(psi), np.sin(psi)
-        a = u1 / m
+        a = inputs[:, 0] / p.mass
+        a_cphi = a * cphi
         dx = np.empty_like(x)
         dx[:, POS] = x[:, VEL]
-        dx[:, 3] = a * (cphi * stheta * cpsi + sphi * spsi)
-        dx[:, 4] = a * (cphi * stheta * spsi - sphi * cpsi)
-        dx[:, 5] = a * cphi * ctheta - g
+        dx[:, 3] = a_cphi * stheta * cpsi + a * sphi * spsi
+        dx[:, 4] = a_cphi * stheta * spsi - a * sphi * cpsi
+        dx[:, 5] = a_cphi * ctheta - p.gravity
         if accel is not None:
             dx[:, VEL] += accel
         dx[:, EULER] = x[:, EULER_RATE]
-        dx[:, 9] = dtheta * dpsi * (jy - jz) / jx + u2 / jx
-        dx[:, 10] = dphi * dpsi * (jz - jx) / jy + u3 / jy
-        dx[:, 11] = dphi * dtheta * (jx - jy) / jz + u4 / jz
+        dx[:, 9] = gx * dtheta * dpsi + ix * inputs[:, 1]
+        dx[:, 10] = gy * dphi * dpsi + iy * inputs[:, 2]
+        dx[:, 11] = gz * dphi * dtheta + iz * inputs[:, 3]
         return dx
 
     def advance_positions(self, old: np.ndarray, new: np.ndarray, h: float) -> None:
