@@ -4,6 +4,7 @@ working directory, and skips (with the reason) for optional system libraries."""
 from __future__ import annotations
 
 import functools
+import subprocess
 
 import pytest
 
@@ -22,6 +23,28 @@ def _run_in_a_scratch_folder(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(tmp_path_factory.mktemp("cwd"))
         yield
+
+
+@pytest.fixture
+def cli(capsys):
+    """`cli("eval", ...)`: the command line `mjpid ARGS` in this process, as
+    `subprocess.run(..., capture_output=True, text=True)` reports it (returncode, stdout,
+    stderr), without a fresh interpreter's seconds of imports. An exception the command
+    lets out fails the test, so a pass also means no traceback. Tests of signals, kills and
+    start-up keep real processes."""
+
+    def run(*args) -> subprocess.CompletedProcess:
+        from mjpid import cli as mjpid_cli
+
+        capsys.readouterr()
+        try:
+            code = mjpid_cli.main([str(a) for a in args])
+        except SystemExit as exc:  # argparse's own errors
+            code = exc.code
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["mjpid", *args], code, out, err)
+
+    return run
 
 
 @functools.cache

@@ -231,7 +231,7 @@ def _mjpid(*args):
     )
 
 
-def test_the_template_is_benchmarked_and_ranked_through_the_cli(tmp_path):
+def test_the_template_is_benchmarked_and_ranked_through_the_cli(tmp_path, cli):
     spec = "examples/my_controller.py:make"
     out = tmp_path / "bench"
     proc = _mjpid("benchmark", spec, "--out", str(out), "--quick", "--workers", "2")
@@ -252,13 +252,13 @@ def test_the_template_is_benchmarked_and_ranked_through_the_cli(tmp_path):
     held = next(s for s in card["scenarios"] if s["scenario"] == "payload_60_step")
     if not held["crashed"]:
         assert held["relative_cost"] == pytest.approx(cost["my_controller:make"] / cost["pid"])
-    (out / "scorecard.md").read_text().startswith("# Scorecard: my_controller:make")
+    assert (out / "scorecard.md").read_text().startswith("# Scorecard: my_controller:make")
     board = tmp_path / "board.md"
-    ranked = _mjpid("leaderboard", "--quick", str(out / "scorecard.json"), "--out", str(board))
+    ranked = cli("leaderboard", "--quick", str(out / "scorecard.json"), "--out", str(board))
     assert ranked.returncode == 0, ranked.stderr
     assert "| 1 | [my_controller:make](bench/scorecard.json) |" in board.read_text()
     # A --quick scorecard is no protocol result: the real leaderboard refuses it
-    refused = _mjpid("leaderboard", str(out / "scorecard.json"), "--out", str(board))
+    refused = cli("leaderboard", str(out / "scorecard.json"), "--out", str(board))
     assert refused.returncode == 2 and "is a --quick one" in refused.stderr
 
 

@@ -176,7 +176,7 @@ def test_resume_cuts_the_log_back_to_the_checkpoints_episodes(tmp_path):
 # Checksummed checkpoints
 
 
-def test_a_checkpoint_with_64_flipped_bytes_is_refused_by_eval_and_resume(tmp_path):
+def test_a_checkpoint_with_64_flipped_bytes_is_refused_by_eval_and_resume(tmp_path, cli):
     run = tmp_path / "run"
     train(small(episodes=2), run, progress=False)
     data = bytearray((run / "checkpoint.pt").read_bytes())
@@ -184,7 +184,7 @@ def test_a_checkpoint_with_64_flipped_bytes_is_refused_by_eval_and_resume(tmp_pa
     for i in range(middle, middle + 64):
         data[i] ^= 0xFF
     (run / "checkpoint.pt").write_bytes(bytes(data))
-    r = _mjpid("eval", "--controller", str(run), "--seconds", "1")
+    r = cli("eval", "--controller", str(run), "--seconds", "1")
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "corrupt or unreadable checkpoint" in r.stderr
     with pytest.raises(CheckpointError, match="corrupt or unreadable"):
@@ -224,10 +224,10 @@ def _v1_payload(**drop) -> dict:
     return payload
 
 
-def test_a_checkpoint_without_its_progress_is_a_one_line_error(tmp_path):
+def test_a_checkpoint_without_its_progress_is_a_one_line_error(tmp_path, cli):
     old = tmp_path / "old.pt"
     torch.save(_v1_payload(progress=True), old)
-    r = _mjpid("eval", "--controller", str(old), "--seconds", "1")
+    r = cli("eval", "--controller", str(old), "--seconds", "1")
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "incomplete checkpoint (no progress)" in r.stderr
 
@@ -235,7 +235,7 @@ def test_a_checkpoint_without_its_progress_is_a_one_line_error(tmp_path):
 
     new = tmp_path / "new.pt"
     write_payload(new, {**_v1_payload(progress=True), "version": 2})
-    r = _mjpid("eval", "--controller", str(new), "--seconds", "1")
+    r = cli("eval", "--controller", str(new), "--seconds", "1")
     assert r.returncode == 2 and one_line(r.stderr), r.stderr
     assert "incomplete checkpoint (no progress)" in r.stderr
     run = tmp_path / "run"
@@ -245,11 +245,11 @@ def test_a_checkpoint_without_its_progress_is_a_one_line_error(tmp_path):
         train(small(episodes=3), run, resume=True, progress=False)
 
 
-def test_a_version_1_checkpoint_still_flies(tmp_path):
+def test_a_version_1_checkpoint_still_flies(tmp_path, cli):
     old = tmp_path / "old.pt"
     torch.save(_v1_payload(), old)
     assert load_checkpoint(old)["progress"]["episodes"] == 3
-    r = _mjpid("eval", "--controller", str(old), "--seconds", "1")
+    r = cli("eval", "--controller", str(old), "--seconds", "1")
     assert r.returncode == 0, r.stderr
 
 
@@ -271,20 +271,20 @@ def test_a_run_that_fails_before_its_first_episode_does_not_block_the_next(tmp_p
     assert episodes_in(run) == [1]
 
 
-def test_resume_of_a_run_without_checkpoint_starts_from_zero(tmp_path):
+def test_resume_of_a_run_without_checkpoint_starts_from_zero(tmp_path, cli):
     run = tmp_path / "run"
     train(small(episodes=1, workers=1), run, progress=False)
     (run / "checkpoint.pt").unlink()  # as if it ended before its first checkpoint
-    r = _mjpid("train", "--out", str(run), "--resume", "--quiet")
+    r = cli("train", "--out", str(run), "--resume", "--quiet")
     assert r.returncode == 0, r.stderr
     assert "no checkpoint yet: starting from episode 0" in r.stderr
     assert "dropped 1 line(s)" in r.stderr
     assert episodes_in(run) == [1]  # the unsaved episode's line was replaced, not kept
 
 
-def test_nothing_to_resume_in_an_empty_or_missing_folder(tmp_path):
+def test_nothing_to_resume_in_an_empty_or_missing_folder(tmp_path, cli):
     for run in (tmp_path / "missing", tmp_path):
-        r = _mjpid("train", "--out", str(run), "--resume")
+        r = cli("train", "--out", str(run), "--resume")
         assert r.returncode == 2 and one_line(r.stderr), r.stderr
         assert "nothing to resume" in r.stderr
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import mjpid.gym  # noqa: F401  (registers the environments)
-from mjpid.gym.sb3 import save_model
+from mjpid.gym.sb3 import save_model, training_logger
 
 from .docs_keys import documented_keys, missing_keys
 
@@ -48,6 +48,7 @@ def ppo_model(tmp_path_factory):
     kwargs = {"task": "hover", "time_limit": 5.0, "random_init": True}
     env = gymnasium.make("mjpid/GainTuning-v0", **kwargs)
     model = sb3.PPO("MlpPolicy", env, n_steps=512, batch_size=64, seed=0, device="cpu")
+    model.set_logger(training_logger())
     model.learn(total_timesteps=2048)
     meta = {
         "env_id": "mjpid/GainTuning-v0",
@@ -97,7 +98,7 @@ def test_ppo_flies_through_mjpid_eval_as_through_the_env(ppo_model, tmp_path):
         ("sb3:MODEL", ("--online",), "--online applies to mjpid checkpoints"),
     ],
 )
-def test_bad_sb3_specs_are_one_line_errors(spec, extra, needle, tmp_path, ppo_model):
+def test_bad_sb3_specs_are_one_line_errors(spec, extra, needle, tmp_path, ppo_model, cli):
     not_zip = tmp_path / "x.zip"
     not_zip.write_text("hello")
     plain = tmp_path / "plain.zip"
@@ -108,7 +109,7 @@ def test_bad_sb3_specs_are_one_line_errors(spec, extra, needle, tmp_path, ppo_mo
         .replace("PLAIN", str(plain))
         .replace("MODEL", str(ppo_model[1]))
     )
-    proc = _mjpid("eval", "--controller", spec, "--seconds", "0.1", *extra)
+    proc = cli("eval", "--controller", spec, "--seconds", "0.1", *extra)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr
@@ -210,6 +211,7 @@ def test_sac_models_load_through_the_supplied_fields_only(tmp_path):
 
     env = gymnasium.make("mjpid/GainTuning-v0", time_limit=0.3)
     model = sb3.SAC("MlpPolicy", env, seed=0, device="cpu", learning_starts=10)
+    model.set_logger(training_logger())
     model.learn(40)
     meta = {
         "env_id": "mjpid/GainTuning-v0",

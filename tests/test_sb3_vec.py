@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import mjpid.gym  # noqa: E402, F401  (registers the ids)
 from mjpid.errors import ConfigError  # noqa: E402
+from mjpid.gym.sb3 import training_logger  # noqa: E402
 from mjpid.gym.sb3_vec import make_sb3_vec_env  # noqa: E402
 
 KWARGS = {"task": "hover", "random_init": True, "time_limit": 0.3}
@@ -77,12 +78,23 @@ def test_native_vec_env_refuses_what_it_cannot_do_in_one_line():
     venv.close()
 
 
-def test_ppo_trains_on_the_native_vec_env():
+def test_ppo_trains_on_the_native_vec_env(tmp_path, monkeypatch):
+    import csv
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))  # SB3's default home
+    (tmp_path / "tmp").mkdir()
     venv = make_sb3_vec_env("mjpid/GainTuning-v0", 4, **KWARGS)
     model = sb3.PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
     before = [p.detach().clone() for p in model.policy.parameters()]
+    model.set_logger(training_logger(tmp_path / "log"))
     model.learn(total_timesteps=256)
     assert model.num_timesteps == 256
+    # One row per rollout of 4 x 32 steps, in the given folder; nothing in the temp dir.
+    with (tmp_path / "log" / "progress.csv").open() as f:
+        steps = [int(row["time/total_timesteps"]) for row in csv.DictReader(f)]
+    assert steps == [128, 256]
+    assert [p.name for p in (tmp_path / "tmp").iterdir() if p.name.startswith("SB3-")] == []
     assert any(
         not np.array_equal(a.numpy(), b.detach().numpy())
         for a, b in zip(before, model.policy.parameters(), strict=True)

@@ -100,8 +100,8 @@ def _mjpid(*args):
         (("--backend", "eq1,eq1"), "names a backend twice"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
-    proc = _mjpid("matrix", "--out", str(tmp_path / "m"), *args)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, cli, args, needle):
+    proc = cli("matrix", "--out", str(tmp_path / "m"), *args)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr

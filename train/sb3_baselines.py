@@ -34,7 +34,7 @@ from mjpid.apps.evaluate import evaluate
 from mjpid.control import CascadeDesign
 from mjpid.errors import MjpidError
 from mjpid.files import one_writer, write_json
-from mjpid.gym.sb3 import save_model, stable_baselines3
+from mjpid.gym.sb3 import save_model, stable_baselines3, training_logger
 
 #: name -> (algorithm, env id, env kwargs, environment steps). Budgets fit a few minutes
 #: each on the 2-core reference machine.
@@ -66,6 +66,7 @@ def train_baseline(
         env = gymnasium.make(env_id, **env_kwargs)
     cls = getattr(sb3, algo.upper())
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    model.set_logger(training_logger(out / f"{name}_log"))  # SB3's metrics, progress.csv
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     wall = time.perf_counter() - t0

@@ -73,6 +73,18 @@ def stable_baselines3():
     return stable_baselines3
 
 
+def training_logger(folder: str | Path | None = None):
+    """An SB3 logger for `model.set_logger`: SB3's training metrics as `folder`/progress.csv,
+    or nothing at all when folder is None. (SB3's own default, without a tensorboard_log,
+    makes an empty folder under the system's temp directory on every `learn`.)"""
+    from stable_baselines3.common.logger import CSVOutputFormat, Logger
+
+    if folder is None:
+        return Logger(folder=None, output_formats=[])
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    return Logger(folder=str(folder), output_formats=[CSVOutputFormat(f"{folder}/progress.csv")])
+
+
 def save_model(model, path: str | Path, meta: dict) -> Path:
     """Save `model` with SB3's `save`, `meta` (JSON-able: env_id, env_kwargs, algo,
     training) included as `mjpid_env`; returns the .zip path written."""
