@@ -355,6 +355,7 @@ def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_o
     proc = study(part)
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
+    assert "(i) 2 runs: 2 finished, 0 to train" in out
     assert "a3c_paper_s0: 4 episodes, 1200 steps, trained earlier" in out
     assert "a2c_paper_s0: 4 episodes, 1200 steps, trained earlier" in out
     # Each run trained once: every episode logged once, the first run resumed from its

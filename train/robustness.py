@@ -228,9 +228,11 @@ def train_all(
             flush=True,
         )
 
+    todo = [k for k in range(len(jobs)) if k not in finished]
+    verb = "to train" if train else "taken as they stand (--no-train)"
+    print(f"(i) {len(jobs)} runs: {len(finished)} finished, {len(todo)} {verb}", flush=True)
     for k in finished:
         done(k, {"session_wall_s": 0.0})
-    todo = [k for k in range(len(jobs)) if k not in finished]
     left_out = []
     if todo and not train:
         for k in todo:
@@ -410,10 +412,8 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     times = {"load_start": os.getloadavg()[0]}
     t0 = time.perf_counter()
 
-    n = len(plan["variants"]) * len(plan["algos"]) * plan["seeds"]
     for source in args.runs_from or []:
         import_runs(plan, source, out, unfinished=args.no_train)
-    print(f"(i) training {n} runs", flush=True)
     if args.only_trained and not args.no_train:
         raise ConfigError("--only-trained goes with --no-train (it trains nothing)")
     runs, left_out = train_all(
@@ -421,7 +421,10 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     )
     times["train_s"] = time.perf_counter() - t0
     if args.train_only:
-        print(f"trained {n} runs into {out / 'runs'} in {times['train_s']:.0f} s (--train-only)")
+        took = times["train_s"]
+        print(
+            f"{len(runs)} runs trained in {out / 'runs'}; this session took {took:.0f} s (--train-only)"
+        )
         return 0
 
     print("(ii) the matrix", flush=True)
