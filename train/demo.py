@@ -81,7 +81,7 @@ def main() -> None:
         "--video-seconds", type=float, default=50.0, help="flight in the video, s (one lap)"
     )
     parser.add_argument(
-        "--video-speed", type=float, default=2.0, help="time-lapse factor of the video"
+        "--video-speed", type=float, default=4.0, help="time-lapse factor of the video"
     )
     args = parser.parse_args()
     out = args.out
