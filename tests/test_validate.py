@@ -179,10 +179,10 @@ def test_closed_loop_models_agree_as_measured():
         ({"timestep": 0.5}, {"physics_step", "closed_loop"}),
     ],
 )
-def test_validate_fails_with_exit_status_1_naming_the_failed_checks(tmp_path, variant, failed):
+def test_validate_fails_with_exit_status_1_naming_the_failed_checks(tmp_path, cli, variant, failed):
     model = write_quadrotor(tmp_path / "m.xml", **variant)
     out = tmp_path / "out.json"
-    proc = _mjpid("validate", "--model", str(model), "--json", str(out))
+    proc = cli("validate", "--model", str(model), "--json", str(out))
     assert proc.returncode == 1, proc.stderr
     r = json.loads(out.read_text())
     assert r["passed"] is False
@@ -227,10 +227,10 @@ def test_a_centre_of_mass_offset_alone_barely_changes_the_eq1_comparison(tmp_pat
         assert com["max_att_err_rad"] == pytest.approx(plain["max_att_err_rad"], rel=1e-2)
 
 
-def test_a_sound_x2_like_vehicle_validates_with_the_eq1_departures_explained(tmp_path):
+def test_a_sound_x2_like_vehicle_validates_with_the_eq1_departures_explained(tmp_path, cli):
     model = write_quadrotor(tmp_path / "x2.xml", **X2_LIKE)
     out = tmp_path / "out.json"
-    proc = _mjpid("validate", "--model", str(model), "--json", str(out), "--skip-closed-loop")
+    proc = cli("validate", "--model", str(model), "--json", str(out), "--skip-closed-loop")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(out.read_text())
     documented = [k for k in documented_keys("validate") if not k.startswith("closed_loop")]
@@ -264,12 +264,12 @@ def test_a_sound_x2_like_vehicle_validates_with_the_eq1_departures_explained(tmp
 QUICK_CONFIG = ValidationConfig(samples=50, hover_seconds=0.5, rigid_body_seconds=0.5)
 
 
-def test_the_reference_vehicle_fails_where_eq1_and_mujoco_disagree(tmp_path):
+def test_the_reference_vehicle_fails_where_eq1_and_mujoco_disagree(tmp_path, cli):
     # A broken reference: products of inertia Eq. 1 cannot hold (as if the paper's model
     # were edited wrongly); its vehicle checks still pass.
     broken = write_quadrotor(tmp_path / "broken.xml", eq1_reference=True, **X2_LIKE)
     out = tmp_path / "out.json"
-    proc = _mjpid("validate", "--model", str(broken), "--json", str(out), "--skip-closed-loop")
+    proc = cli("validate", "--model", str(broken), "--json", str(out), "--skip-closed-loop")
     assert proc.returncode == 1, proc.stdout + proc.stderr
     r = json.loads(out.read_text())
     assert r["vehicle_passed"] is True and r["passed"] is False
