@@ -363,7 +363,7 @@ def test_the_converged_study_plan_loads_and_every_run_validates():
     assert robustness.learned_specs([{"path": "/nowhere/run"}], False) == ["/nowhere/run"]
 
 
-def test_a_study_without_training_refuses_or_leaves_out_runs_never_trained(tmp_path):
+def test_a_study_without_training_refuses_or_leaves_out_runs_never_trained(tmp_path, capsys):
     robustness = _robustness()
     plan = robustness.load_plan(
         robustness.DEFAULT_CONFIG.parent / "converged.json", quick=True,
@@ -371,8 +371,11 @@ def test_a_study_without_training_refuses_or_leaves_out_runs_never_trained(tmp_p
     )  # fmt: skip
     with pytest.raises(ConfigError, match=r"has no training yet.*--only-trained"):
         robustness.train_all(plan, tmp_path, train=False)
+    capsys.readouterr()
     runs, left_out = robustness.train_all(plan, tmp_path, train=False, only_trained=True)
     assert runs == [] and left_out == ["a2c_return_s0", "a2c_return_s1"]
+    said = capsys.readouterr().out
+    assert "(i) 2 runs: 0 finished, 0 unfinished (taken as they stand, --no-train), 2 never" in said
 
 
 @pytest.mark.slow

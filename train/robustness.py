@@ -229,8 +229,15 @@ def train_all(
         )
 
     todo = [k for k in range(len(jobs)) if k not in finished]
-    verb = "to train" if train else "taken as they stand (--no-train)"
-    print(f"(i) {len(jobs)} runs: {len(finished)} finished, {len(todo)} {verb}", flush=True)
+    if train:
+        print(f"(i) {len(jobs)} runs: {len(finished)} finished, {len(todo)} to train", flush=True)
+    else:
+        started = sum((jobs[k].folder / "metrics.jsonl").exists() for k in todo)
+        print(
+            f"(i) {len(jobs)} runs: {len(finished)} finished, {started} unfinished (taken as "
+            f"they stand, --no-train), {len(todo) - started} never trained",
+            flush=True,
+        )
     for k in finished:
         done(k, {"session_wall_s": 0.0})
     left_out = []
