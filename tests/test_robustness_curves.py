@@ -41,7 +41,7 @@ def points(*triples):
     return [{"steps": s, "wall_s": w, "validation": v, "test": v + 0.1} for s, w, v in triples]
 
 
-def test_the_mean_curve_is_over_the_steps_every_seed_reached():
+def test_the_mean_curve_is_over_the_validations_every_seed_reached():
     a = {"points": points((200, 10.0, 1.0), (400, 20.0, 0.8), (600, 30.0, 0.9))}
     b = {"points": points((200, 14.0, 1.2), (400, 30.0, 0.6))}
     xs, mean, std = rc.mean_curve([a, b], "validation")
@@ -49,6 +49,11 @@ def test_the_mean_curve_is_over_the_steps_every_seed_reached():
     assert mean == pytest.approx([1.1, 0.7]) and std == pytest.approx([0.1, 0.1])
     xs, _, _ = rc.mean_curve([a, b], "test", x="wall_s")
     assert xs == pytest.approx([12.0, 25.0])
+    # Seeds validate at the first episode end past each boundary: the k-th validations
+    # pair up at the mean of their steps (exact step counts would share only the first).
+    c = {"points": points((200, 12.0, 1.4), (413, 26.0, 0.7), (612, 40.0, 1.0))}
+    xs, mean, _ = rc.mean_curve([a, c], "validation")
+    assert xs == pytest.approx([200, 406.5, 606]) and mean == pytest.approx([1.2, 0.75, 0.95])
 
 
 def curve(algo, seed, pts, reason="plateau: ..."):

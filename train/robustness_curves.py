@@ -16,7 +16,8 @@ cost against control steps and wall time, and what the converged runs reach.
   the guard it is the validation itself. "Ends within 2 % of its best" asks it of the
   weights the run ends with: the held point of its last validation.
 
-Across seeds a curve is the mean +- std at the validation steps every seed reached.
+Across seeds a curve is the mean +- std of the seeds' k-th validations (at about k x
+`validate_every` steps), up to the last one every seed reached.
 """
 
 from __future__ import annotations
@@ -135,13 +136,14 @@ def _group(curves: list[dict], variant: str, algo: str) -> list[dict]:
 
 
 def mean_curve(members: list[dict], key: str, x: str = "steps") -> tuple[np.ndarray, ...]:
-    """x, mean, std of `key` at the validation steps every member reached (x = "wall_s":
-    the members' mean wall time at those steps)."""
-    common = set.intersection(*({p["steps"] for p in m["points"]} for m in members))
-    steps = sorted(common)
-    at = [{p["steps"]: p for p in m["points"]} for m in members]
-    values = np.array([[a[s][key] for s in steps] for a in at], dtype=float)
-    xs = np.array([[a[s][x] for s in steps] for a in at], dtype=float).mean(axis=0)
+    """x, mean, std of `key` over the members' k-th validations, k = 1 .. the fewest any
+    member has; x is the members' mean steps (or wall time, x = "wall_s") there. A run
+    validates at the first episode end past each multiple of `validate_every`, so seeds
+    reach the k-th validation at slightly different step counts (400,000 and 401,289)."""
+    n = min(len(m["points"]) for m in members)
+    ordered = [sorted(m["points"], key=lambda p: p["steps"])[:n] for m in members]
+    values = np.array([[p[key] for p in pts] for pts in ordered], dtype=float)
+    xs = np.array([[p[x] for p in pts] for pts in ordered], dtype=float).mean(axis=0)
     return xs, values.mean(axis=0), values.std(axis=0)
 
 
