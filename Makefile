@@ -1,6 +1,6 @@
 # mjpid: two commands on a fresh machine.
-#   make demo   set up .venv, then run the main job (train/demo.py, ~6.6 min; ~8 with the setup)
-#   make test   set up .venv, then run the tests (~7.5 min; the slow end-to-end ones: make test-slow)
+#   make demo   set up .venv, then run the main job (train/demo.py, ~5.6 min; ~7 with the setup)
+#   make test   set up .venv, then run the tests (~6 min, ~7.5 with the setup; the slow end-to-end ones: make test-slow)
 # The CPU build of torch is installed first so that no CUDA build is pulled in.
 
 VENV    ?= .venv

@@ -5,10 +5,10 @@ converged checkpoint, the trained A3C-PID frozen and learning online) and a vide
 
     python train/demo.py [--out out/demo] [--episodes 32]
 
-About 6.6 minutes on the 2-core reference machine (measured in a fresh clone, quiet
-machine, 2026-12-23, each step printing its time: physics check 59 s, static PID 23 s,
-training A3C 53 s and A2C 89 s on the batched plant, frozen evaluations 68 s, report
-8 s, payload pick-up 14 s, video 81 s; 8.8 min before it for `make setup` and `make
+About 5.6 minutes on the 2-core reference machine (measured in a fresh clone, quiet
+machine, 2026-12-23, each step printing its time: physics check 64 s, static PID 17 s,
+training A3C 49 s and A2C 94 s on the batched plant, frozen evaluations 57 s, report
+7 s, payload pick-up 11 s, video 37 s; 7.5 min before it for `make setup` and `make
 test`). Ends by printing where everything is.
 """
 
