@@ -229,13 +229,13 @@ def train_all(
         )
 
     todo = [k for k in range(len(jobs)) if k not in finished]
+    never = {k for k in todo if not (jobs[k].folder / "metrics.jsonl").exists()}
     if train:
         print(f"(i) {len(jobs)} runs: {len(finished)} finished, {len(todo)} to train", flush=True)
     else:
-        started = sum((jobs[k].folder / "metrics.jsonl").exists() for k in todo)
         print(
-            f"(i) {len(jobs)} runs: {len(finished)} finished, {started} unfinished (taken as "
-            f"they stand, --no-train), {len(todo) - started} never trained",
+            f"(i) {len(jobs)} runs: {len(finished)} finished, {len(todo) - len(never)} "
+            f"unfinished (taken as they stand, --no-train), {len(never)} never trained",
             flush=True,
         )
     for k in finished:
@@ -243,7 +243,7 @@ def train_all(
     left_out = []
     if todo and not train:
         for k in todo:
-            if not (jobs[k].folder / "metrics.jsonl").exists():
+            if k in never:
                 if only_trained:
                     variant, algo, seed = planned[k]
                     left_out.append(run_name(algo, variant, seed))
