@@ -269,6 +269,8 @@ def test_a_study_folder_is_claimed_once_and_refused_for_another_plan(tmp_path):
     out.mkdir()
     assert rp.claim_folder(out, plan, {}) is False  # new: the plan recorded
     assert rp.claim_folder(out, plan, {}) is True  # the same plan: resume
+    reworded = {**plan, "about": plan["about"] + " Reworded."}
+    assert rp.claim_folder(out, reworded, {}) is True  # the description is not the plan
     other = {**plan, "eval_seeds": plan["eval_seeds"] + 1}
     with pytest.raises(ConfigError) as info:
         rp.claim_folder(out, other, {})

@@ -244,10 +244,17 @@ def _short(value, width: int = 60) -> str:
     return text if len(text) <= width else text[: width - 3] + "..."
 
 
+def _what_runs(plan):
+    """A plan without its prose (`about`): what the study runs, which a resumed folder
+    must share; rewording the description does not strand a study."""
+    return {k: v for k, v in plan.items() if k != "about"} if isinstance(plan, dict) else plan
+
+
 def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
     """Record the plan in OUT/plan.json, or check it against the one there; whether the
     study resumes. `ConfigError` (one line) for a folder holding other files or another
-    plan (naming its first differing field). Called holding OUT's lock."""
+    plan (naming its first differing field; `about` is not compared). Called holding
+    OUT's lock."""
     from mjpid.files import LOCK_NAME, PROBE_PREFIX, read_json_file, to_jsonable, write_json
 
     record = to_jsonable({"format": PLAN_FORMAT, "plan": plan, "missing": missing})
@@ -256,9 +263,9 @@ def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
         saved = read_json_file(path, "study plan")
         if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
             raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
-        found = first_difference(saved.get("plan"), record["plan"]) or first_difference(
-            saved.get("missing"), record["missing"], "missing."
-        )
+        found = first_difference(
+            _what_runs(saved.get("plan")), _what_runs(record["plan"])
+        ) or first_difference(saved.get("missing"), record["missing"], "missing.")
         if found is not None:
             field, there, now = found
             raise ConfigError(
