@@ -187,19 +187,21 @@ def train_all(
         for algo in plan["algos"]
         for seed in range(plan["seeds"])
     ]
-    jobs = []
-    for variant, algo, seed in planned:
+    jobs, finished = [], []
+    for k, (variant, algo, seed) in enumerate(planned):
         config = train_config(plan, variant, algo, seed)
         folder = out / "runs" / run_name(algo, variant, seed)
+        status = run_status(folder, config)
+        if status == "finished":
+            finished.append(k)
         jobs.append(
             RunJob(
                 config,
                 folder,
-                resume=run_status(folder, config) == "unfinished",
+                resume=status == "unfinished",
                 command=f"train/robustness.py ({run_name(algo, variant, seed)})",
             )
         )
-    finished = [k for k, job in enumerate(jobs) if run_status(job.folder, job.config) == "finished"]
     runs: list[dict | None] = [None] * len(jobs)
 
     def done(k: int, figures: dict) -> None:
