@@ -251,7 +251,7 @@ def test_matrix_on_ray_flies_the_same_episodes_as_the_process_pool(cluster, tmp_
 
     (mp_runs, mp_cells), (ray_runs, ray_cells) = runs(tmp_path / "mp"), runs(tmp_path / "ray")
     assert len(mp_runs) == 4 and mp_runs == ray_runs
-    assert [c["cost_mean_m"] for c in mp_cells] == [c["cost_mean_m"] for c in ray_cells]
+    assert mp_cells == ray_cells
     assert os.path.exists(tmp_path / "ray" / "matrix.png")
 
 

@@ -137,13 +137,23 @@ def test_what_cannot_be_built_is_listed_and_left_out(tmp_path):
     assert config.episode_seconds == plan["train"]["episode_seconds"]
 
 
-def _cell(label, scenario, cost, *, terminated=0, peak=None, recovery=None):
-    cell = {"label": label, "scenario": scenario, "cost_mean_m": cost, "runs": 1}
-    cell["terminated"] = terminated
-    if peak is not None:
-        cell |= {"event_peak_mean_m": peak, "event_recovery_mean_s": recovery}
-        cell["event_unrecovered"] = int(recovery is None)
-    return cell
+def _flight(label, scenario, cost, *, terminated=False, peak=None, recovery=None):
+    """One row of matrix.json's runs, with what `summarize` and the report read."""
+    events = [] if peak is None else [{"peak_deviation_m": peak, "recovery_s": recovery}]
+    return {
+        "label": label, "task": "square", "scenario": scenario, "seed": 0,
+        "headline_cost_m": cost, "terminated": terminated, "rmse_m": {"xyz": cost},
+        "max_tilt_deg": 5.0, "control_effort": 1.0, "steady_state_error_m": {"z": None},
+        "events": events,
+    }  # fmt: skip
+
+
+def _matrix(flights):
+    from mjpid.apps.matrix_write import summarize
+
+    labels = list(dict.fromkeys(f["label"] for f in flights))
+    scenarios = list(dict.fromkeys(f["scenario"] for f in flights))
+    return {"cells": summarize(flights, labels, ["square"], scenarios), "runs": flights}
 
 
 def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
@@ -151,44 +161,78 @@ def test_seeds_are_averaged_per_variant_and_compared_with_the_static_pid():
         "baselines": ["pid"],
         "variants": {"paper": {}},
         "algos": ["a3c"],
-        "scenarios": ["nominal", "payload_60_step"],
+        "scenarios": ["nominal", "payload_60_step", "rotor_loss_60"],
         "oracles": {},
     }
     runs = [
         {"variant": "paper", "algo": "a3c", "seed": s, "path": f"/x/runs/a3c_paper_s{s}"}
         for s in range(3)
     ]
-    s = "payload_60_step"
-    cells = [
-        _cell("pid", "nominal", 0.010),
-        _cell("pid", s, 0.020, peak=0.20, recovery=2.0),
-        _cell("a3c_paper_s0", "nominal", 0.010),
-        _cell("a3c_paper_s1", "nominal", 0.012),
-        _cell("a3c_paper_s2", "nominal", 0.014),
-        _cell("a3c_paper_s0", s, 0.010, peak=0.10, recovery=1.0),
-        _cell("a3c_paper_s1", s, 0.020, peak=0.20, recovery=None),
-        _cell("a3c_paper_s2", s, 0.030, terminated=1),
+    s, lost = "payload_60_step", "rotor_loss_60"
+    flights = [
+        _flight("pid", "nominal", 0.010),
+        _flight("pid", s, 0.020, peak=0.20, recovery=2.0),
+        _flight("pid", lost, 0.500, terminated=True),
+        _flight("a3c_paper_s0", "nominal", 0.010),
+        _flight("a3c_paper_s1", "nominal", 0.012),
+        _flight("a3c_paper_s2", "nominal", 0.014),
+        _flight("a3c_paper_s0", s, 0.010, peak=0.10, recovery=1.0),
+        _flight("a3c_paper_s1", s, 0.020, peak=0.20, recovery=None),
+        _flight("a3c_paper_s2", s, 0.030, terminated=True),
+        *(_flight(f"a3c_paper_s{k}", lost, 0.04 + 0.01 * k) for k in range(3)),
     ]
-    data = {"mujoco": {"main": {"cells": cells}, "oracles": {}}}
+    data = {"mujoco": {"main": _matrix(flights), "oracles": {}}}
     table, text = rr.robustness_tables(plan, runs, data)
     a3c = table["mujoco"]["A3C paper"]
-    # mean and sample std of (0.010, 0.012, 0.014): 0.012 +- 0.002
-    assert a3c["nominal"]["cost_mean_m"] == pytest.approx(0.012)
-    assert a3c["nominal"]["cost_std_m"] == pytest.approx(0.002)
+    # finished costs (0.010, 0.012, 0.014): 0.012 +- 0.002 (sample std); over pid's 0.010
+    assert a3c["nominal"]["finished_cost_mean_m"] == pytest.approx(0.012)
+    assert a3c["nominal"]["finished_cost_std_m"] == pytest.approx(0.002)
+    assert a3c["nominal"]["ratio_mean"] == pytest.approx(1.2)
+    assert a3c["nominal"]["ratio_std"] == pytest.approx(0.2)
+    # the two that finished cost 0.015 +- 0.00707; ratios 0.5, 1.0 and the crash 10
+    assert a3c[s]["finished_cost_mean_m"] == pytest.approx(0.015)
+    assert a3c[s]["ratio_mean"] == pytest.approx((0.5 + 1.0 + 10.0) / 3)
     assert a3c[s]["terminated"] == 1 and a3c[s]["runs"] == 3
     assert a3c[s]["event_peak_m"][0] == pytest.approx(0.15)  # the two that finished
     assert a3c[s]["event_recovery_s"][0] == 1.0 and a3c[s]["event_unrecovered"] == 1
+    # pid crashed on rotor_loss_60: nothing to compare with, and no held-out mean over it
+    assert a3c[lost]["ratio_mean"] is None
+    assert a3c[lost]["finished_cost_mean_m"] == pytest.approx(0.05)
     assert "A3C paper (online)" not in table["mujoco"]  # never flown: no column
-    # The crash reads as one, and the cell says whose cost stands in for it
-    crashed = "**✗ 1/3 crashed** (scored at the row's worst)"
+    crashed = "**✗ 1/3 crashed**"
     assert (
-        f"| A3C paper | 0.012 ± 0.002 (1.20×) | 0.020 ± 0.010 (1.00×) {crashed} | 1.00× |" in text
+        f"| A3C paper | 0.012 ± 0.002 (1.20×) | 0.015 ± 0.007 (3.83×) {crashed} | 0.050 ± 0.010 | 3.83× |"
+        in text
     )
+    assert "over the 1 held-out scenarios (not nominal) where pid flies" in text
     assert "| A3C paper | 0.150 / 1.00 (0.75× / 0.50×) (1 not back) **✗ 1/3 crashed** |" in text
-    assert "| pid | 0.010 | 0.020 | – |" in text
+    assert "| pid | 0.010 | 0.020 | – **✗ 1/1 crashed** | – |" in text
     # A seed that ended early has no event metrics; a scenario nobody flew has no cell.
-    assert "event_peak_m" not in rr.aggregate(cells, ["a3c_paper_s2"], s)
-    assert rr.aggregate(cells, ["a3c_paper_s0"], "wind_dryden") is None
+    reference = rr.reference_flights(data["mujoco"]["main"])
+    assert "event_peak_m" not in rr.aggregate(
+        data["mujoco"]["main"], ["a3c_paper_s2"], s, reference
+    )
+    assert rr.aggregate(data["mujoco"]["main"], ["a3c_paper_s0"], "wind_dryden", reference) is None
+    # A crash's score is its own, not its row's: another controller's costly flight of the
+    # same scenario leaves the cell as it was (it once took the row's worst finished cost).
+    plan["baselines"] = ["pid", "other"]
+    other = [_flight("other", x, 0.9) for x in plan["scenarios"]]
+    worse = {"mujoco": {"main": _matrix([*flights, *other]), "oracles": {}}}
+    again = rr.robustness_tables(plan, runs, worse)[0]["mujoco"]["A3C paper"]
+    assert again == a3c
+
+
+def test_a_flight_is_scored_against_pids_flight_of_the_same_episode():
+    pid = _flight("pid", "nominal", 0.010)
+    assert rr.run_ratio(_flight("x", "nominal", 0.015), pid) == pytest.approx(1.5)
+    assert rr.run_ratio(_flight("x", "nominal", 0.015, terminated=True), pid) == 10.0
+    assert rr.run_ratio(_flight("x", "nominal", 0.9, terminated=True), pid) == pytest.approx(90)
+    assert rr.run_ratio(_flight("x", "nominal", None, terminated=True), pid) == 10.0
+    # nothing to compare: no cost of its own although it finished, or no pid flight to match
+    assert rr.run_ratio(_flight("x", "nominal", None), pid) is None
+    assert rr.run_ratio(_flight("x", "nominal", 0.015), _flight("pid", "nominal", None)) is None
+    assert rr.run_ratio(_flight("x", "nominal", 0.015), {**pid, "terminated": True}) is None
+    assert rr.run_ratio(_flight("x", "nominal", 0.015), None) is None
 
 
 def _events_scenario(tmp_path) -> str:

@@ -29,24 +29,24 @@ def _row(label, cost, *, terminated=False, seed=0, events=()):
     }
 
 
-def test_cells_score_an_early_end_as_the_worst_finished_cost_of_the_row():
+def test_a_cell_counts_an_early_end_and_costs_its_own_finished_runs():
     rows = [
         _row("pid", 0.02, seed=0, events=[{"peak_deviation_m": 0.2, "recovery_s": 2.0}]),
         _row("pid", 0.04, seed=1, events=[{"peak_deviation_m": 0.4, "recovery_s": None}]),
         _row("old", 0.10, seed=0),
-        _row("old", 0.01, seed=1, terminated=True),  # crashed: scored 0.10, the row's worst
+        _row("old", 0.01, seed=1, terminated=True),  # crashed: counted, never averaged in
     ]
     cells = summarize(rows, ["pid", "old"], ["square"], ["payload_60"])
     pid, old = cells
-    assert pid["cost_mean_m"] == pytest.approx(0.03) and pid["cost_std_m"] == pytest.approx(0.01)
-    assert old["cost_mean_m"] == pytest.approx(0.10) and old["cost_std_m"] == 0.0
     assert old["terminated"] == 1 and pid["terminated"] == 0
     assert pid["event_peak_mean_m"] == pytest.approx(0.3)
     assert pid["event_recovery_mean_s"] == 2.0 and pid["event_unrecovered"] == 1
     assert old["steady_state_z_mean_m"] == pytest.approx(0.05)  # the finished seed only
-    # What the tables show: the cell's own finished runs only (old: seed 0's 0.10).
+    # The cell's own finished runs only (old: seed 0's 0.10); pid: 0.03 +- 0.01
     assert old["finished"] == 1 and old["finished_cost_mean_m"] == pytest.approx(0.10)
     assert pid["finished"] == 2 and pid["finished_cost_mean_m"] == pytest.approx(0.03)
+    assert pid["finished_cost_std_m"] == pytest.approx(0.01) and old["finished_cost_std_m"] == 0
+    assert "cost_mean_m" not in old  # no crash scored with another run's cost
     table = markdown(cells, ["pid", "old"], ["square"], ["payload_60"], 2)
     # A crash reads as a crash: no ratio that could pass for a score, the mark in bold.
     assert (
@@ -66,8 +66,6 @@ def test_a_cell_whose_runs_all_crashed_shows_no_cost():
     cells = summarize(rows, ["pid", "old"], ["square"], ["payload_60"])
     _, old = cells
     assert old["finished"] == 0 and old["finished_cost_mean_m"] is None
-    # matrix.json keeps the scored value for aggregates: the row's worst finished, 0.04
-    assert old["cost_mean_m"] == pytest.approx(0.04)
     table = markdown(cells, ["pid", "old"], ["square"], ["payload_60"], 2)
     assert "| payload_60 | 0.030 ± 0.010 | **✗ 2/2 crashed** |" in table
     assert "| square | payload_60 | 0.300 / 1.50 | **✗ 2/2 crashed** |" in table

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 from robustness_plan import REFERENCE, frozen_label
+from robustness_report import comparable
+from robustness_report import mean_ratio as held_mean
 
 #: Folder (under OUT/matrix/<backend>) of the test flights along the runs.
 CURVES = "curves"
@@ -285,12 +287,11 @@ def goals_markdown(plan: dict, runs: list[dict], table: dict, data: dict) -> str
 
     backend = next(iter(table))
     t = table[backend]
-    held = [s for s in plan["scenarios"] if s != "nominal"]
+    held = comparable(t, [s for s in plan["scenarios"] if s != "nominal"])
 
     def mean_ratio(name):
-        row = t.get(name, {})
-        vals = [row[s]["cost_mean_m"] / t[REFERENCE][s]["cost_mean_m"] for s in held if row.get(s)]
-        return float(np.mean(vals)) if len(vals) == len(held) else math.nan
+        m = held_mean(t.get(name, {}), held)
+        return math.nan if m is None else m
 
     baselines = [controller_label(c) for c in plan["baselines"]]
     learned = [
@@ -309,7 +310,6 @@ def goals_markdown(plan: dict, runs: list[dict], table: dict, data: dict) -> str
     members = [frozen_label(r) for r in runs if f"{r['algo'].upper()} {r['variant']}" == best]
     nominal = [m for m in data[backend]["main"]["runs"]
                if m["label"] in members and m["scenario"] == "nominal"]  # fmt: skip
-    pid_nominal = t[REFERENCE]["nominal"]["cost_mean_m"]
     overshoot = max((m.get("max_overshoot_pct") or 0.0) for m in nominal) if nominal else math.nan
     b = mean_ratio(best)
     lines = [
@@ -329,7 +329,7 @@ def goals_markdown(plan: dict, runs: list[dict], table: dict, data: dict) -> str
         f"| {'below all' if not beaten else 'not below ' + ', '.join(beaten)} | {'no' if beaten else 'yes'} |"
     )  # fmt: skip
     lines.append(f"| no crash where pid flies | {crashes} | {'yes' if not crashes else 'no'} |")
-    nom = t[best]["nominal"]["cost_mean_m"] / pid_nominal
+    nom = t[best]["nominal"]["ratio_mean"]
     lines.append(f"| nominal square no more than 2 % above pid's cost | {nom:.3f}× | {'yes' if nom <= 1.02 else 'no'} |")  # fmt: skip
     lines.append(f"| waypoint overshoot ≤ 5 % (nominal) | {overshoot:.1f} % | {'yes' if overshoot <= 5 else 'no'} |")  # fmt: skip
     return "\n".join(lines)

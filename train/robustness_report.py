@@ -33,18 +33,58 @@ def groups_of(plan: dict, runs: list[dict]) -> dict[str, list[str]]:
     return groups
 
 
-def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | None:
-    """Mean +- std over the member labels' cells of one scenario (each cell: the mean over
-    its evaluation seeds): cost, crashes, event peak and recovery; None if none flew."""
+def run_ratio(run: dict, ref: dict | None) -> float | None:
+    """One flight's cost relative to the static PID's flight of the same episode (task,
+    scenario and seed), scored as validation and the test curves score it
+    (`mjpid.learning.validation.ratio`: a flight that ended early counts as CRASH_RATIO
+    at least), so that a cell depends on its own flights and pid's only; None where pid's
+    flight is missing, ended early or has no cost (no settled part), or where this flight
+    finished without one (nothing to compare)."""
+    from mjpid.learning.validation import ratio
+
+    if ref is None or ref["terminated"] or ref["headline_cost_m"] is None:
+        return None
+    cost = run["headline_cost_m"]
+    if cost is None and not run["terminated"]:
+        return None
+    return ratio(math.inf if cost is None else cost, ref["headline_cost_m"], run["terminated"])
+
+
+def reference_flights(matrix: dict) -> dict[tuple, dict]:
+    """The static PID's flights of a matrix (matrix.json's runs), by (task, scenario, seed)."""
+    return {
+        (r["task"], r["scenario"], r["seed"]): r for r in matrix["runs"] if r["label"] == REFERENCE
+    }
+
+
+def aggregate(
+    matrix: dict, members: list[str], scenario: str, reference: dict[tuple, dict]
+) -> dict | None:
+    """Mean +- std over the member labels (one per training seed; each the mean over its
+    evaluation seeds) of one scenario of `matrix` (cells and runs of matrix.json): the
+    headline cost of the runs that finished (None when none did), the cost relative to
+    pid's flight of the same episode with crashes scored (`run_ratio`; None where pid has
+    no comparable flight), crashes, event peak and recovery; None if none flew.
+    `reference`: `reference_flights` of the main matrix."""
     from mjpid.viz.report import mean_std
 
-    mine = [c for c in cells if c["scenario"] == scenario and c["label"] in members]
+    mine = [c for c in matrix["cells"] if c["scenario"] == scenario and c["label"] in members]
     if not mine:
         return None
-    cost = mean_std([c["cost_mean_m"] for c in mine])
+    own = [c["finished_cost_mean_m"] for c in mine if c["finished_cost_mean_m"] is not None]
+    cost = mean_std(own) if own else (None, None)
+    per_member = []
+    for label in members:
+        flights = [r for r in matrix["runs"] if r["label"] == label and r["scenario"] == scenario]
+        ratios = [run_ratio(r, reference.get((r["task"], scenario, r["seed"]))) for r in flights]
+        if flights:
+            per_member.append(None if None in ratios else sum(ratios) / len(ratios))
+    ratio = mean_std(per_member) if per_member and None not in per_member else (None, None)
     out = {
-        "cost_mean_m": cost[0],
-        "cost_std_m": cost[1],
+        "finished_cost_mean_m": cost[0],
+        "finished_cost_std_m": cost[1],
+        "ratio_mean": ratio[0],
+        "ratio_std": ratio[1],
         "terminated": sum(c["terminated"] for c in mine),
         "runs": sum(c["runs"] for c in mine),
         "members": len(mine),
@@ -59,6 +99,19 @@ def aggregate(cells: list[dict], members: list[str], scenario: str) -> dict | No
     return out
 
 
+def comparable(table: dict, scenarios: list[str]) -> list[str]:
+    """The scenarios of `scenarios` where a backend's table (group -> scenario ->
+    aggregate) has static pid flights to compare with (pid flew them and never crashed)."""
+    ref = table[REFERENCE]
+    return [s for s in scenarios if ref.get(s) and ref[s]["ratio_mean"] is not None]
+
+
+def mean_ratio(row: dict, scenarios: list[str]) -> float | None:
+    """A table row's mean relative cost over `scenarios` (None unless each has one)."""
+    vals = [row[s]["ratio_mean"] if row.get(s) else None for s in scenarios]
+    return None if not vals or None in vals else sum(vals) / len(vals)
+
+
 def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, str]:
     """Per backend: group x scenario aggregates (oracles on their own scenario) and the
     markdown of the cost matrix and of the event metrics."""
@@ -70,13 +123,15 @@ def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, s
     result: dict[str, dict] = {}
     lines = []
     for backend, d in data.items():
-        cells = d["main"]["cells"]
+        reference = reference_flights(d["main"])
         table: dict[str, dict] = {}
         for name, members in groups.items():
-            table[name] = {s: aggregate(cells, members, s) for s in plan["scenarios"]}
+            table[name] = {
+                s: aggregate(d["main"], members, s, reference) for s in plan["scenarios"]
+            }
         if oracle_labels:
             table["oracle"] = {
-                s: aggregate(d["oracles"][s]["cells"], [oracle_labels[s]], s)
+                s: aggregate(d["oracles"][s], [oracle_labels[s]], s, reference)
                 if s in d["oracles"]
                 else None
                 for s in plan["scenarios"]
@@ -89,33 +144,37 @@ def robustness_tables(plan: dict, runs: list[dict], data: dict) -> tuple[dict, s
 
 
 def _cost_markdown(table, scenarios, backend, fmt) -> list[str]:
-    ref = table[REFERENCE]
+    from mjpid.learning.validation import CRASH_RATIO
+
+    held = comparable(table, [s for s in scenarios if s != "nominal"])
     lines = [
-        f"**{backend}**: headline cost (m), mean ± std over training seeds (× static pid's; "
-        f"{CRASH_MARK} n/N: n of N runs crashed (ended early), each such run scored as its "
-        "matrix row's worst finished cost, which the cell then says)",
+        f"**{backend}**: headline cost (m) of the runs that finished, mean ± std over "
+        f"training seeds; in brackets the cost relative to static pid's flight of the same "
+        f"episode, a run that crashed (ended early) counting {CRASH_RATIO:g}× "
+        f"(`validation.ratio`, as in the test curves), mean over the seeds; {CRASH_MARK} "
+        f"n/N: n of N runs crashed; the last column over the {len(held)} held-out "
+        "scenarios (not nominal) where pid flies",
         "",
         "| controller | " + " | ".join(scenarios) + " | mean × over held-out |",
         "|---|" + "---|" * (len(scenarios) + 1),
     ]
     for name, row in table.items():
-        parts, ratios = [], []
+        parts = []
         for s in scenarios:
             a = row[s]
             if a is None:
                 parts.append("–")
                 continue
-            text = fmt(a["cost_mean_m"], a["cost_std_m"])
-            base = ref[s]["cost_mean_m"] if ref[s] else math.nan
-            if name != REFERENCE and base > 0:
-                text += f" ({a['cost_mean_m'] / base:.2f}×)"
-                if s != "nominal":
-                    ratios.append(a["cost_mean_m"] / base)
+            cost = a["finished_cost_mean_m"]
+            text = "–" if cost is None else fmt(cost, a["finished_cost_std_m"])
+            if name != REFERENCE and a["ratio_mean"] is not None:
+                text += f" ({a['ratio_mean']:.2f}×)"
             if a["terminated"]:
-                text += f" **{crash_mark(a)}** (scored at the row's worst)"
+                text += f" **{crash_mark(a)}**"
             parts.append(text)
-        mean_ratio = f"{sum(ratios) / len(ratios):.2f}×" if ratios else "–"
-        lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean_ratio} |")
+        m = mean_ratio(row, held)
+        mean = "–" if name == REFERENCE or m is None else f"{m:.2f}×"
+        lines.append(f"| {name} | " + " | ".join(parts) + f" | {mean} |")
     return [*lines, ""]
 
 
@@ -179,7 +238,7 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
     """The paper's three claims, A3C against A2C per variant (frozen weights, MuJoCo):
     faster convergence (wall time and updates to a loss level both reach), more
     oscillatory (max waypoint overshoot and max tilt on the nominal square), more accurate
-    (mean headline cost over the scenarios)."""
+    (lower mean cost relative to pid's over the scenarios, crashes scored: `run_ratio`)."""
     from mjpid.viz.report import load_run, loss_level, mean_std, time_to_level
 
     if not {"a3c", "a2c"} <= set(plan["algos"]):
@@ -208,34 +267,38 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
                 "updates_to_level": mean_std([x["updates"] for x in reach]),
                 "overshoot_pct": mean_std([m["max_overshoot_pct"] for m in nominal]),
                 "max_tilt_deg": mean_std([m["max_tilt_deg"] for m in nominal]),
-                "cost_m": mean_std([a["cost_mean_m"] for a in row.values() if a]),
+                "ratio": mean_ratio(row, comparable(table[backend], plan["scenarios"])),
             }
         a3c, a2c = entry["a3c"], entry["a2c"]
         entry["faster"] = a3c["wall_s_to_level"][0] < a2c["wall_s_to_level"][0]
         entry["more_oscillatory"] = a3c["overshoot_pct"][0] > a2c["overshoot_pct"][0]
-        entry["more_accurate"] = a3c["cost_m"][0] < a2c["cost_m"][0]
+        entry["more_accurate"] = None
+        if a3c["ratio"] is not None and a2c["ratio"] is not None:
+            entry["more_accurate"] = a3c["ratio"] < a2c["ratio"]
         claims.append(entry)
     lines = [
         f"Measured per variant, A3C (2 workers) against A2C (1 agent), frozen weights on "
         f"{backend}: **faster** = less wall time to the loss level both reach (1.2 × the "
         "worst final episode loss of the variant's runs; updates to it beside); **more "
         "oscillatory** = larger maximum waypoint overshoot on the nominal square (max tilt "
-        "beside); **more accurate** = lower headline cost, mean over the scenarios.",
+        "beside); **more accurate** = lower cost relative to the static PID's, mean over "
+        "the scenarios (a crash counting as in the matrix).",
         "",
         "| variant | wall s to level A3C / A2C | updates A3C / A2C | faster? | overshoot % "
-        "A3C / A2C | max tilt ° A3C / A2C | more oscillatory? | cost m A3C / A2C | "
+        "A3C / A2C | max tilt ° A3C / A2C | more oscillatory? | × pid A3C / A2C | "
         "more accurate? |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def pair(e, key, digits):
-        return " / ".join(_num(e[a][key][0], digits) for a in ("a3c", "a2c"))
+        values = [e[a][key] for a in ("a3c", "a2c")]
+        return " / ".join(_num(v[0] if isinstance(v, tuple) else v, digits) for v in values)
 
     for e in claims:
         lines.append(
             f"| {e['variant']} | {pair(e, 'wall_s_to_level', 1)} | {pair(e, 'updates_to_level', 0)} "
             f"| {_yes(e['faster'])} | {pair(e, 'overshoot_pct', 1)} | {pair(e, 'max_tilt_deg', 1)} "
-            f"| {_yes(e['more_oscillatory'])} | {pair(e, 'cost_m', 4)} | {_yes(e['more_accurate'])} |"
+            f"| {_yes(e['more_oscillatory'])} | {pair(e, 'ratio', 3)} | {_yes(e['more_accurate'])} |"
         )  # fmt: skip
     return claims, "\n".join(lines)
 
@@ -244,8 +307,8 @@ def _num(value, digits: int) -> str:
     return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def _yes(flag: bool) -> str:
-    return "yes" if flag else "no"
+def _yes(flag: bool | None) -> str:
+    return "–" if flag is None else "yes" if flag else "no"
 
 
 def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | None:

@@ -37,9 +37,8 @@ The headline cost of a run is `headline_cost_m` (the position RMSE with the firs
 after each waypoint jump left out; smooth references count whole). A crash reads as a
 crash: a cell with runs that ended early is marked "✗ n/N crashed" (`CRASH_MARK`) in
 matrix.md and drawn in `CRASH_COLOUR` in matrix.png, and shows only its own finished
-runs' cost (none when all crashed), never another run's. matrix.json's cells keep, for
-aggregates, cost_mean_m with an early end scored as the worst finished cost of its
-(task, scenario) row, beside finished_cost_mean_m.
+runs' cost (none when all crashed), never another run's; so do matrix.json's cells
+(finished_cost_mean_m, beside the count that ended early).
 """
 
 from __future__ import annotations

@@ -30,20 +30,17 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 
 def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dict]:
-    """Per (task, scenario, controller): mean and std of the headline cost with early ends
-    scored as the worst finished cost of the row (cost_*; for aggregates that need a
-    number), the same over the cell's own finished runs only (finished_cost_*; None
-    when none finished: what the tables show), early-end count, event metrics."""
+    """Per (task, scenario, controller): mean and std of the headline cost over the cell's
+    own finished runs (finished_cost_*; None when none finished), early-end count, event
+    metrics. A cell reads its own runs only: an early end is counted, never scored with
+    another run's cost (a study that needs one number per run scores each flight against
+    its reference's: train/robustness_report.py `run_ratio`, the benchmark's scorecard)."""
     cells = []
     for t in tasks:
         for s in scenarios:
             row = [r for r in rows if r["task"] == t and r["scenario"] == s]
-            finished = [r["headline_cost_m"] for r in row if not r["terminated"]]
-            worst = max(finished) if finished else max(r["headline_cost_m"] for r in row)
             for label in labels:
                 runs = [r for r in row if r["label"] == label]
-                costs = [worst if r["terminated"] else r["headline_cost_m"] for r in runs]
-                mean, std = _mean_std(costs)
                 own = [r["headline_cost_m"] for r in runs if not r["terminated"]]
                 own_mean, own_std = _mean_std(own) if own else (None, None)
                 cell = {
@@ -52,8 +49,6 @@ def summarize(rows: list[dict], labels: list[str], tasks, scenarios) -> list[dic
                     "label": label,
                     "runs": len(runs),
                     "terminated": sum(r["terminated"] for r in runs),
-                    "cost_mean_m": mean,
-                    "cost_std_m": std,
                     "finished": len(own),
                     "finished_cost_mean_m": own_mean,
                     "finished_cost_std_m": own_std,
