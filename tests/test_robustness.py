@@ -315,6 +315,14 @@ def test_a_study_folder_is_claimed_once_and_refused_for_another_plan(tmp_path):
     assert rp.claim_folder(out, plan, {}) is True  # the same plan: resume
     reworded = {**plan, "about": plan["about"] + " Reworded."}
     assert rp.claim_folder(out, reworded, {}) is True  # the description is not the plan
+    # The plan's files are kept relative to the repository root, so that the folder
+    # resumes from any checkout; one recorded with absolute paths (before) resumes too.
+    assert any(str(rp.ROOT) in c for c in plan["baselines"])  # rooted where it runs
+    saved = json.loads((out / "plan.json").read_text())
+    assert str(rp.ROOT) not in json.dumps(saved)
+    assert "gains:mjpid/configs/gains/best_fixed_pm50.json" in saved["plan"]["baselines"]
+    (out / "plan.json").write_text(json.dumps({**saved, "plan": plan}))
+    assert rp.claim_folder(out, plan, {}) is True
     other = {**plan, "eval_seeds": plan["eval_seeds"] + 1}
     with pytest.raises(ConfigError) as info:
         rp.claim_folder(out, other, {})

@@ -419,7 +419,8 @@ def test_the_converged_study_runs_quick(tmp_path):
     assert (out / "report.md").exists()
     # --quick validates at every episode: each run's best.pt is what flies, by its run's name
     for run in summary["runs"]:
-        assert (Path(run["path"]) / "best.pt").exists()
+        assert not Path(run["path"]).is_absolute()  # relative to the study folder
+        assert (out / run["path"] / "best.pt").exists()
     labels = set(json.loads((out / "matrix" / "mujoco" / "matrix.json").read_text())["labels"])
     assert {f"{r['name']} (best)" for r in summary["runs"]} <= labels
     for algo in ("A3C", "A2C"):

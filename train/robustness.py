@@ -29,7 +29,9 @@ and each oracle into OUT/matrix/<backend>/oracle_<scenario>/; (iii) OUT/report.m
 OUT/summary.json: the robustness matrix (mean +- std of the headline cost over training
 seeds x evaluation seeds, relative to static pid, crash counts), peak deviation and
 recovery after the events, the gain traces (OUT/gain_traces.png), the training cost and
-the paper's three claims checked (how each is measured is written beside it).
+the paper's three claims checked (how each is measured is written beside it). The
+summary names each run's folder relative to OUT and the plan's files relative to the
+repository root, so it holds wherever the folder and the checkout are.
 
 Resumable, one writer: the study holds OUT/.lock while it runs (a second study into OUT
 is refused) and records its plan in OUT/plan.json. Run again on OUT with the same plan,
@@ -75,6 +77,7 @@ from robustness_plan import (
     drop_missing,
     learned_specs,
     load_plan,
+    portable_plan,
     run_name,
     train_config,
 )
@@ -462,9 +465,9 @@ def _stages(args, command: str, plan: dict, missing: dict, out: Path) -> int:
     times["total_s"] = time.perf_counter() - t0
     summary = {
         "command": command.strip(),
-        "plan": plan,
+        "plan": portable_plan(plan),
         "missing": missing,
-        "runs": runs,
+        "runs": [{**r, "path": Path(os.path.relpath(r["path"], out)).as_posix()} for r in runs],
         "left_out": left_out,
         "matrix": table,
         "claims": claims,

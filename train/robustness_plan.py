@@ -151,6 +151,31 @@ def _rooted(spec: str) -> str:
     return spec
 
 
+def portable(spec: str) -> str:
+    """`_rooted` undone: a file under the repository root named relative to it again, so
+    what a study records (plan.json, summary.json) holds for any checkout."""
+    prefix, _, path = spec.rpartition(":")
+    if path and Path(path).is_absolute() and Path(path).is_relative_to(ROOT):
+        rel = Path(path).relative_to(ROOT).as_posix()
+        return f"{prefix}:{rel}" if prefix else rel
+    return spec
+
+
+def portable_plan(plan):
+    """The plan with its controller files `portable` (the form plan.json and summary.json
+    keep); anything but a plan's dict as it is."""
+    if not isinstance(plan, dict):
+        return plan
+    out = dict(plan)
+    if isinstance(plan.get("baselines"), list):
+        out["baselines"] = [portable(c) if isinstance(c, str) else c for c in plan["baselines"]]
+    if isinstance(plan.get("oracles"), dict):
+        out["oracles"] = {
+            s: portable(c) if isinstance(c, str) else c for s, c in plan["oracles"].items()
+        }
+    return out
+
+
 def train_config(plan: dict, variant: str, algo: str, seed: int):
     """The TrainConfig of one run: train/configs/<algo>.json, the plan's training section
     (scenario, episodes, length, validation), the variant's fields (agent fields, or the
@@ -245,19 +270,21 @@ def _short(value, width: int = 60) -> str:
 
 
 def _what_runs(plan):
-    """A plan without its prose (`about`): what the study runs, which a resumed folder
-    must share; rewording the description does not strand a study."""
+    """A plan without its prose (`about`) and with its files `portable`: what the study
+    runs, which a resumed folder must share; rewording the description, or a folder
+    recorded with the checkout's absolute paths, does not strand a study."""
+    plan = portable_plan(plan)
     return {k: v for k, v in plan.items() if k != "about"} if isinstance(plan, dict) else plan
 
 
 def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
     """Record the plan in OUT/plan.json, or check it against the one there; whether the
     study resumes. `ConfigError` (one line) for a folder holding other files or another
-    plan (naming its first differing field; `about` is not compared). Called holding
-    OUT's lock."""
+    plan (naming its first differing field; `about` is not compared, files are compared
+    relative to the repository root). Called holding OUT's lock."""
     from mjpid.files import LOCK_NAME, PROBE_PREFIX, read_json_file, to_jsonable, write_json
 
-    record = to_jsonable({"format": PLAN_FORMAT, "plan": plan, "missing": missing})
+    record = to_jsonable({"format": PLAN_FORMAT, "plan": portable_plan(plan), "missing": missing})
     path = out / "plan.json"
     if path.exists():
         saved = read_json_file(path, "study plan")
