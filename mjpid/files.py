@@ -136,6 +136,29 @@ def one_writer(folder: str | Path, what: str) -> Iterator[Path]:
         os.close(fd)  # closing the last descriptor drops the flock
 
 
+def writer_of(folder: str | Path) -> str | None:
+    """The pid of the process holding `folder` through `one_writer` now ("unknown" if it
+    wrote none), or None when no process holds it. Probes with a shared lock taken and
+    dropped at once: a writer starting in that instant is refused as if the folder were
+    in use, and can simply run again."""
+    lock_path = Path(folder) / LOCK_NAME
+    try:
+        fd = os.open(lock_path, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None  # never held, or not readable: nothing holds it through one_writer
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _holder(fd)
+        except OSError:
+            return None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
 def _holder(fd: int) -> str:
     """The pid the lock's holder wrote (it writes just after taking the lock: give it a
     moment), or "unknown"."""

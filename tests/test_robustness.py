@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -294,6 +295,42 @@ def test_a_tiny_study_end_to_end(tmp_path):
         assert heading in report
     assert "pid_missing" in report
     assert (out / "gain_traces.png").stat().st_size > 20_000
+
+    # --status reads the folder as it stands and writes nothing
+    before = sorted((p, p.stat().st_mtime_ns) for p in out.rglob("*"))
+    status = subprocess.run(
+        [sys.executable, str(SCRIPT), "--status", "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert status.returncode == 0, status.stderr
+    assert status.stdout.startswith(f"{out}: 4 runs (4 finished)\n")
+    lines = dict(line.split(maxsplit=1) for line in status.stdout.splitlines()[1:5])
+    assert lines["a3c_paper_s0"] == "finished, 2 episodes, 400 steps; its whole budget"
+    assert sorted((p, p.stat().st_mtime_ns) for p in out.rglob("*")) == before
+    # A run whose checkpoint is gone stopped before its end; held by a process, it is
+    # training (that process's pid); a run never started is new.
+    from mjpid.files import one_writer
+
+    status_of = importlib.import_module("robustness_status").study_status
+    (out / "runs" / "a2c_tracking_s0" / "checkpoint.pt").unlink()
+    gone = out / "runs" / "a3c_tracking_s0"
+    gone.rename(tmp_path / "elsewhere")
+    text = status_of(out)
+    assert text.startswith(f"{out}: 4 runs (2 finished, 1 unfinished, 1 new)")
+    lines = dict(line.split(maxsplit=1) for line in text.splitlines()[1:5])
+    assert lines["a3c_tracking_s0"] == "new"
+    assert lines["a2c_tracking_s0"].startswith("stopped before its end, 2 episodes")
+    with one_writer(out / "runs" / "a2c_tracking_s0", "test"):
+        text = status_of(out)
+    lines = dict(line.split(maxsplit=1) for line in text.splitlines()[1:5])
+    assert lines["a2c_tracking_s0"].startswith(f"training (pid {os.getpid()}), 2 episodes")
+    assert "(2 finished, 1 training, 1 new)" in text
+    refused = subprocess.run(
+        [sys.executable, str(SCRIPT), "--status", "--out", str(tmp_path / "elsewhere")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert refused.returncode == 2 and "holds no study (no plan.json)" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
 
 
 def test_the_first_difference_of_two_plans_is_named():

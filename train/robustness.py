@@ -122,6 +122,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="stage (i) only: train the runs, then stop (run again without it for the rest)",
     )
     p.add_argument(
+        "--status",
+        action="store_true",
+        help="print where each run of the study in OUT stands (finished, training now, "
+        "stopped unfinished, new; steps and validations so far) and exit; reads OUT's own "
+        "plan, writes nothing, safe beside a running study",
+    )
+    p.add_argument(
         "--variants", type=_names, help="train only these variants of the plan (comma-separated)"
     )
     p.add_argument(
@@ -360,6 +367,11 @@ def main(argv: list[str] | None = None) -> int:
     from mjpid.stopping import Stopped
 
     try:
+        if args.status:
+            from robustness_status import study_status
+
+            print(study_status(args.out))
+            return 0
         return _main(args, "python train/robustness.py " + " ".join(argv))
     except MjpidError as exc:
         print(f"train/robustness.py: error: {exc}", file=sys.stderr)
