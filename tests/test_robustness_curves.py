@@ -66,6 +66,7 @@ def test_the_convergence_table_gives_best_last_and_whether_it_ends_on_its_best()
         curve("a3c", 0, points((200, 1, 1.00), (400, 2, 0.90), (600, 3, 0.915))),  # +1.7 %
         curve("a3c", 1, points((200, 1, 0.80), (400, 2, 0.95)), reason="budget: 2 episodes"),
     ]
+    curves[0]["points"][0]["test"] = 0.6  # its lowest test is not where validation was best
     text = rc.convergence_markdown(PLAN, curves)
     (line,) = [x for x in text.splitlines() if x.startswith("| return | A3C")]
     cells = [c.strip() for c in line.strip("|").split("|")]
@@ -77,6 +78,7 @@ def test_the_convergence_table_gives_best_last_and_whether_it_ends_on_its_best()
     assert cells[7] == f"{np.mean([1.00, 0.90]):.3f}"  # test at best
     assert cells[9] == "0" and cells[10] == f"{np.mean([0.915, 0.95]):.3f} / {np.mean([0.915 + 0.1, 0.95 + 0.1]):.3f}"  # fmt: skip
     assert cells[11] == "1 of 2"  # seed 1 climbs back 19 %
+    assert cells[12] == f"{np.mean([0.6, 0.80 + 0.1]):.3f}"  # lowest test: seed 0 at 200
     assert "A2C" not in text  # no A2C runs
 
 

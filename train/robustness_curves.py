@@ -200,12 +200,15 @@ def curves_figure(plan: dict, curves: list[dict], path: Path) -> Path | None:
 
 def convergence_markdown(plan: dict, curves: list[dict]) -> str:
     """Per variant x algorithm: steps, why it stopped, best and last validation, the test
-    mean at the best and at the last validation, and whether it ends on its best."""
+    mean at the best and at the last validation, whether it ends on its best, and the
+    lowest test along each curve (what a perfect selection among its validated weights
+    could have had: a bound, which nothing selects on)."""
     lines = [
         "| variant | algorithm | seeds | steps (mean) | stopped | best validation (at steps) "
         "| last validation | test at best | test at last | guard's returns "
-        "| held at the end (validation / test) | ends within 2 % of its best |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| held at the end (validation / test) | ends within 2 % of its best "
+        "| lowest test on the curve |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in plan["variants"]:
         for algo in plan["algos"]:
@@ -230,13 +233,16 @@ def convergence_markdown(plan: dict, curves: list[dict]) -> str:
             )
             returns = sum(p.get("restored", False) for m in members for p in m["points"])
             reasons = sorted({m["stop_reason"].split(":")[0] for m in members})
+            tested = [[p for p in m["points"] if p["test"] is not None] for m in members]
+            lowest = [min(t, key=lambda p: p["test"]) for t in tested if t]
             at = ", ".join(f"{p['steps']:,}" for p in best)
             lines.append(
                 f"| {variant} | {algo.upper()} | {len(members)} | "
                 f"{np.mean([p['steps'] for p in last]):,.0f} | {', '.join(reasons)} | "
                 f"{avg(best, 'validation')} ({at}) | {avg(last, 'validation')} | "
                 f"{avg(best, 'test')} | {avg(last, 'test')} | {returns} | "
-                f"{avg(held, 'validation')} / {avg(held, 'test')} | {ends} of {len(members)} |"
+                f"{avg(held, 'validation')} / {avg(held, 'test')} | {ends} of {len(members)} | "
+                f"{avg(lowest, 'test') if len(lowest) == len(members) else '–'} |"
             )
     return "\n".join(lines)
 
