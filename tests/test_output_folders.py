@@ -14,7 +14,7 @@ import pytest
 
 from mjpid.apps.matrix_log import EPISODES_NAME
 from mjpid.errors import ConfigError
-from mjpid.files import LOCK_NAME, one_writer
+from mjpid.files import LOCK_NAME, one_writer, writer_of
 
 
 def _mjpid(*args, **kwargs):
@@ -50,6 +50,20 @@ def test_one_writer_refuses_a_second_holder_and_frees_the_folder_after(tmp_path)
         ):
             pass
     with one_writer(folder, "mjpid matrix"):  # released on leaving
+        pass
+
+
+def test_the_writer_of_a_folder_is_the_process_holding_it_if_any(tmp_path):
+    folder = tmp_path / "run"
+    assert writer_of(folder) is None  # no folder, no lock file
+    with one_writer(folder, "mjpid train"):
+        # another process asks: this one holds it
+        ask = f"from mjpid.files import writer_of; print(writer_of({str(folder)!r}))"
+        r = subprocess.run([sys.executable, "-c", ask], capture_output=True, text=True)
+        assert r.stdout.strip() == str(os.getpid()), r.stderr
+    assert writer_of(folder) is None  # released: the stale pid in .lock is not a writer
+    assert (folder / LOCK_NAME).read_text().strip() == str(os.getpid())
+    with one_writer(folder, "mjpid train"):  # asking took nothing away
         pass
 
 
