@@ -34,22 +34,24 @@ def run_line(folder: Path, config) -> tuple[str, str]:
         return "unreadable", f"unreadable: {exc}"
     writer = writer_of(folder)
     state = "training" if writer is not None and status != "finished" else status
-    if not (folder / "metrics.jsonl").exists():
-        return state, "new" if state == "new" else f"{state}, no episode logged yet"
-    try:
-        metrics = load_run(folder).metrics
-    except MjpidError as exc:
-        return "unreadable", f"unreadable: {exc}"
-    if not metrics:
-        return state, f"{state}, no episode logged yet"
-    last = metrics[-1]
-    steps = round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP)
     text = {
         "finished": "finished",
         "training": f"training (pid {writer})",
         "unfinished": "stopped before its end",
+        "new": "new",
     }[state]
-    text += f", {int(last['episode'])} episodes, {steps:,} steps"
+    metrics = []
+    if (folder / "metrics.jsonl").exists():
+        try:
+            metrics = load_run(folder).metrics
+        except MjpidError as exc:
+            return "unreadable", f"unreadable: {exc}"
+    if not metrics:
+        return state, text if state == "new" else f"{text}, no episode logged yet"
+    last = metrics[-1]
+    text += f", {int(last.get('episode', len(metrics)))} episodes"
+    if "charts/sim_seconds_total" in last:
+        text += f", {round(last['charts/sim_seconds_total'] / DEFAULT_CONTROL_TIMESTEP):,} steps"
     vals = _validations(metrics)
     if vals:
         best = min(vals, key=lambda m: m["validation/mean_ratio"])
