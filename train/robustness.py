@@ -75,8 +75,10 @@ from robustness_plan import (
     check_buildable,
     claim_folder,
     drop_missing,
+    env_steps,
     learned_specs,
     load_plan,
+    planned_runs,
     portable_plan,
     run_name,
     train_config,
@@ -188,15 +190,9 @@ def train_all(
     best.pt), and train nothing; only_trained: leave out (rather than refuse) the runs
     never trained."""
     from mjpid.learning.train import RunJob, train_runs
-    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
     from mjpid.viz.report import load_run
 
-    planned = [
-        (variant, algo, seed)
-        for variant in plan["variants"]
-        for algo in plan["algos"]
-        for seed in range(plan["seeds"])
-    ]
+    planned = planned_runs(plan)
     jobs, finished = [], []
     for k, (variant, algo, seed) in enumerate(planned):
         config = train_config(plan, variant, algo, seed)
@@ -226,7 +222,7 @@ def train_all(
             "workers": job.config.workers,
             "path": str(job.folder),
             "episodes": int(last["episode"]),
-            "env_steps": round(last["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP),
+            "env_steps": env_steps(last),
             "train_wall_s": float(last["charts/elapsed_s"]),
             "session_wall_s": figures["session_wall_s"],
             "finished": k in finished or train,

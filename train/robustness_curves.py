@@ -66,10 +66,9 @@ def fly_test_curves(plan: dict, runs: list[dict], out: Path, workers: int, engin
     return {backend: json.loads((folder / "matrix.json").read_text())}
 
 
-def _validation_points(path: str | Path) -> list[dict]:
-    """(steps, wall_s, mean_ratio, crashes) of each validation line of a run."""
-    from mjpid.viz.report import load_run
-
+def validation_points(metrics: list[dict]) -> list[dict]:
+    """(steps, wall_s, mean ratio, crashes, restored) of each validation line of a run's
+    metrics log (`load_run(...).metrics`)."""
     return [
         {
             "steps": int(m["validation/steps"]),
@@ -78,9 +77,16 @@ def _validation_points(path: str | Path) -> list[dict]:
             "crashes": int(m.get("validation/crashes", 0)),
             "restored": bool(m.get("validation/restored")),
         }
-        for m in load_run(path).metrics
+        for m in metrics
         if "validation/mean_ratio" in m
     ]
+
+
+def _validation_points(path: str | Path) -> list[dict]:
+    """`validation_points` of the run in folder `path`."""
+    from mjpid.viz.report import load_run
+
+    return validation_points(load_run(path).metrics)
 
 
 def _test_ratios(curves: dict, scenarios: list[str]) -> dict[str, float]:

@@ -246,6 +246,37 @@ def run_name(algo: str, variant: str, seed: int) -> str:
     return f"{algo}_{variant}_s{seed}"
 
 
+def planned_runs(plan: dict) -> list[tuple[str, str, int]]:
+    """Every (variant, algo, seed) of the plan, in the order the study trains them."""
+    return [
+        (variant, algo, seed)
+        for variant in plan["variants"]
+        for algo in plan["algos"]
+        for seed in range(plan["seeds"])
+    ]
+
+
+def env_steps(line: dict) -> int:
+    """The control steps a run had flown at a line of its metrics log."""
+    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
+
+    return round(line["charts/sim_seconds_total"] / DEFAULT_CONTROL_TIMESTEP)
+
+
+def saved_plan(out: Path) -> dict | None:
+    """OUT/plan.json's record (format, plan, missing), or None when OUT has none;
+    `ConfigError` (one line) for a file train/robustness.py did not write."""
+    from mjpid.files import read_json_file
+
+    path = out / "plan.json"
+    if not path.exists():
+        return None
+    saved = read_json_file(path, "study plan")
+    if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
+        raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
+    return saved
+
+
 def first_difference(a, b, where: str = "") -> tuple[str, object, object] | None:
     """The first field where two JSON values differ, as (dotted path, value in a, value in
     b; a missing field is None), or None when they are equal."""
@@ -282,14 +313,11 @@ def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
     study resumes. `ConfigError` (one line) for a folder holding other files or another
     plan (naming its first differing field; `about` is not compared, files are compared
     relative to the repository root). Called holding OUT's lock."""
-    from mjpid.files import LOCK_NAME, PROBE_PREFIX, read_json_file, to_jsonable, write_json
+    from mjpid.files import LOCK_NAME, PROBE_PREFIX, to_jsonable, write_json
 
     record = to_jsonable({"format": PLAN_FORMAT, "plan": portable_plan(plan), "missing": missing})
-    path = out / "plan.json"
-    if path.exists():
-        saved = read_json_file(path, "study plan")
-        if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
-            raise ConfigError(f"{path} was not written by train/robustness.py; give another --out")
+    saved = saved_plan(out)
+    if saved is not None:
         found = first_difference(
             _what_runs(saved.get("plan")), _what_runs(record["plan"])
         ) or first_difference(saved.get("missing"), record["missing"], "missing.")
@@ -308,5 +336,5 @@ def claim_folder(out: Path, plan: dict, missing: dict) -> bool:
         raise ConfigError(
             f"{out} is not empty and holds no study plan; remove it or give another --out"
         )
-    write_json(path, record)
+    write_json(out / "plan.json", record)
     return False

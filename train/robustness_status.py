@@ -11,13 +11,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's modules beside it
 
-from robustness_plan import PLAN_FORMAT, run_name, train_config
+from robustness_curves import validation_points
+from robustness_plan import env_steps, planned_runs, run_name, saved_plan, train_config
 
 from mjpid.errors import ConfigError, MjpidError
-
-
-def _validations(metrics: list[dict]) -> list[dict]:
-    return [m for m in metrics if "validation/mean_ratio" in m]
 
 
 def run_line(folder: Path, config) -> tuple[str, str]:
@@ -25,7 +22,6 @@ def run_line(folder: Path, config) -> tuple[str, str]:
     "unfinished", "new" or "unreadable" (a corrupt checkpoint or log, named in the line)."""
     from mjpid.files import writer_of
     from mjpid.learning.run_folder import RunFolder
-    from mjpid.tasks.quadrotor import DEFAULT_CONTROL_TIMESTEP
     from mjpid.viz.report import load_run
 
     try:
@@ -51,14 +47,14 @@ def run_line(folder: Path, config) -> tuple[str, str]:
     last = metrics[-1]
     text += f", {int(last.get('episode', len(metrics)))} episodes"
     if "charts/sim_seconds_total" in last:
-        text += f", {round(last['charts/sim_seconds_total'] / DEFAULT_CONTROL_TIMESTEP):,} steps"
-    vals = _validations(metrics)
+        text += f", {env_steps(last):,} steps"
+    vals = validation_points(metrics)
     if vals:
-        best = min(vals, key=lambda m: m["validation/mean_ratio"])
-        restores = sum(int(m.get("validation/restored") or 0) for m in vals)
+        best = min(vals, key=lambda p: p["validation"])
+        restores = sum(p["restored"] for p in vals)
         text += (
-            f"; validation best {best['validation/mean_ratio']:.3f} at "
-            f"{best['validation/steps']:,} steps, last {vals[-1]['validation/mean_ratio']:.3f}"
+            f"; validation best {best['validation']:.3f} at {best['steps']:,} steps, "
+            f"last {vals[-1]['validation']:.3f}"
         )
         if restores:
             text += f", guard went back {restores}×"
@@ -71,21 +67,13 @@ def run_line(folder: Path, config) -> tuple[str, str]:
 def study_status(out: Path) -> str:
     """The status report of the study in `out`, from its plan.json; `ConfigError` (one
     line) when `out` holds no study."""
-    from mjpid.files import read_json_file, writer_of
+    from mjpid.files import writer_of
 
-    path = Path(out) / "plan.json"
-    if not path.exists():
+    saved = saved_plan(Path(out))
+    if saved is None:
         raise ConfigError(f"{out} holds no study (no plan.json); give a study's --out folder")
-    saved = read_json_file(path, "study plan")
-    if not isinstance(saved, dict) or saved.get("format") != PLAN_FORMAT:
-        raise ConfigError(f"{path} was not written by train/robustness.py")
     plan = saved["plan"]
-    planned = [
-        (variant, algo, seed)
-        for variant in plan["variants"]
-        for algo in plan["algos"]
-        for seed in range(plan["seeds"])
-    ]
+    planned = planned_runs(plan)
     lines, counts = [], {}
     width = max(len(run_name(a, v, s)) for v, a, s in planned)
     for variant, algo, seed in planned:
