@@ -107,10 +107,11 @@ def check_output_dir(path: str | Path, option: str = "--out") -> Path:
 
 @contextlib.contextmanager
 def one_writer(folder: str | Path, what: str) -> Iterator[Path]:
-    """Hold `folder` (created if missing) as its only writer for the duration: an exclusive,
-    non-blocking flock on FOLDER/.lock, which records the holder's pid. The kernel drops
-    the lock when the process ends, however it ends, so a killed writer leaves nothing to
-    clean up. `what` names the command in the refusal: a one-line `ConfigError` saying
+    """Hold `folder` (created if missing) as its only writer for the duration: an exclusive
+    flock on FOLDER/.lock, which records the holder's pid (a lock held for under
+    `PROBE_GRACE_S`, as `writer_of` holds it, is waited out; a longer one is refused).
+    The kernel drops the lock when the process ends, however it ends, so a killed writer
+    leaves nothing to clean up. `what` names the command in the refusal: a one-line `ConfigError` saying
     another `what` is writing the folder when another process holds it."""
     folder = Path(folder)
     lock_path = folder / LOCK_NAME
@@ -121,7 +122,7 @@ def one_writer(folder: str | Path, what: str) -> Iterator[Path]:
         raise ConfigError(f"cannot use {folder} as an output folder: {_reason(exc)}") from None
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _lock_exclusive(fd)
         except BlockingIOError:
             raise ConfigError(
                 f"{folder} is in use by another {what} (pid {_holder(fd)}); wait for it to end "
@@ -136,11 +137,29 @@ def one_writer(folder: str | Path, what: str) -> Iterator[Path]:
         os.close(fd)  # closing the last descriptor drops the flock
 
 
+#: How long `one_writer` retries a held lock before refusing, s: a `writer_of` probe holds
+#: it for microseconds, a writer for its whole run.
+PROBE_GRACE_S = 0.5
+
+
+def _lock_exclusive(fd: int, grace_s: float = PROBE_GRACE_S) -> None:
+    """Take an exclusive flock on fd, retrying for grace_s while another holds it;
+    BlockingIOError if it is still held then."""
+    deadline = time.monotonic() + grace_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def writer_of(folder: str | Path) -> str | None:
     """The pid of the process holding `folder` through `one_writer` now ("unknown" if it
     wrote none), or None when no process holds it. Probes with a shared lock taken and
-    dropped at once: a writer starting in that instant is refused as if the folder were
-    in use, and can simply run again."""
+    dropped at once; a writer starting in that instant waits it out (`PROBE_GRACE_S`)."""
     lock_path = Path(folder) / LOCK_NAME
     try:
         fd = os.open(lock_path, os.O_RDONLY | os.O_CLOEXEC)

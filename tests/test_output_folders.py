@@ -14,7 +14,7 @@ import pytest
 
 from mjpid.apps.matrix_log import EPISODES_NAME
 from mjpid.errors import ConfigError
-from mjpid.files import LOCK_NAME, one_writer, writer_of
+from mjpid.files import LOCK_NAME, PROBE_GRACE_S, one_writer, writer_of
 
 
 def _mjpid(*args, **kwargs):
@@ -65,6 +65,30 @@ def test_the_writer_of_a_folder_is_the_process_holding_it_if_any(tmp_path):
     assert (folder / LOCK_NAME).read_text().strip() == str(os.getpid())
     with one_writer(folder, "mjpid train"):  # asking took nothing away
         pass
+
+
+def test_a_writer_waits_out_an_instant_probe_and_is_refused_by_a_holder(tmp_path):
+    """`writer_of` takes a shared lock for an instant; a writer starting then waits it out
+    (PROBE_GRACE_S) rather than being refused; one held longer is still refused."""
+    import fcntl
+    import threading
+
+    folder = tmp_path / "run"
+    with one_writer(folder, "mjpid train"):
+        pass
+    fd = os.open(folder / LOCK_NAME, os.O_RDONLY)  # a probe's own open file: flock conflicts
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        threading.Timer(0.1, fcntl.flock, (fd, fcntl.LOCK_UN)).start()
+        with one_writer(folder, "mjpid train"):  # the probe let go after 0.1 s
+            assert writer_of(folder) == str(os.getpid())
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # now held past the grace
+        t0 = time.monotonic()
+        with pytest.raises(ConfigError, match="in use by another"), one_writer(folder, "x"):
+            pass
+        assert time.monotonic() - t0 >= PROBE_GRACE_S
+    finally:
+        os.close(fd)
 
 
 def test_one_writer_on_a_file_is_one_line(tmp_path):
