@@ -10,9 +10,10 @@ Training runs do not use this: they set a flag the trainers read between episode
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 #: Signals that stop a command like Ctrl-C does.
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -57,3 +58,46 @@ def ignore_interrupts() -> None:
     """For a pool's worker processes: Ctrl-C (sent to the whole process group) is the
     parent's to handle; it stops the pool, and the workers print no tracebacks."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+#: The signals a driver defers while it waits in foreign code (`signals_between_waits`).
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def signals_between_waits() -> Iterator[Callable[[], None]]:
+    """Within: the stop signals are held while a driver waits (e.g. on Ray), and
+    `deliver()` (called between waits) hands one that arrived to the handler that was in
+    place, which then raises as it would anywhere else (KeyboardInterrupt, `Stopped`). A
+    handler that raises inside Ray's (Cython) wait comes out as a SystemError. Ignored signals stay ignored; outside
+    the main thread nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+    arrived: list[int] = []
+    previous = {}
+    for signum in DEFERRED_SIGNALS:
+        handler = signal.getsignal(signum)
+        if handler not in (signal.SIG_IGN, None):
+            previous[signum] = handler
+            signal.signal(signum, lambda n, frame: arrived.append(n))
+
+    def restore() -> None:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+    def deliver() -> None:
+        if not arrived:
+            return
+        signum = arrived[0]
+        restore()
+        handler = previous[signum]
+        if callable(handler):
+            handler(signum, None)
+        else:  # SIG_DFL: the default action (end the process), as if never deferred
+            os.kill(os.getpid(), signum)
+
+    try:
+        yield deliver
+    finally:
+        restore()

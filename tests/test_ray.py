@@ -265,3 +265,68 @@ def test_work_the_cluster_cannot_place_is_refused_in_one_line_not_left_waiting(c
     with pytest.raises(ConfigError, match="a job needs 3 CPUs and the Ray cluster has 2"):
         map_tasks(abs, [-1, -2], cpus=[1, 3])
     assert map_tasks(abs, [-1, -2]) == [1, 2]  # and what fits runs, results in job order
+
+
+def _saving_sleeper():
+    """A sweep job for the stop tests: job(PATH) writes PATH.started, then sleeps for two
+    minutes and writes "saved" to PATH on its way out, however it ends (as a run saves its
+    checkpoint); job(None) returns at once. Made here so that Ray ships it by value."""
+
+    def job(path):
+        import time
+        from pathlib import Path
+
+        if path is None:
+            return None
+        Path(path + ".started").write_text("")
+        try:
+            for _ in range(1200):  # Ray's interrupt lands between bytecodes, as in training
+                time.sleep(0.1)
+        finally:
+            Path(path).write_text("saved")
+
+    return job
+
+
+def test_a_sweep_left_early_lets_its_running_tasks_save_on_the_way_out(cluster, tmp_path):
+    """The driver leaving map_tasks (an error, Ctrl-C) interrupts the tasks still running as
+    Ctrl-C interrupts a run, so their `finally` (a run's checkpoint) runs; Ray's forced
+    cancel alone would kill their processes first."""
+    from mjpid.learning.ray_engine import map_tasks
+
+    job = _saving_sleeper()
+    saved = tmp_path / "run"
+
+    def leave(k, result):  # the quick job is back: leave once the slow one is running
+        assert _wait_for(lambda: Path(f"{saved}.started").exists(), 60)
+        raise RuntimeError("left early")
+
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="left early"):
+        map_tasks(job, [None, str(saved)], on_result=leave)
+    assert saved.read_text() == "saved"
+    assert time.monotonic() - t0 < 100  # interrupted, not slept out
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_stop_signal_during_a_sweep_stops_it_as_outside_ray_and_the_tasks_save(
+    cluster, tmp_path, signum
+):
+    """SIGTERM (under `stop_signals_raise`, as the study and the matrix run) or Ctrl-C while
+    the driver waits on its tasks raises Stopped / KeyboardInterrupt in the driver, not a
+    SystemError out of Ray's wait, and the running tasks save on the way out."""
+    from mjpid.learning.ray_engine import map_tasks
+    from mjpid.stopping import Stopped, stop_signals_raise
+
+    job = _saving_sleeper()
+    saved = tmp_path / "run"
+
+    def send():
+        if _wait_for(lambda: Path(f"{saved}.started").exists(), 60):
+            os.kill(os.getpid(), signum)
+
+    threading.Thread(target=send, daemon=True).start()
+    expected = Stopped if signum == signal.SIGTERM else KeyboardInterrupt
+    with pytest.raises(expected), stop_signals_raise():
+        map_tasks(job, [str(saved)])
+    assert saved.read_text() == "saved"

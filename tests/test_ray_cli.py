@@ -4,6 +4,7 @@ in-process against the `mp` engine's update."""
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -197,3 +198,26 @@ def test_a_cluster_address_nothing_answers_at_is_refused_before_the_folder_is_ma
     err = _one_line_error(capsys, argv)
     assert "no Ray cluster answers at 127.0.0.1:1" in err and "ray start --head" in err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_a_local_ray_instances_workers_run_at_the_drivers_niceness(tmp_path):
+    """Ray makes its workers 15 nicer than the driver by default; `connected` starts a local
+    instance whose tasks run at the driver's niceness, and leaves the environment as it was."""
+    import subprocess
+
+    pytest.importorskip("ray", reason="ray is not installed (pip install 'mjpid[ray]')")
+    script = (
+        "import os\n"
+        "from mjpid.learning.ray_engine import connected\n"
+        "os.nice(3)\n"
+        "with connected(num_cpus=1) as ray:\n"
+        "    task = ray.remote(lambda: os.nice(0))\n"
+        "    print(os.nice(0), ray.get(task.remote()), 'RAY_worker_niceness' in os.environ)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "RAY_worker_niceness"}
+    r = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120
+    )
+    driver, worker, leaked = r.stdout.split()[-3:]
+    assert worker == driver and int(driver) >= 3 and leaked == "False", r.stdout + r.stderr

@@ -31,6 +31,7 @@ system every node mounts at the same path.
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import signal
 import socket
@@ -46,6 +47,7 @@ import torch
 
 from mjpid.errors import ConfigError, MjpidError, TrainingError
 from mjpid.learning.config import ENGINES
+from mjpid.stopping import signals_between_waits
 
 RAY_INSTALL = "pip install 'mjpid[ray]'"
 #: Longest wait of the driver between looks at Ctrl-C and at stalled workers, s.
@@ -55,6 +57,9 @@ STALL_S = 120.0
 DEFAULT_MAX_RESTARTS = 3
 #: Longest wait for a cluster's address to accept a connection, s.
 PROBE_S = 10.0
+#: How long stopped sweep tasks get to save on the way out before their processes are
+#: killed, s.
+CANCEL_GRACE_S = 30.0
 #: Prefix of the worker actors' names (then the run's token, the index, the generation).
 ACTOR_PREFIX = "mjpid-a3c-"
 
@@ -88,12 +93,19 @@ def check_engine(engine: str, address: str | None, algo: str | None = None) -> N
             _probe(address)  # before any folder is made
 
 
+#: Niceness a local Ray instance's workers add to the driver's (Ray's RAY_worker_niceness;
+#: its default is 15). An environment that sets RAY_worker_niceness keeps its value.
+WORKER_NICENESS = 0
+
+
 @contextlib.contextmanager
 def connected(address: str | None = None, num_cpus: int | None = None) -> Iterator:
     """Ray, connected for the block. An existing connection is used and left open; else
     `ray.init(address)` (None: a new local instance with `num_cpus` CPUs, default the
     machine's), shut down at the end. Ray's own SIGTERM handler is not kept: the
-    trainers handle the stop signals."""
+    trainers handle the stop signals. A local instance's workers run at the driver's
+    priority (`WORKER_NICENESS`): Ray's default, 15 nicer than the driver, starves the
+    training beside any other job (a study under `nice -n 10` trained at nice 19)."""
     ray = require_ray()
     if ray.is_initialized():
         yield ray
@@ -102,13 +114,15 @@ def connected(address: str | None = None, num_cpus: int | None = None) -> Iterat
         _probe(address)
     main = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGTERM) if main else None
+    niceness = {} if address is not None else {"RAY_worker_niceness": str(WORKER_NICENESS)}
     try:
-        ray.init(
-            address=address,
-            num_cpus=num_cpus if address is None else None,
-            include_dashboard=False,
-            logging_level="warning",
-        )
+        with _environ_default(niceness):  # read by the raylet ray.init starts
+            ray.init(
+                address=address,
+                num_cpus=num_cpus if address is None else None,
+                include_dashboard=False,
+                logging_level="warning",
+            )
     except (ConnectionError, ValueError, RuntimeError) as exc:
         where = f"the Ray cluster at {address}" if address else "a local Ray instance"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -120,6 +134,18 @@ def connected(address: str | None = None, num_cpus: int | None = None) -> Iterat
         yield ray
     finally:
         ray.shutdown()
+
+
+@contextlib.contextmanager
+def _environ_default(values: dict[str, str]) -> Iterator:
+    """The environment variables in `values` that are not set, set for the block."""
+    added = {k: v for k, v in values.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for key in added:
+            os.environ.pop(key, None)
 
 
 def _probe(address: str) -> None:
@@ -356,7 +382,8 @@ def map_tasks(
     """fn(job) for every job as a Ray task (cpus[k] CPUs for job k, default 1; `retries`
     times again if its worker process dies), results in job order; on_result(k, result)
     as each arrives. Ray must be connected. A task that raises an mjpid error raises it
-    here (one line); other errors carry the task's traceback."""
+    here (one line); other errors carry the task's traceback. Leaving early (an error,
+    Ctrl-C) interrupts the tasks still running as Ctrl-C would (`_cancel`)."""
     import ray
     from ray.exceptions import RayTaskError
 
@@ -374,19 +401,35 @@ def map_tasks(
     }
     results: list = [None] * len(jobs)
     try:
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
-            for ref in ready:
-                k = pending.pop(ref)
-                try:
-                    results[k] = ray.get(ref)
-                except RayTaskError as exc:
-                    if isinstance(exc.cause, MjpidError):
-                        raise exc.cause from None
-                    raise
-                if on_result is not None:
-                    on_result(k, results[k])
+        with signals_between_waits() as deliver:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+                deliver()
+                for ref in ready:
+                    k = pending.pop(ref)
+                    try:
+                        results[k] = ray.get(ref)
+                    except RayTaskError as exc:
+                        if isinstance(exc.cause, MjpidError):
+                            raise exc.cause from None
+                        raise
+                    if on_result is not None:
+                        on_result(k, results[k])
     finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
+        _cancel(ray, list(pending))
     return results
+
+
+def _cancel(ray, refs: list) -> None:
+    """Stop these tasks as Ctrl-C stops a run: KeyboardInterrupt in each (its run saves a
+    checkpoint on the way out), then, after `CANCEL_GRACE_S` or a second Ctrl-C, kill
+    the worker processes of any still running."""
+    if not refs:
+        return
+    try:
+        for ref in refs:
+            ray.cancel(ref, force=False)
+        ray.wait(refs, num_returns=len(refs), timeout=CANCEL_GRACE_S)
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
