@@ -503,3 +503,19 @@ def test_a_study_folder_in_use_is_refused_in_one_line(tmp_path):
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert f"{out} is in use by another train/robustness.py (pid {os.getpid()})" in proc.stderr
     assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
+
+
+def test_the_training_table_gives_the_range_of_episodes_where_plateaus_differ():
+    """Runs stopped at their plateaus ran different episode counts: the table says their
+    range (it gave the first run's count as everyone's)."""
+    plan = {"variants": {"v": {}, "never": {}}, "algos": ["a3c", "a2c"]}
+    runs = [
+        {"variant": "v", "algo": "a3c", "workers": 2, "episodes": e, "env_steps": 4000 * e,
+         "train_wall_s": 10.0 * e}
+        for e in (902, 451, 301)
+    ] + [{"variant": "v", "algo": "a2c", "workers": 1, "episodes": 256, "env_steps": 1_024_000,
+          "train_wall_s": 100.0}]  # fmt: skip
+    rows = rr.training_table(plan, runs).splitlines()[2:]
+    assert rows[0].startswith("| v | A3C (2 worker(s)) | 3 | 301–902 | 2,205,333 | 5513.3 ± ")
+    assert rows[1].startswith("| v | A2C (1 worker(s)) | 1 | 256 | 1,024,000 | 100.0")
+    assert len(rows) == 2  # the variant without runs is left out

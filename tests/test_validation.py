@@ -430,3 +430,18 @@ def test_the_converged_study_runs_quick(tmp_path):
     for curve in summary["curves"]:
         assert curve["points"] and all(p["test"] is not None for p in curve["points"])
     assert (out / "curves.png").exists() and "## Learning curves" in (out / "report.md").read_text()
+    # a plan with a variant never trained, flown with --only-trained: its runs are left out
+    # and the report is written without them (the claims and the figures skip it)
+    partial = tmp_path / "partial"
+    left = subprocess.run(
+        [*common[:-5], "return_ff,return", *common[-4:], "--no-train", "--only-trained",
+         "--runs-from", str(out), "--out", str(partial)],
+        capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert left.returncode == 0, left.stderr[-2000:]
+    summary = json.loads((partial / "summary.json").read_text())
+    assert {r["variant"] for r in summary["runs"]} == {"return_ff"}
+    assert sorted(summary["left_out"]) == ["a2c_return_s0", "a3c_return_s0"]
+    assert [c["variant"] for c in summary["claims"]] == ["return_ff"]
+    report = (partial / "report.md").read_text()
+    assert "Left out, without runs of both algorithms: return." in report

@@ -217,7 +217,8 @@ def _ratio(value: float, base: float) -> str:
 
 def training_table(plan: dict, runs: list[dict]) -> str:
     lines = [
-        "| variant | algorithm | runs | episodes (each) | env steps (mean) | wall s (mean ± std) |",
+        "| variant | algorithm | runs | episodes (each, or their range) | env steps (mean) "
+        "| wall s (mean ± std) |",
         "|---|---|---|---|---|---|",
     ]
     from mjpid.viz.report import fmt, mean_std
@@ -225,11 +226,15 @@ def training_table(plan: dict, runs: list[dict]) -> str:
     for variant in plan["variants"]:
         for algo in plan["algos"]:
             rs = [r for r in runs if r["variant"] == variant and r["algo"] == algo]
+            if not rs:  # left out (--only-trained)
+                continue
             wall = mean_std([r["train_wall_s"] for r in rs])
             steps = round(mean_std([r["env_steps"] for r in rs])[0])  # crashes end episodes early
+            low, high = min(r["episodes"] for r in rs), max(r["episodes"] for r in rs)
+            episodes = f"{low}" if low == high else f"{low}–{high}"  # plateaus differ
             lines.append(
                 f"| {variant} | {algo.upper()} ({rs[0]['workers']} worker(s)) | {len(rs)} | "
-                f"{rs[0]['episodes']} | {steps:,} | {fmt(*wall, digits=1)} |"
+                f"{episodes} | {steps:,} | {fmt(*wall, digits=1)} |"
             )
     return "\n".join(lines)
 
@@ -245,12 +250,15 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
         return [], "(needs both A3C and A2C)"
     backend = "mujoco" if "mujoco" in data else next(iter(data))
     matrix_runs = data[backend]["main"]["runs"]
-    claims = []
+    claims, unpaired = [], []
     for variant in plan["variants"]:
         loaded = {
             algo: [load_run(r["path"]) for r in runs if r["variant"] == variant and r["algo"] == algo]
             for algo in ("a3c", "a2c")
         }  # fmt: skip
+        if not all(loaded.values()):  # runs left out (--only-trained): nothing to compare
+            unpaired.append(variant)
+            continue
         level = loss_level(loaded["a3c"] + loaded["a2c"])
         entry = {"variant": variant, "loss_level": level}
         for algo, members in loaded.items():
@@ -289,6 +297,11 @@ def paper_claims(plan: dict, runs: list[dict], data: dict, table: dict) -> tuple
         "more accurate? |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    if unpaired:
+        lines[1:1] = [
+            "",
+            "Left out, without runs of both algorithms: " + ", ".join(unpaired) + ".",
+        ]
 
     def pair(e, key, digits):
         values = [e[a][key] for a in ("a3c", "a2c")]
@@ -322,7 +335,9 @@ def gain_figure(plan: dict, runs: list[dict], data: dict, out: Path) -> Path | N
     main = data[backend]["main"]
     labels = [controller_label(c) for c in plan["baselines"]]
     for variant in plan["variants"]:
-        first = next(r for r in runs if r["variant"] == variant)
+        first = next((r for r in runs if r["variant"] == variant), None)
+        if first is None:  # its runs were left out (--only-trained)
+            continue
         labels += [frozen_label(first), controller_label(f"online:{first['path']}")]
     labels = [x for x in labels if x in main["labels"]]
     panels = gain_trace_panels(main["runs"], labels, plan["task"])
