@@ -53,9 +53,10 @@ def test_eval_writes_the_documented_keys_and_a_plot(tmp_path):
         (
             ("--controller", "lqr"),
             "choose from: pid, pid_band, pid_dob, pid_dob4, pid_tilt, se3, indi, se3_l1, a2c16_return, "
-            "converged_horizon_nominal, converged_paper, converged_return, converged_return_ff, "
-            "converged_return_ff_scheduled, converged_return_ff_scheduled_guarded, or a "
-            "checkpoint path",
+            "converged_horizon_nominal, converged_horizon_nominal_guarded, converged_paper, "
+            "converged_return, converged_return_ff, converged_return_ff2_guarded, "
+            "converged_return_ff_scheduled, converged_return_ff_scheduled_guarded, "
+            "converged_return_guarded, or a checkpoint path",
         ),
         (("--seconds", "-1"), "must be a finite positive number"),
         (("--seconds", "inf"), "must be a finite positive number"),
