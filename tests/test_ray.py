@@ -31,8 +31,14 @@ TIMING_KEYS = ("charts/wall_s", "charts/realtime_factor", "charts/elapsed_s")
 
 @pytest.fixture(scope="module")
 def cluster():
-    """The address of a local Ray instance with 2 CPUs (this process is its driver)."""
-    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
+    """The address of a local Ray instance with 2 CPUs (this process is its driver), started
+    with SIGINT ignored, as a driver started in the background (`nohup ... &`, a shell
+    without job control, perhaps CI) starts it: its workers inherit that."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        context = ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
+    finally:
+        signal.signal(signal.SIGINT, previous)
     try:
         yield context.address_info["address"]
     finally:
@@ -291,7 +297,8 @@ def _saving_sleeper():
 def test_a_sweep_left_early_lets_its_running_tasks_save_on_the_way_out(cluster, tmp_path):
     """The driver leaving map_tasks (an error, Ctrl-C) interrupts the tasks still running as
     Ctrl-C interrupts a run, so their `finally` (a run's checkpoint) runs; Ray's forced
-    cancel alone would kill their processes first."""
+    cancel alone would kill their processes first. The workers ignore SIGINT (`cluster`),
+    which would make the interrupt do nothing if the task did not take it back."""
     from mjpid.learning.ray_engine import map_tasks
 
     job = _saving_sleeper()
@@ -327,6 +334,11 @@ def test_a_stop_signal_during_a_sweep_stops_it_as_outside_ray_and_the_tasks_save
 
     threading.Thread(target=send, daemon=True).start()
     expected = Stopped if signum == signal.SIGTERM else KeyboardInterrupt
-    with pytest.raises(expected), stop_signals_raise():
-        map_tasks(job, [str(saved)])
+    # Ctrl-C as in a terminal, whether or not pytest was started with SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(expected), stop_signals_raise():
+            map_tasks(job, [str(saved)])
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert saved.read_text() == "saved"

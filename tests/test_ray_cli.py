@@ -221,3 +221,31 @@ def test_a_local_ray_instances_workers_run_at_the_drivers_niceness(tmp_path):
     )
     driver, worker, leaked = r.stdout.split()[-3:]
     assert worker == driver and int(driver) >= 3 and leaked == "False", r.stdout + r.stderr
+
+
+def test_a_sweep_task_takes_ctrl_c_back_where_its_worker_ignores_it():
+    """Ray's soft cancel interrupts a task as Ctrl-C would (`_thread.interrupt_main`), which
+    does nothing where SIGINT is ignored: the workers of a driver started in the background
+    inherit that. A task raises KeyboardInterrupt all the same, and the worker's
+    disposition is put back after it; a handler already in place is kept."""
+    import _thread
+    import signal
+    import time
+
+    def job(seconds):
+        _thread.interrupt_main()  # what ray.cancel(force=False) does in the worker
+        time.sleep(seconds)  # the interrupt lands here, as between a run's bytecodes
+        return "slept out"
+
+    threads = torch.get_num_threads()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ray_engine._one_thread_call(job, 1.0)
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        caught = []
+        signal.signal(signal.SIGINT, lambda n, frame: caught.append(n))
+        assert ray_engine._one_thread_call(job, 0.2) == "slept out" and caught == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        torch.set_num_threads(threads)

@@ -366,9 +366,28 @@ def _why(exc) -> str:
 # ------------------------------------------------------------------------------------
 # Sweeps
 def _one_thread_call(fn: Callable, job):
-    """fn(job) with torch on one thread (a task holds one CPU; as the `mp` sweeps)."""
+    """fn(job) with torch on one thread (a task holds one CPU; as the `mp` sweeps), and
+    Ctrl-C raising KeyboardInterrupt in it: Ray's soft cancel (`_cancel`) interrupts a task
+    as Ctrl-C would, which does nothing where SIGINT is ignored, as it is in the workers of
+    a local instance whose driver was started in the background (`nohup ... &`)."""
     torch.set_num_threads(1)
-    return fn(job)
+    with _interruptible():
+        return fn(job)
+
+
+@contextlib.contextmanager
+def _interruptible() -> Iterator:
+    """SIGINT raising KeyboardInterrupt for the block where it was ignored (main thread
+    only; a handler already in place is kept)."""
+    main = threading.current_thread() is threading.main_thread()
+    ignored = main and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def map_tasks(
