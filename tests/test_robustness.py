@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -402,6 +403,33 @@ def _report_matrix(path: Path) -> list[str]:
     return [x for x in lines if "A3C" not in x]
 
 
+def _assert_same_to_round_off(a, b, where: str = "") -> None:
+    """a == b, but floats only to 1e-9 relative (1e-12 absolute): the same keys, lengths,
+    strings and flags."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for key in a:
+            _assert_same_to_round_off(a[key], b[key], f"{where}/{key}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same_to_round_off(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool) and isinstance(b, int | float):
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a} != {b}"
+    else:
+        assert a == b and type(a) is type(b), f"{where}: {a!r} != {b!r}"
+
+
+def test_same_to_round_off_tells_round_off_from_a_difference():
+    _assert_same_to_round_off(
+        {"c": [0.02627616706548588, "pid", 3]}, {"c": [0.02627616706548584, "pid", 3]}
+    )
+    for other in ({"c": [0.0262762, "pid", 3]}, {"c": [0.02627616706548588, "pd", 3]},
+                  {"c": [0.02627616706548588, "pid"]}, {"d": [0.02627616706548588, "pid", 3]}):  # fmt: skip
+        with pytest.raises(AssertionError):
+            _assert_same_to_round_off({"c": [0.02627616706548588, "pid", 3]}, other)
+
+
 @pytest.mark.slow
 def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_once(tmp_path):
     import os
@@ -464,6 +492,8 @@ def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_o
 
     # The same results as the uninterrupted study where training is deterministic (A2C,
     # never interrupted here; the static PID). A3C is not reproducible even uninterrupted.
+    # To round-off: the resumed matrix flies what is left in other batches than the whole
+    # study did, which moves the last bits (seen: 1e-16 relative in pid's costs).
     def rows(folder, label):
         data = json.loads((folder / "matrix" / "mujoco" / "matrix.json").read_text())
         return [
@@ -473,10 +503,11 @@ def test_a_study_killed_twice_resumes_each_run_trained_once_each_episode_flown_o
         ]
 
     for label in ("pid", "a2c_paper_s0"):
-        assert rows(part, label) == rows(whole, label) != []
+        assert rows(whole, label) != []
+        _assert_same_to_round_off(rows(part, label), rows(whole, label))
     a, b = (json.loads((f / "summary.json").read_text()) for f in (part, whole))
     for group in ("pid", "A2C paper", "oracle"):
-        assert a["matrix"]["mujoco"][group] == b["matrix"]["mujoco"][group]
+        _assert_same_to_round_off(a["matrix"]["mujoco"][group], b["matrix"]["mujoco"][group])
     assert _report_matrix(part / "report.md") == _report_matrix(whole / "report.md")
     assert len(_report_matrix(whole / "report.md")) > 10
 
