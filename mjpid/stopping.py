@@ -60,6 +60,23 @@ def ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@contextlib.contextmanager
+def interrupts_raise() -> Iterator[None]:
+    """Within: Ctrl-C (SIGINT) raises KeyboardInterrupt where it was ignored (a process
+    started in the background, `nohup ... &`, and whatever it starts), and is ignored
+    again after; a handler already in place, or a thread other than the main one, is left
+    as it is."""
+    main = threading.current_thread() is threading.main_thread()
+    ignored = main and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 #: The signals a driver defers while it waits in foreign code (`signals_between_waits`).
 DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 

@@ -47,7 +47,7 @@ import torch
 
 from mjpid.errors import ConfigError, MjpidError, TrainingError
 from mjpid.learning.config import ENGINES
-from mjpid.stopping import signals_between_waits
+from mjpid.stopping import interrupts_raise, signals_between_waits
 
 RAY_INSTALL = "pip install 'mjpid[ray]'"
 #: Longest wait of the driver between looks at Ctrl-C and at stalled workers, s.
@@ -371,23 +371,8 @@ def _one_thread_call(fn: Callable, job):
     as Ctrl-C would, which does nothing where SIGINT is ignored, as it is in the workers of
     a local instance whose driver was started in the background (`nohup ... &`)."""
     torch.set_num_threads(1)
-    with _interruptible():
+    with interrupts_raise():
         return fn(job)
-
-
-@contextlib.contextmanager
-def _interruptible() -> Iterator:
-    """SIGINT raising KeyboardInterrupt for the block where it was ignored (main thread
-    only; a handler already in place is kept)."""
-    main = threading.current_thread() is threading.main_thread()
-    ignored = main and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
-    if ignored:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        if ignored:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def map_tasks(
